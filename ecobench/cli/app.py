@@ -1,0 +1,43 @@
+"""The ``ecobench`` command: registers one module per command."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+from ecobench import __version__
+from ecobench.cli import calibrate_throttle, datasets, params
+
+app = typer.Typer(
+    name="ecobench",
+    help="Electric two-wheeler test-bench toolkit: fit a parameter set from bench data, then run "
+    "closed-loop NMPC eco-driving trials on it.\n\nExit codes: 0 ok, 1 a check failed, 2 bad input, 3 internal error.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"ecobench {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version and exit.")] = False,
+) -> None:
+    """ecobench command line."""
+
+
+app.command("calibrate-throttle", help=calibrate_throttle.HELP)(calibrate_throttle.command)
+app.add_typer(params.app, name="params")
+app.add_typer(datasets.app, name="datasets")
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()

@@ -1,0 +1,1 @@
+"""control stage of the ecobench pipeline (see README)."""

@@ -1,0 +1,1 @@
+"""Loaders and validators for the files ecobench reads: CSV tables, grids, images, drive cycles."""

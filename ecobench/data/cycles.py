@@ -1,0 +1,217 @@
+"""Drive cycles and routes: the bundled registry and user files.
+
+>>> from ecobench.data.cycles import load_cycle
+>>> cycle = load_cycle("wltc-class-1")
+>>> round(cycle.distance_m / 1000, 2)
+11.43
+
+A cycle is a speed trace sampled in time (``time_s``, ``speed_mps``) with named parts, each marked
+urban or rural (SPEC §8 uses the road type). A route is a grade profile over distance.
+"""
+
+from __future__ import annotations
+
+import difflib
+import os
+import tomllib
+from dataclasses import dataclass, field
+from functools import lru_cache
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ecobench.data.tables import numeric_column, pick_column, read_table, require_increasing, unit_column
+from ecobench.errors import InputError
+
+SPEED_UNITS = {"speed_mps": 1.0, "speed_kmh": 1 / 3.6, "speed_mph": 0.44704}
+
+
+@dataclass(frozen=True)
+class CyclePart:
+    name: str
+    road: str  # "urban" | "rural"
+    start_s: float
+    end_s: float
+
+
+@dataclass(frozen=True)
+class Cycle:
+    """A drive cycle: speed over time, with urban/rural parts."""
+
+    name: str
+    time_s: np.ndarray
+    speed_mps: np.ndarray
+    parts: tuple[CyclePart, ...] = field(default=())
+    description: str = ""
+    source: str = ""
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.time_s[-1] - self.time_s[0])
+
+    @property
+    def distance_m(self) -> float:
+        return float(np.trapezoid(self.speed_mps, self.time_s))
+
+    @property
+    def mean_speed_mps(self) -> float:
+        return self.distance_m / self.duration_s
+
+    def road_at(self, t_s: np.ndarray | float) -> np.ndarray:
+        """Road type ("urban"/"rural") at the given times (cycle time, wrapped for repeats)."""
+        t = np.mod(np.asarray(t_s, dtype=float) - self.time_s[0], self.duration_s) + self.time_s[0]
+        out = np.full(t.shape, "urban", dtype=object)
+        for part in self.parts:
+            out[(t >= part.start_s) & (t <= part.end_s)] = part.road
+        return out
+
+    def part(self, road: str) -> Cycle:
+        """The sub-cycle made of the parts of one road type, joined end to end."""
+        keep = [p for p in self.parts if p.road == road]
+        if not keep:
+            raise InputError(f"cycle '{self.name}' has no {road} part")
+        pieces_t, pieces_v, offset = [], [], 0.0
+        for p in keep:
+            m = (self.time_s >= p.start_s) & (self.time_s <= p.end_s)
+            t = self.time_s[m] - p.start_s + offset
+            if pieces_t:  # drop the joint sample so time stays strictly increasing
+                t, v = t[1:], self.speed_mps[m][1:]
+            else:
+                v = self.speed_mps[m]
+            pieces_t.append(t)
+            pieces_v.append(v)
+            offset = t[-1]
+        t_all, v_all = np.concatenate(pieces_t), np.concatenate(pieces_v)
+        return Cycle(f"{self.name}:{road}", t_all, v_all, (CyclePart(road, road, 0.0, float(t_all[-1])),),
+                     self.description, self.source)
+
+    def resample(self, dt_s: float = 1.0) -> Cycle:
+        """The cycle interpolated on a uniform time grid."""
+        t = np.arange(self.time_s[0], self.time_s[-1] + 1e-9, dt_s)
+        return Cycle(self.name, t, np.interp(t, self.time_s, self.speed_mps), self.parts, self.description, self.source)
+
+    def speed_at(self, t_s: np.ndarray | float, repeat: bool = True) -> np.ndarray:
+        """Reference speed at time(s) ``t_s``; the cycle repeats end to end when ``repeat``."""
+        t = np.asarray(t_s, dtype=float) - self.time_s[0]
+        if repeat:
+            t = np.mod(t, self.duration_s)
+        return np.interp(t + self.time_s[0], self.time_s, self.speed_mps)
+
+    def scaled(self, factor: float) -> Cycle:
+        """Speeds multiplied by ``factor`` (e.g. to fit a bench's speed range)."""
+        return Cycle(f"{self.name}x{factor:g}", self.time_s, self.speed_mps * factor, self.parts,
+                     self.description, self.source)
+
+
+@dataclass(frozen=True)
+class Route:
+    """Road grade (percent) over distance."""
+
+    name: str
+    distance_m: np.ndarray
+    grade_pct: np.ndarray
+    elevation_m: np.ndarray | None = None
+    description: str = ""
+
+    @property
+    def length_m(self) -> float:
+        return float(self.distance_m[-1] - self.distance_m[0])
+
+    def grade_at(self, d_m: np.ndarray | float, repeat: bool = False) -> np.ndarray:
+        """Grade (percent) at distance(s); beyond the end the route repeats or holds its last value."""
+        d = np.asarray(d_m, dtype=float)
+        if repeat:
+            d = np.mod(d - self.distance_m[0], self.length_m) + self.distance_m[0]
+        return np.interp(d, self.distance_m, self.grade_pct)
+
+
+def _dataset_root() -> Path:
+    return Path(str(resources.files("ecobench.datasets")))
+
+
+@lru_cache(maxsize=1)
+def registry() -> dict:
+    """The bundled dataset registry (``datasets/registry.toml``)."""
+    return tomllib.loads((_dataset_root() / "registry.toml").read_text(encoding="utf-8"))
+
+
+def cycle_names() -> list[str]:
+    """Names of the bundled cycles."""
+    return sorted(registry()["cycles"])
+
+
+def route_names() -> list[str]:
+    return sorted(registry()["routes"])
+
+
+def dataset_path(relative: str) -> Path:
+    """Absolute path of a file inside the bundled ``datasets/`` folder."""
+    return _dataset_root() / relative
+
+
+def _unknown(kind: str, name: str, known: list[str]) -> InputError:
+    close = difflib.get_close_matches(name, known, n=1)
+    hint = f"did you mean '{close[0]}'? " if close else ""
+    return InputError(f"unknown {kind} '{name}'; {hint}known {kind}s: {', '.join(known)} (or give a CSV file)")
+
+
+def load_cycle(name_or_path: str | os.PathLike) -> Cycle:
+    """A bundled cycle by name (``ecobench datasets list``) or a CSV file with time and speed.
+
+    A CSV needs ``time_s`` and one of ``speed_mps``, ``speed_kmh``, ``speed_mph``; an optional
+    ``road`` column (urban/rural per row) defines its parts, otherwise it is taken as urban.
+    """
+    text = str(name_or_path)
+    entry = registry()["cycles"].get(text)
+    if entry is not None:
+        cycle = _cycle_from_csv(dataset_path(entry["file"]), text)
+        parts = tuple(CyclePart(p["name"], p["road"], p["start_s"], p["end_s"]) for p in entry["parts"])
+        return Cycle(text, cycle.time_s, cycle.speed_mps, parts, entry["description"], entry["source"])
+    if text.lower().endswith(".csv") or Path(text).exists():
+        return _cycle_from_csv(Path(text), Path(text).stem)
+    raise _unknown("cycle", text, cycle_names())
+
+
+def _cycle_from_csv(path: Path, name: str) -> Cycle:
+    frame = read_table(path, min_rows=2)
+    t = numeric_column(frame, pick_column(frame, ["time_s"], what="time"))
+    v, col = unit_column(frame, SPEED_UNITS, what="speed")
+    require_increasing(t, where=str(path), column="time_s")
+    if (v < 0).any():
+        raise InputError(f"{path}: column '{col}' has negative speeds")
+    parts: tuple[CyclePart, ...] = (CyclePart("whole", "urban", float(t[0]), float(t[-1])),)
+    if "road" in frame.columns:
+        road = frame["road"].astype(str).str.strip().str.lower().to_numpy()
+        bad = ~np.isin(road, ["urban", "rural"])
+        if bad.any():
+            raise InputError(f"{path}: column 'road' row {int(np.flatnonzero(bad)[0]) + 2}: expected 'urban' or 'rural'")
+        edges = np.flatnonzero(road[1:] != road[:-1]) + 1
+        starts = np.r_[0, edges]
+        ends = np.r_[edges, len(t) - 1]
+        parts = tuple(CyclePart(f"part{i + 1}", road[s], float(t[s]), float(t[e])) for i, (s, e) in enumerate(zip(starts, ends)))
+    return Cycle(name, t, v, parts, f"user cycle {path.name}", str(path))
+
+
+def load_route(name_or_path: str | os.PathLike) -> Route:
+    """A bundled route by name or a CSV with ``distance_m`` (or ``distance_km``) and ``grade_pct``
+    (or ``grade_decimal``) or ``elevation_m`` (grade then derived)."""
+    text = str(name_or_path)
+    entry = registry()["routes"].get(text)
+    path = dataset_path(entry["file"]) if entry else Path(text)
+    if entry is None and not (text.lower().endswith(".csv") or path.exists()):
+        raise _unknown("route", text, route_names())
+    frame = read_table(path, min_rows=2)
+    d, _ = unit_column(frame, {"distance_m": 1.0, "distance_km": 1000.0}, what="distance")
+    require_increasing(d, where=str(path), column="distance")
+    elev = None
+    if "grade_pct" in frame.columns or "grade_decimal" in frame.columns:
+        grade, _ = unit_column(frame, {"grade_pct": 1.0, "grade_decimal": 100.0}, what="grade")
+    else:
+        elev = numeric_column(frame, pick_column(frame, ["elevation_m", "grade_pct", "grade_decimal"], what="grade or elevation"))
+        grade = np.gradient(elev, d) * 100.0
+    if "elevation_m" in frame.columns and elev is None:
+        elev = numeric_column(frame, "elevation_m")
+    if (np.abs(grade) > 40).any():
+        raise InputError(f"{path}: grades above 40 % found; is the grade in percent (grade_pct) or as a fraction (grade_decimal)?")
+    return Route(path.stem if entry is None else text, d, grade, elev, entry["description"] if entry else str(path))

@@ -1,0 +1,54 @@
+"""Shared fixtures: fixed seeds, a CLI runner, paths to bundled and shared data."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import matplotlib
+import pytest
+from typer.testing import CliRunner
+
+matplotlib.use("Agg")
+
+REPO = Path(__file__).resolve().parents[1]
+#: the real public data beside the repo (present in a clone next to shared/, as in CI)
+SHARED_DATA = Path(os.environ.get("ECOBENCH_SHARED_DATA", REPO.parent / "shared" / "data"))
+
+
+@pytest.fixture
+def seed() -> int:
+    """The one seed tests use unless they sweep seeds on purpose."""
+    return 20261212
+
+
+@pytest.fixture
+def shared_data() -> Path:
+    if not SHARED_DATA.is_dir():
+        pytest.skip(f"shared data folder {SHARED_DATA} not present")
+    return SHARED_DATA
+
+
+class Cli:
+    """Runs ``ecobench`` in-process and returns (exit code, stdout, stderr)."""
+
+    def __init__(self) -> None:
+        from ecobench.cli.app import app
+
+        self.app = app
+        self.runner = CliRunner()
+
+    def __call__(self, *args: str | os.PathLike):
+        result = self.runner.invoke(self.app, [str(a) for a in args], catch_exceptions=False)
+        return result.exit_code, result.stdout, result.stderr
+
+    def json(self, *args: str | os.PathLike) -> dict:
+        code, out, err = self(*args, "--json")
+        assert code == 0, err
+        return json.loads(out)
+
+
+@pytest.fixture
+def cli() -> Cli:
+    return Cli()
