@@ -127,6 +127,11 @@ class Route:
 
 
 def _dataset_root() -> Path:
+    """The bundled ``datasets/`` folder: installed as ``ecobench.datasets``, or beside the package
+    when running from a source tree that is not installed (``python -m pytest`` in a clone)."""
+    source_tree = Path(__file__).resolve().parents[2] / "datasets"
+    if (source_tree / "registry.toml").is_file():
+        return source_tree
     return Path(str(resources.files("ecobench.datasets")))
 
 
