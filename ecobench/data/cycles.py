@@ -141,6 +141,14 @@ def registry() -> dict:
     return tomllib.loads((_dataset_root() / "registry.toml").read_text(encoding="utf-8"))
 
 
+def bench_manifest() -> dict:
+    """Entries of the synthetic bench logs (``datasets/bench/manifest.toml``), empty if absent."""
+    path = _dataset_root() / "bench" / "manifest.toml"
+    if not path.is_file():
+        return {}
+    return tomllib.loads(path.read_text(encoding="utf-8")).get("bench", {})
+
+
 def cycle_names() -> list[str]:
     """Names of the bundled cycles."""
     return sorted(registry()["cycles"])
