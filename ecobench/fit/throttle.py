@@ -88,7 +88,7 @@ def fit_throttle(volts: np.ndarray, speed_mps: np.ndarray) -> FitResult | Failed
     FitResult
         ``values``: ``volts_per_mps``, ``offset_v``, ``dead_band_v``, ``saturation_v``,
         ``speed_max_mps``; ``quality``: ``rms_error_mps`` (linear region), counts;
-        ``extra["region"]``: per-point class ("dead", "linear", "saturated").
+        ``extra["region"]``: per-point class ("dead", "linear", "saturated", "outlier").
         A :class:`FailedEstimate` when fewer than three points lie on the line.
 
     Example
@@ -131,7 +131,15 @@ def fit_throttle(volts: np.ndarray, speed_mps: np.ndarray) -> FitResult | Failed
 
     # ordinary least squares of speed on voltage over the linear region (the noise is in the
     # speed reading, so this direction is unbiased), then inverted to V = k v + c
+    # outliers (a bad steady-state reading) are dropped beyond 4 robust standard deviations
     (a, b), cov_ab = _ols(volts[linear], speed_mps[linear])
+    resid = speed_mps - (a * volts + b)
+    scale = 1.4826 * float(np.median(np.abs(resid[linear] - np.median(resid[linear]))))
+    outlier = linear & (np.abs(resid) > 4.0 * max(scale, 1e-6))
+    if outlier.any() and (linear & ~outlier).sum() >= MIN_LINEAR_POINTS:
+        linear = linear & ~outlier
+        region = np.where(outlier, "outlier", region)
+        (a, b), cov_ab = _ols(volts[linear], speed_mps[linear])
     k_ls, c_ls = 1.0 / a, -b / a
     # delta method: d(k, c)/d(a, b)
     jac = np.array([[-1.0 / a**2, 0.0], [b / a**2, -1.0 / a]])
@@ -169,6 +177,7 @@ def fit_throttle(volts: np.ndarray, speed_mps: np.ndarray) -> FitResult | Failed
             "rms_error_mps": rms, "max_abs_error_mps": float(np.max(np.abs(resid_lin))),
             "n_points": int(volts.size), "n_linear": int(linear.sum()),
             "n_dead_band": int((region == "dead").sum()), "n_saturated": int((region == "saturated").sum()),
+            "n_outliers": int((region == "outlier").sum()),
         },
         extra={"region": region.tolist(), "saturation_observed": saturation_seen},
         warnings=warnings,

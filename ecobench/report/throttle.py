@@ -19,7 +19,7 @@ def plot_throttle(volts: np.ndarray, speed_mps: np.ndarray, result: FitResult):
     fig, (ax, axr) = plt.subplots(2, 1, figsize=(7, 6), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
     grid = np.linspace(volts.min(), volts.max(), 400)
     model = throttle_speed(grid, v["volts_per_mps"], v["offset_v"], v["dead_band_v"], v["saturation_v"])
-    for name, colour in (("dead", "tab:grey"), ("linear", "tab:blue"), ("saturated", "tab:orange")):
+    for name, colour in (("dead", "tab:grey"), ("linear", "tab:blue"), ("saturated", "tab:orange"), ("outlier", "tab:red")):
         m = region == name
         ax.plot(volts[m], speed_mps[m], "o", ms=4, color=colour, label=f"{name} ({int(m.sum())})")
         axr.plot(volts[m], result.residuals[m], "o", ms=3, color=colour)
