@@ -98,6 +98,7 @@ def build() -> dict:
             "beta1": 1.0, "beta2": 1.0, "beta2_min": 0.0, "beta2_max": 2.0,
             "energy_loop_period_s": 1000.0, "style_window_s": 100.0,
             "sources": {"beta2_max": "Table 5.5 (beta2 0-2 on the bench)", "sample_time_s": "§4.5",
-                        "horizon_steps": "§4.5", "energy_loop_period_s": "§4.5.2"},
+                        "horizon_steps": "§4.5 (Np = 10)", "control_horizon_steps": "§4.5 (Nc = 10)",
+                        "energy_loop_period_s": "§4.5.2", "style_window_s": "§4.4.1 (100 s windows)"},
         },
     }
