@@ -104,6 +104,36 @@ def update_section(path: str | os.PathLike, name: str, section: BaseModel | dict
     return updated
 
 
+def current_command_line() -> str:
+    """The running ecobench command line: rebuilt from the active click context when a command
+    is running (also in-process, e.g. under a test runner), else from ``sys.argv``."""
+    ctx = None
+    # typer >= 0.25 runs on its own vendored click; older typer on click itself
+    for module in ("typer._click.globals", "click.globals"):
+        try:
+            ctx = __import__(module, fromlist=["get_current_context"]).get_current_context(silent=True)
+        except ImportError:
+            continue
+        if ctx is not None:
+            break
+    if ctx is None or ctx.command is None:
+        return shlex.join(["ecobench", *sys.argv[1:]])
+    words = ctx.command_path.split()
+    for param in ctx.command.params:
+        value = ctx.params.get(param.name)
+        if value is None or value == param.default or value is False or value == ():
+            continue
+        flag = param.opts[0] if getattr(param, "param_type_name", "") == "option" else None
+        values = value if isinstance(value, (list, tuple)) else [value]
+        if flag is None:
+            words += [str(v) for v in values]
+        elif value is True:
+            words.append(flag)
+        else:
+            words += [flag, *(str(v) for v in values)]
+    return shlex.join(words)
+
+
 def make_provenance(
     command: str | None = None,
     input_file: str | os.PathLike | None = None,
@@ -114,7 +144,7 @@ def make_provenance(
     ``command`` defaults to the running command line; ``quality`` keeps only scalar figures.
     """
     if command is None:
-        command = shlex.join(["ecobench", *sys.argv[1:]])
+        command = current_command_line()
     sha = None
     if input_file is not None and Path(input_file).is_file():
         sha = file_sha256(input_file)
