@@ -1,0 +1,313 @@
+"""The simulated vehicle: longitudinal dynamics with the full loss chain (SPEC §1-§2).
+
+:class:`Plant` is the stepping object of the closed loop: ``make_step(torque_cmd_nm, dt_s)``
+holds the commanded wheel torque for one control step and integrates it in substeps of
+``substep_s`` (0.1 s by default, ten per 1 s control step). Each substep:
+
+1. clips the torque to ``[torque_min_nm, min(torque_max_nm, T_limit(v))]`` (``[torque_limit]``
+   when the parameter set has it) and stops traction at ``speed_max_mps``;
+2. integrates speed (explicit Euler, speed kept >= 0) and distance (trapezoid) on the grade of
+   the route at the current distance (repeated when shorter than the trip) or a fixed grade;
+3. runs the loss chain of :mod:`ecobench.models.powertrain`: wheel work, motor electrical power
+   (``/eta`` motoring, ``*eta`` generating), inverter losses at the current from the previous
+   substep's terminal voltage, battery current from the Thevenin model, SoC and RC update.
+   When the pack cannot deliver the power (``OCV^2/(4 R0)``) or the current exceeds
+   ``current_max_a``, the torque is scaled down until it can, and the time is counted.
+
+Energy bookkeeping is exact per substep, so ``energy_drawn_ws`` (chemical energy, ``OCV i dt``)
+equals traction + motor + inverter + battery losses to rounding.
+
+Temperatures: with a ``[thermal.battery]`` / ``[thermal.inverter]`` network the losses of the
+control step heat it (:class:`ecobench.models.thermal.ThermalNetwork`, stepped once per control
+step: the networks' time constants are many seconds) and the temperature-dependent parameters
+(battery R0/R1 factor, MOSFET R_ds_on from Table 3.4) are re-read once per control step. Without a
+network the section's ``temperature_c`` (or ``ambient_c``) holds. The capacity factor is taken at
+the starting temperature and fixes the usable energy of the trip.
+
+The hot path is scalar Python (``math``), no numpy allocation per substep.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from ecobench.errors import InputError
+from ecobench.models import powertrain as pt
+from ecobench.models.efficiency import RAD_S_PER_RPM
+from ecobench.models.vehicle import grade_sin_cos
+from ecobench.params.schema import ParameterSet
+
+#: tables and keys the plant cannot run without, for the error message
+REQUIRED = {"vehicle": (), "battery": ("ocv_table",), "efficiency": (), "inverter": ()}
+
+
+@dataclass
+class PlantState:
+    """The plant after a step (SI units; energies in Ws)."""
+
+    time_s: float
+    distance_m: float
+    speed_mps: float
+    soc: float
+    energy_drawn_ws: float
+    energy_by_component_ws: dict = field(default_factory=dict)
+    temperatures_c: dict = field(default_factory=dict)
+    battery_power_w: float = 0.0
+    torque_nm: float = 0.0
+    grade_pct: float = 0.0
+    depleted: bool = False
+    depletion_distance_m: float | None = None
+    depletion_time_s: float | None = None
+
+
+def check_plant_params(params: ParameterSet) -> None:
+    """Refuse a parameter set that lacks what the plant needs, naming the tables and keys.
+
+    Raises
+    ------
+    InputError
+        ``parameter set lacks what the trip plant needs: [battery].ocv_table, [inverter]``.
+    """
+    missing = []
+    for section, keys in REQUIRED.items():
+        table = getattr(params, section, None)
+        if table is None:
+            missing.append(f"[{section}]")
+            continue
+        missing += [f"[{section}].{k}" for k in keys if getattr(table, k, None) is None]
+    if missing:
+        raise InputError("parameter set lacks what the trip plant needs: " + ", ".join(missing)
+                         + " (start from a preset: ecobench params preset --help)")
+
+
+class _Temperature:
+    """A component temperature: a thermal network when the parameter set has one, else constant."""
+
+    def __init__(self, params: ParameterSet, name: str, constant_c: float, ambient_c: float | None) -> None:
+        section = params.thermal.get(name)
+        self.network = None
+        if section is not None:
+            from ecobench.models.thermal import ThermalNetwork
+
+            self.network = ThermalNetwork.from_section(section, ambient_c=ambient_c)
+            self.value_c = self.network.temperature_c
+        else:
+            self.value_c = float(constant_c if ambient_c is None else ambient_c)
+
+    def step(self, power_w: float, dt_s: float) -> float:
+        if self.network is not None and dt_s > 0:
+            self.value_c = self.network.step(power_w, dt_s)
+        return self.value_c
+
+
+class Plant:
+    """Vehicle + powertrain stepping object (see the module docstring).
+
+    Parameters
+    ----------
+    params
+        Parameter set with ``[vehicle]``, ``[battery]`` (with ``ocv_table``), ``[efficiency]``,
+        ``[inverter]``; ``[torque_limit]`` and ``[thermal.battery]``/``[thermal.inverter]`` optional.
+    initial_soc
+        State of charge at the start, in (0, 1].
+    route
+        Grade over distance (:class:`ecobench.data.cycles.Route`), repeated when the trip is longer.
+    grade_pct
+        Constant grade when no route is given.
+    substep_s
+        Integration step inside a control step.
+    ambient_c
+        Ambient temperature; overrides the sections' ``temperature_c`` and the networks' ambient.
+
+    Example
+    -------
+    >>> from ecobench.params.presets import load_preset
+    >>> plant = Plant(load_preset("forest-litio"), initial_soc=0.5)
+    >>> s = plant.make_step(60.0, 1.0)
+    >>> round(s.speed_mps, 3), s.energy_drawn_ws > 0
+    (0.611, True)
+    """
+
+    def __init__(self, params: ParameterSet, *, initial_soc: float, route=None, grade_pct: float = 0.0,
+                 substep_s: float = 0.1, ambient_c: float | None = None) -> None:
+        check_plant_params(params)
+        if not 0.0 < initial_soc <= 1.0:
+            raise InputError(f"initial SoC {initial_soc:g}: must be in (0, 1]")
+        if substep_s <= 0:
+            raise InputError(f"substep_s {substep_s:g}: must be > 0")
+        self.params = params
+        self.vehicle, self.battery, self.eff, self.inv = params.vehicle, params.battery, params.efficiency, params.inverter
+        self.substep_s = float(substep_s)
+        self._init_road(route, grade_pct)
+        self._init_limits(params)
+        self._t_batt = _Temperature(params, "battery", self.battery.temperature_c, ambient_c)
+        self._t_inv = _Temperature(params, "inverter", self.inv.temperature_c, ambient_c)
+        self.capacity_ah = self.battery.capacity_ah * pt.factor_at(self._t_batt.value_c, self.battery.capacity_factor_table)
+        self.soc_min = float(self.battery.soc_min)
+        if initial_soc <= self.soc_min:
+            raise InputError(f"initial SoC {initial_soc:g} is not above the battery's soc_min {self.soc_min:g}")
+        self.usable_energy_ws = pt.ocv_energy_ws(initial_soc, self.soc_min, self.battery, self.capacity_ah)
+        self._u1 = 0.0
+        self._u_term = pt.ocv_v(initial_soc, self.battery)
+        self._e = {"traction": 0.0, "motor": 0.0, "inverter": 0.0, "battery": 0.0}
+        self.regen_wheel_ws = 0.0       # mechanical energy the wheel gave back (braking)
+        self.regen_battery_ws = 0.0     # chemical energy returned to the pack
+        self.limited_s = 0.0            # time the pack's power/current limit reduced the torque
+        self.state = PlantState(0.0, 0.0, 0.0, float(initial_soc), 0.0, dict(self._e), self._temps(), 0.0, 0.0,
+                                self._grade(0.0))
+        self._refresh_temperature_params()
+
+    # -- set-up ------------------------------------------------------------------------------
+    def _init_road(self, route, grade_pct: float) -> None:
+        self.route = route
+        self.grade_pct = float(grade_pct)
+        if route is not None:
+            self._route_d = [float(x) for x in route.distance_m]
+            self._route_g = [float(x) for x in route.grade_pct]
+            self._route_len = self._route_d[-1] - self._route_d[0]
+
+    def _init_limits(self, params: ParameterSet) -> None:
+        vh = self.vehicle
+        self.torque_min_nm = float(vh.torque_min_nm)
+        self.torque_max_nm = float(vh.torque_max_nm)
+        self.speed_max_mps = float(vh.speed_max_mps)
+        self._lines = None
+        tl = params.torque_limit
+        if tl is not None:
+            self.torque_max_nm = min(self.torque_max_nm, float(tl.torque_max_nm))
+            self.speed_max_mps = min(self.speed_max_mps, float(tl.speed_max_mps))
+            self._lines = [(ln.slope_nm_per_mps, ln.intercept_nm) for ln in tl.lines] or None
+        self.current_max_a = self.battery.current_max_a or math.inf
+
+    def _refresh_temperature_params(self) -> None:
+        b = self.battery
+        rf = pt.factor_at(self._t_batt.value_c, b.resistance_factor_table)
+        self._r0 = b.r0_ohm * rf
+        self._r1 = b.r1_ohm * rf
+        tau = self._r1 * b.c1_f
+        self._decay = math.exp(-self.substep_s / tau) if tau > 0 else 0.0
+        self._rds = pt.rds_on_at(self._t_inv.value_c, self.inv)
+
+    def _temps(self) -> dict:
+        return {"battery": self._t_batt.value_c, "inverter": self._t_inv.value_c}
+
+    # -- pieces of a substep -----------------------------------------------------------------
+    def _grade(self, distance_m: float) -> float:
+        if self.route is None:
+            return self.grade_pct
+        d0 = self._route_d[0]
+        d = d0 + (distance_m - d0) % self._route_len if self._route_len > 0 else d0
+        return pt.interp_scalar(d, self._route_d, self._route_g)
+
+    def torque_max_at(self, speed_mps: float) -> float:
+        """Largest motoring torque (Nm) at a speed: vehicle bound and the ``[torque_limit]`` envelope."""
+        if self._lines is None:
+            return self.torque_max_nm
+        upper = max(m * speed_mps + b for m, b in self._lines)
+        return min(self.torque_max_nm, max(0.0, upper))
+
+    def _road_force(self, v: float, sin_t: float, cos_t: float) -> float:
+        vh = self.vehicle
+        v_rel = v + vh.wind_speed_mps * math.cos(vh.wind_angle_rad)
+        aero = 0.5 * vh.air_density_kg_m3 * vh.drag_coefficient * vh.frontal_area_m2 * v_rel * abs(v_rel)
+        weight = vh.mass_kg * vh.gravity_mps2
+        return aero + (vh.rolling_mu0 + vh.rolling_mu1_s2_per_m2 * v * v) * weight * cos_t + weight * sin_t
+
+    def _chain(self, torque: float, v: float, grade: float, soc: float):
+        """One substep of dynamics + losses for a held torque; returns the quantities to book."""
+        vh, h = self.vehicle, self.substep_s
+        sin_t, cos_t = grade_sin_cos(grade)
+        force = self._road_force(v, sin_t, cos_t)
+        if v >= self.speed_max_mps and torque > 0.0:  # no traction beyond the top speed
+            torque = min(torque, max(force, 0.0) * vh.wheel_radius_m)
+        v_new = v + (torque / vh.wheel_radius_m - force) / vh.mass_kg * h
+        v_new = min(max(v_new, 0.0), max(self.speed_max_mps, v))
+        dd = 0.5 * (v + v_new) * h
+        p_mech = torque * dd / (vh.wheel_radius_m * h)
+        if p_mech == 0.0:
+            p_motor = 0.0
+        else:
+            n_rpm = dd / h / vh.wheel_radius_m / RAD_S_PER_RPM
+            p_motor = pt.motor_electrical_power_w(p_mech, pt.motor_efficiency(n_rpm, torque, self.eff))
+        i_bridge = p_motor / self._u_term if p_motor != 0.0 else 0.0
+        p_inv = pt.inverter_loss_w(i_bridge, self._rds, self.inv)
+        p_term = p_motor + p_inv
+        ocv = pt.ocv_v(soc, self.battery)
+        i, limited = pt.battery_current_a(p_term, ocv - self._u1, self._r0)
+        limited = limited or abs(i) > self.current_max_a
+        return torque, v_new, dd, p_mech, p_motor, p_inv, p_term, ocv, i, limited
+
+    def _limited_chain(self, torque: float, v: float, grade: float, soc: float):
+        """Scale the torque down (bisection) until the pack can deliver the power and current."""
+        lo, hi = 0.0, 1.0
+        best = self._chain(0.0, v, grade, soc)
+        for _ in range(14):
+            mid = 0.5 * (lo + hi)
+            out = self._chain(torque * mid, v, grade, soc)
+            if out[-1]:
+                hi = mid
+            else:
+                lo, best = mid, out
+        return best
+
+    # -- the step ----------------------------------------------------------------------------
+    def make_step(self, torque_cmd_nm: float, dt_s: float) -> PlantState:
+        """Hold ``torque_cmd_nm`` (clipped to the limits) for ``dt_s`` seconds; return the new state.
+
+        After the pack has reached ``soc_min`` (``state.depleted``) further steps change nothing.
+        """
+        s = self.state
+        if s.depleted:
+            return s
+        h = self.substep_s
+        n_sub = max(1, int(round(dt_s / h)))
+        t, d, v, soc = s.time_s, s.distance_m, s.speed_mps, s.soc
+        e = self._e
+        q_ws_per_soc = 3600.0 * self.capacity_ah
+        torque_sum = inv_sum = bat_sum = chem_sum = 0.0
+        grade = s.grade_pct
+        depleted, dep_d, dep_t = False, None, None
+        done = 0
+        for _ in range(n_sub):
+            grade = self._grade(d)
+            torque = min(max(float(torque_cmd_nm), self.torque_min_nm), self.torque_max_at(v))
+            out = self._chain(torque, v, grade, soc)
+            if out[-1]:
+                out = self._limited_chain(torque, v, grade, soc)
+                self.limited_s += h
+            torque, v_new, dd, p_mech, p_motor, p_inv, p_term, ocv, i, _ = out
+            bat_loss = self._r0 * i * i + self._u1 * i
+            soc_new = soc - i * h / q_ws_per_soc
+            if soc_new <= self.soc_min < soc:  # usable energy runs out inside this substep
+                frac = (soc - self.soc_min) / (soc - soc_new)
+                depleted, dep_d, dep_t = True, d + frac * dd, t + frac * h
+            e["traction"] += p_mech * h
+            e["motor"] += (p_motor - p_mech) * h
+            e["inverter"] += p_inv * h
+            e["battery"] += bat_loss * h
+            chem_sum += ocv * i * h
+            if p_mech < 0.0:
+                self.regen_wheel_ws -= p_mech * h
+            if i < 0.0:
+                self.regen_battery_ws -= ocv * i * h
+            self._u1 = pt.rc_update_v(self._u1, i, self._r1, self._decay)
+            self._u_term = ocv - self._u1 - self._r0 * i
+            torque_sum += torque
+            inv_sum += p_inv * h
+            bat_sum += bat_loss * h
+            t, d, v, soc = t + h, d + dd, v_new, soc_new
+            done += 1
+            if depleted:
+                break
+        span = done * h
+        self._t_batt.step(bat_sum / span, span)
+        self._t_inv.step(inv_sum / span, span)
+        self._refresh_temperature_params()
+        self.state = PlantState(t, d, v, soc, s.energy_drawn_ws + chem_sum, dict(e), self._temps(),
+                                chem_sum / span, torque_sum / done, grade, depleted, dep_d, dep_t)
+        return self.state
+
+    def remaining_energy_ws(self) -> float:
+        """Usable chemical energy left (Ws): from the present SoC down to ``soc_min``."""
+        return pt.ocv_energy_ws(self.state.soc, self.soc_min, self.battery, self.capacity_ah)
