@@ -1,0 +1,185 @@
+"""The outer energy loop (SPEC §8, thesis §4.5.2): pick beta2 so the trip can be finished.
+
+>>> import numpy as np
+>>> curve = XiCurve(np.array([0.0, 1.0, 2.0, 5.0]), np.array([60.0, 50.0, 45.0, 40.0]))
+>>> curve.smallest_beta2_meeting(47.5)
+1.5
+>>> loop = EnergyLoop(curve, period_s=1000.0)
+>>> loop.make_step(0.0, 0.0, 0.0, energy_remaining_ws=50.0 * 20_000, distance_remaining_m=20_000)
+1.0
+
+The energy coefficient xi (Ws/m) is energy used / distance covered (eq. 4.22); the required xi is
+remaining usable energy / remaining required distance. Every ``period_s`` the loop measures xi,
+compares it with the required one and corrects its target with a proportional gain that is twice
+as large when the measured xi exceeds the required one (finishing the trip comes first):
+
+    error      = xi_measured - xi_required
+    correction = k * error,   k = 2 * gain if error > 0 else gain
+    xi_target  = xi_required - correction
+
+and then takes the smallest beta2 whose predicted xi(beta2) meets the target (xi(beta2) <= target),
+a 1-D search on the monotone curve of :class:`XiCurve`, interpolated between its grid points and
+clipped to ``[beta2_min, beta2_max]``. Because xi_required is recomputed from what is left, the
+loop also integrates: an overspend early in the trip raises the requirement's strictness later.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ecobench.errors import InputError
+
+#: below this distance covered, no xi is measured (the first metres say nothing about the trip)
+MIN_MEASURED_DISTANCE_M = 1.0
+
+
+@dataclass(frozen=True)
+class XiCurve:
+    """Energy coefficient (Ws/m) versus beta2 for one estimated profile, monotone non-increasing.
+
+    Raising beta2 never raises xi (Fig. 4.10, Table 5.5). Open-loop runs with noise can break that
+    slightly; the curve is then made monotone by a running minimum over increasing beta2 and
+    ``repaired`` is set (with the largest violation in ``max_violation_ws_per_m``) so a caller can
+    report it.
+    """
+
+    beta2: np.ndarray
+    xi_ws_per_m: np.ndarray
+    profile: str = ""
+    repaired: bool = field(default=False, init=False)
+    max_violation_ws_per_m: float = field(default=0.0, init=False)
+
+    def __post_init__(self) -> None:
+        b = np.asarray(self.beta2, dtype=float).ravel()
+        xi = np.asarray(self.xi_ws_per_m, dtype=float).ravel()
+        if b.size < 1 or b.shape != xi.shape:
+            raise InputError(f"xi curve needs matching, non-empty beta2 and xi arrays, got {b.size} and {xi.size}")
+        if not (np.isfinite(b).all() and np.isfinite(xi).all()):
+            raise InputError(f"xi curve{self._label()}: beta2 and xi must be finite")
+        if (xi <= 0).any():
+            raise InputError(f"xi curve{self._label()}: xi must be > 0 Ws/m, got min {xi.min():g}")
+        order = np.argsort(b, kind="stable")
+        b, xi = b[order], xi[order]
+        if (np.diff(b) <= 0).any():
+            raise InputError(f"xi curve{self._label()}: beta2 values must be distinct")
+        monotone = np.minimum.accumulate(xi)
+        violation = float(np.max(xi - monotone))
+        object.__setattr__(self, "beta2", b)
+        object.__setattr__(self, "xi_ws_per_m", monotone)
+        object.__setattr__(self, "repaired", violation > 1e-9 * float(np.max(np.abs(xi))))
+        object.__setattr__(self, "max_violation_ws_per_m", violation)
+
+    def _label(self) -> str:
+        return f" '{self.profile}'" if self.profile else ""
+
+    def xi_at(self, beta2: float) -> float:
+        """Predicted xi at ``beta2`` (linear interpolation; held constant beyond the grid)."""
+        return float(np.interp(beta2, self.beta2, self.xi_ws_per_m))
+
+    def smallest_beta2_meeting(self, xi_required_ws_per_m: float) -> float:
+        """The smallest beta2 with xi(beta2) <= the requirement; the grid ends when none/all do."""
+        b, xi, req = self.beta2, self.xi_ws_per_m, float(xi_required_ws_per_m)
+        if np.isnan(req):
+            raise InputError("required xi is NaN")
+        if xi[0] <= req:
+            return float(b[0])
+        if xi[-1] > req:
+            return float(b[-1])
+        i = int(np.argmax(xi <= req))           # first grid point meeting it; xi[i-1] > req >= xi[i]
+        frac = (xi[i - 1] - req) / (xi[i - 1] - xi[i])
+        return float(b[i - 1] + frac * (b[i] - b[i - 1]))
+
+    def summary(self) -> dict:
+        return {"profile": self.profile, "beta2": self.beta2.tolist(), "xi_ws_per_m": self.xi_ws_per_m.tolist(),
+                "repaired": self.repaired, "max_violation_ws_per_m": self.max_violation_ws_per_m}
+
+
+class EnergyLoop:
+    """Stepping outer loop: call every control step, get the beta2 to use now.
+
+    Parameters
+    ----------
+    curve
+        xi(beta2) for the estimated profile.
+    period_s
+        Update period (1000 s in the thesis). The first call also updates (no measurement yet).
+    gain
+        Proportional gain on the xi error when measured <= required; twice this when above.
+    beta2_min, beta2_max
+        Range the chosen beta2 is clipped to.
+    """
+
+    def __init__(self, curve: XiCurve, *, period_s: float = 1000.0, gain: float = 1.0,
+                 beta2_min: float = 0.0, beta2_max: float = 5.0) -> None:
+        if not (np.isfinite(period_s) and period_s > 0):
+            raise InputError(f"energy loop period must be > 0 s, got {period_s}")
+        if not (np.isfinite(gain) and gain >= 0):
+            raise InputError(f"energy loop gain must be >= 0, got {gain}")
+        if not (np.isfinite(beta2_min) and np.isfinite(beta2_max) and beta2_min <= beta2_max):
+            raise InputError(f"beta2 range must satisfy beta2_min <= beta2_max, got [{beta2_min}, {beta2_max}]")
+        self.curve = curve
+        self.period_s = float(period_s)
+        self.gain = float(gain)
+        self.beta2_min = float(beta2_min)
+        self.beta2_max = float(beta2_max)
+        self.history: list[dict] = []
+        self.beta2: float | None = None
+        self._next_update_s: float | None = None
+
+    def set_curve(self, curve: XiCurve) -> None:
+        """Use another profile's curve from the next update on (the style estimate changed)."""
+        self.curve = curve
+
+    def gain_for(self, error_ws_per_m: float) -> float:
+        """The asymmetric gain: doubled when the measured xi exceeds the required one."""
+        return 2.0 * self.gain if error_ws_per_m > 0 else self.gain
+
+    def make_step(self, time_s: float, energy_used_ws: float, distance_m: float,
+                  energy_remaining_ws: float, distance_remaining_m: float) -> float:
+        """The beta2 to use now; recomputed on the first call and then every ``period_s``."""
+        values = (time_s, energy_used_ws, distance_m, energy_remaining_ws, distance_remaining_m)
+        if any(np.isnan(v) for v in values):
+            raise InputError(f"energy loop inputs must not be NaN, got {values}")
+        if self._next_update_s is None or time_s >= self._next_update_s - 1e-9:
+            self._update(*values)
+            start = time_s if self._next_update_s is None else self._next_update_s
+            # skip whole periods the caller jumped over, so updates stay on the period grid
+            self._next_update_s = start + self.period_s * max(1.0, np.floor((time_s - start) / self.period_s) + 1.0)
+        return float(self.beta2)
+
+    def _update(self, time_s: float, energy_used_ws: float, distance_m: float,
+                energy_remaining_ws: float, distance_remaining_m: float) -> None:
+        xi_required = required_xi(energy_remaining_ws, distance_remaining_m)
+        xi_measured = energy_used_ws / distance_m if distance_m >= MIN_MEASURED_DISTANCE_M else float("nan")
+        if np.isfinite(xi_measured) and np.isfinite(xi_required):
+            error = xi_measured - xi_required
+            correction = self.gain_for(error) * error
+        else:
+            correction = 0.0
+        xi_target = xi_required - correction
+        beta2 = self.curve.smallest_beta2_meeting(xi_target) if np.isfinite(xi_target) else self.curve.beta2[0]
+        self.beta2 = float(np.clip(beta2, self.beta2_min, self.beta2_max))
+        self.history.append({
+            "time_s": float(time_s), "xi_measured": float(xi_measured), "xi_required": float(xi_required),
+            "xi_target": float(xi_target), "xi_estimate": self.curve.xi_at(self.beta2),
+            "correction": float(correction), "beta2": self.beta2, "profile": self.curve.profile,
+        })
+
+    @property
+    def xi_estimate(self) -> float:
+        """xi the curve predicts at the current beta2 (NaN before the first step)."""
+        return self.curve.xi_at(self.beta2) if self.beta2 is not None else float("nan")
+
+    def expected_distance_m(self, energy_remaining_ws: float) -> float:
+        """Distance the remaining energy is predicted to cover at the current beta2."""
+        xi = self.xi_estimate
+        return float(max(energy_remaining_ws, 0.0) / xi) if np.isfinite(xi) and xi > 0 else float("nan")
+
+
+def required_xi(energy_remaining_ws: float, distance_remaining_m: float) -> float:
+    """Remaining usable energy / remaining required distance (inf when the distance is covered)."""
+    if distance_remaining_m <= 0:
+        return float("inf")
+    return max(float(energy_remaining_ws), 0.0) / float(distance_remaining_m)

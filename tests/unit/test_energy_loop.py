@@ -1,0 +1,133 @@
+"""Energy loop: xi curve, asymmetric gain, smallest beta2, periods, clipping."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ecobench.control.energy_loop import EnergyLoop, XiCurve, required_xi
+from ecobench.errors import InputError
+
+BETA2 = np.array([0.0, 1.0, 2.0, 3.0, 5.0])
+XI = np.array([80.0, 60.0, 50.0, 45.0, 40.0])
+
+
+def curve() -> XiCurve:
+    return XiCurve(BETA2, XI, profile="wltc-class-1:urban")
+
+
+def test_xi_at_interpolates_and_holds():
+    c = curve()
+    assert c.xi_at(0.5) == pytest.approx(70.0)
+    assert c.xi_at(4.0) == pytest.approx(42.5)
+    assert c.xi_at(-1.0) == 80.0 and c.xi_at(9.0) == 40.0
+    assert not c.repaired
+
+
+@pytest.mark.parametrize("req,expected", [(100.0, 0.0), (80.0, 0.0), (70.0, 0.5), (60.0, 1.0), (55.0, 1.5),
+                                          (42.5, 4.0), (40.0, 5.0), (10.0, 5.0)])
+def test_smallest_beta2_meeting(req, expected):
+    b = curve().smallest_beta2_meeting(req)
+    assert b == pytest.approx(expected)
+    if 40.0 <= req <= 80.0:
+        assert curve().xi_at(b) <= req + 1e-9
+        assert curve().xi_at(b - 1e-3) > req or b == 0.0   # and nothing smaller meets it
+
+
+def test_flat_segment_gives_its_smallest_end():
+    c = XiCurve(np.array([0.0, 1.0, 2.0, 3.0]), np.array([60.0, 50.0, 50.0, 40.0]))
+    assert c.smallest_beta2_meeting(50.0) == pytest.approx(1.0)
+
+
+def test_monotone_enforced_with_flag():
+    raw = np.array([80.0, 60.0, 62.0, 45.0, 46.0])
+    c = XiCurve(BETA2, raw)
+    assert c.repaired and c.max_violation_ws_per_m == pytest.approx(2.0)
+    np.testing.assert_allclose(c.xi_ws_per_m, [80, 60, 60, 45, 45])
+    assert np.all(np.diff(c.xi_ws_per_m) <= 0)
+    unsorted = XiCurve(BETA2[::-1], XI[::-1])
+    np.testing.assert_allclose(unsorted.beta2, BETA2)
+    assert not unsorted.repaired
+
+
+@pytest.mark.parametrize("b,xi", [([], []), ([0, 1], [50.0]), ([0, 0], [50, 40]), ([0, 1], [50, np.nan]),
+                                  ([0, 1], [50, -1])])
+def test_bad_curves_refused(b, xi):
+    with pytest.raises(InputError):
+        XiCurve(np.array(b, dtype=float), np.array(xi, dtype=float))
+
+
+def test_first_step_uses_requirement_and_holds_until_period():
+    loop = EnergyLoop(curve(), period_s=1000.0)
+    assert loop.make_step(0.0, 0.0, 0.0, 55.0 * 10_000, 10_000) == pytest.approx(1.5)
+    # inside the period nothing changes even if the state says otherwise
+    assert loop.make_step(999.0, 1e9, 10.0, 1.0, 10_000) == pytest.approx(1.5)
+    assert len(loop.history) == 1
+    loop.make_step(1000.0, 55.0 * 5_000, 5_000, 55.0 * 5_000, 5_000)
+    assert len(loop.history) == 2 and loop.history[1]["time_s"] == 1000.0
+    # a jump over several periods updates once and stays on the 1000 s grid
+    loop.make_step(3500.0, 55.0 * 6_000, 6_000, 55.0 * 4_000, 4_000)
+    loop.make_step(3999.0, 55.0 * 6_000, 6_000, 55.0 * 4_000, 4_000)
+    assert len(loop.history) == 3
+    loop.make_step(4000.0, 55.0 * 6_000, 6_000, 55.0 * 4_000, 4_000)
+    assert [h["time_s"] for h in loop.history] == [0.0, 1000.0, 3500.0, 4000.0]
+
+
+def test_asymmetric_gain():
+    gain = 0.5
+    over, under = EnergyLoop(curve(), gain=gain), EnergyLoop(curve(), gain=gain)
+    req = 55.0
+    over.make_step(0.0, 60.0 * 1000, 1000.0, req * 9000, 9000.0)    # measured 60 > required 55
+    under.make_step(0.0, 50.0 * 1000, 1000.0, req * 9000, 9000.0)   # measured 50 < required 55
+    h_over, h_under = over.history[0], under.history[0]
+    assert h_over["correction"] == pytest.approx(2 * gain * 5.0)
+    assert h_under["correction"] == pytest.approx(gain * -5.0)
+    assert abs(h_over["correction"]) == pytest.approx(2 * abs(h_under["correction"]))
+    assert h_over["xi_target"] == pytest.approx(req - 5.0)
+    assert h_under["xi_target"] == pytest.approx(req + 2.5)
+    # overspending tightens (higher beta2), underspending relaxes (lower beta2)
+    neutral = EnergyLoop(curve()).make_step(0.0, 0.0, 0.0, req * 9000, 9000.0)
+    assert over.beta2 > neutral > under.beta2
+    assert over.beta2 == pytest.approx(curve().smallest_beta2_meeting(50.0))
+    assert over.history[0]["xi_estimate"] == pytest.approx(curve().xi_at(over.beta2))
+
+
+def test_clipping_and_trip_edges():
+    loop = EnergyLoop(curve(), beta2_min=0.5, beta2_max=2.0)
+    assert loop.make_step(0.0, 0.0, 0.0, 100.0 * 1000, 1000.0) == 0.5     # easy trip: floor
+    hard = EnergyLoop(curve(), beta2_min=0.5, beta2_max=2.0)
+    assert hard.make_step(0.0, 0.0, 0.0, 10.0 * 1000, 1000.0) == 2.0      # impossible: ceiling
+    done = EnergyLoop(curve())
+    assert done.make_step(0.0, 5e5, 1e4, 1e5, 0.0) == 0.0                 # distance covered
+    empty = EnergyLoop(curve())
+    assert empty.make_step(0.0, 5e5, 1e4, -5.0, 100.0) == 5.0             # no energy left
+    assert required_xi(-5.0, 100.0) == 0.0 and required_xi(1.0, 0.0) == np.inf
+
+
+def test_closed_loop_on_a_biased_plant_finishes_the_trip():
+    """A plant 10% hungrier than the curve: the loop must still end within the energy budget."""
+    c = curve()
+    loop = EnergyLoop(c, period_s=1000.0, gain=1.0)
+    energy0, dist_req, speed = 52.0 * 40_000, 40_000.0, 10.0
+    e_used, d, t = 0.0, 0.0, 0.0
+    while d < dist_req and e_used < energy0:
+        beta2 = loop.make_step(t, e_used, d, energy0 - e_used, dist_req - d)
+        e_used += 1.1 * c.xi_at(beta2) * speed
+        d += speed
+        t += 1.0
+    assert d >= dist_req * 0.985
+    assert loop.history[-1]["beta2"] > loop.history[0]["beta2"]
+
+
+def test_set_curve_and_bad_arguments():
+    loop = EnergyLoop(curve())
+    other = XiCurve(BETA2, XI - 10.0, profile="manhattan:urban")
+    loop.set_curve(other)
+    loop.make_step(0.0, 0.0, 0.0, 50.0 * 1000, 1000.0)
+    assert loop.history[0]["profile"] == "manhattan:urban" and loop.beta2 == pytest.approx(1.0)
+    assert loop.expected_distance_m(50.0 * 1000) == pytest.approx(1000.0)
+    for kwargs in [{"period_s": 0.0}, {"gain": -1.0}, {"beta2_min": 3.0, "beta2_max": 1.0}]:
+        with pytest.raises(InputError):
+            EnergyLoop(curve(), **kwargs)
+    with pytest.raises(InputError, match="NaN"):
+        loop.make_step(np.nan, 0.0, 0.0, 1.0, 1.0)
