@@ -7,7 +7,7 @@ from typing import Annotated
 import typer
 
 from ecobench import __version__
-from ecobench.cli import calibrate_throttle, datasets, params
+from ecobench.cli import calibrate_throttle, datasets, params, recipe
 
 app = typer.Typer(
     name="ecobench",
@@ -36,6 +36,7 @@ def _main(
 app.command("calibrate-throttle", help=calibrate_throttle.HELP)(calibrate_throttle.command)
 app.add_typer(params.app, name="params")
 app.add_typer(datasets.app, name="datasets")
+app.add_typer(recipe.app, name="recipe")
 
 
 def main() -> None:
