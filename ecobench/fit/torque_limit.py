@@ -1,0 +1,784 @@
+"""Torque-speed limit lines from a rotor-blocking bench log (SPEC §4, thesis §5.2.4, Table 5.2).
+
+Pipeline (each step a public function):
+
+1. :func:`load_torque_limit_input` reads either a time series (``time_s``, a speed column, and
+   ``torque_nm`` or ``brake_current_a`` with the brake model ``torque = k * I + friction``) or
+   already-reduced steady points (no ``time_s`` column); bad input is refused with one line.
+2. :func:`find_steady_segments` finds the stretches where the load is held and the speed has
+   settled (no drift beyond the noise between the two halves of a sliding window), drops the
+   transients and reduces each segment to one (speed, torque) point with its spread.
+3. :func:`fit_torque_limit` fits the upper envelope ``min(T_max, max(0, max_i(m_i v + b_i)))``
+   with K lines (given, or chosen by AICc/BIC): an optimal contiguous partition of the points
+   (dynamic programming), then max-affine refinement (each point belongs to the line that is on
+   top there; each line is the weighted least-squares line of its points). Weights use the
+   effective variance ``sd_T^2 + m^2 sd_v^2`` of each steady point, so steep lines are not judged
+   by speed noise seen through their slope.
+4. :func:`compare_power_limit` compares with the constant-power limit of eq. 4.6 and reports the
+   speed ranges where that curve is optimistic (above the measured envelope).
+
+:func:`fit_torque_limit_log` chains 2-4 and adds the test's safety rule (warn when the rotor went
+below 30 % of the maximum speed). The lines are ordered by speed: line 1 is active at the lowest
+speeds (the steepest), the last line reaches zero torque.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from ecobench.data.tables import numeric_column, pick_column, read_table, require_increasing
+from ecobench.errors import InputError
+from ecobench.fit.result import FailedEstimate, FitResult, correlation_from_covariance
+from ecobench.models.efficiency import wheel_speed_to_rpm
+from ecobench.models.torque_limit import envelope_nm, envelope_pieces, power_limited_torque_nm, zero_torque_speed_mps
+
+#: a load reading this far below zero is a sign error, not noise around a zero load
+NEGATIVE_TORQUE_TOLERANCE_NM = 0.5
+#: the test's safety rule (§5.2.4): the rotor must not fall below this fraction of the top speed
+SAFETY_SPEED_FRACTION = 0.3
+MIN_POINTS_PER_LINE = 2
+MAX_AUTO_LINES = 6
+CRITERIA = ("bic", "aic")
+
+
+# ----------------------------------------------------------------------------------------------
+# input
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass
+class RotorBlockingLog:
+    """A rotor-blocking time series in SI units (speed at the wheel, load torque at the shaft)."""
+
+    time_s: np.ndarray
+    speed_mps: np.ndarray
+    torque_nm: np.ndarray
+    load_column: str = "torque_nm"
+    where: str = "log"
+
+
+@dataclass
+class SteadyPoints:
+    """Steady (speed, torque) points with their spread (standard deviations within the segment).
+
+    ``n_samples`` is the number of log samples averaged (1 for points given directly);
+    ``start_s``/``end_s`` are NaN for points given directly.
+    """
+
+    speed_mps: np.ndarray
+    torque_nm: np.ndarray
+    speed_sd_mps: np.ndarray
+    torque_sd_nm: np.ndarray
+    n_samples: np.ndarray
+    start_s: np.ndarray
+    end_s: np.ndarray
+    where: str = "points"
+
+    @property
+    def size(self) -> int:
+        return int(self.speed_mps.size)
+
+    @property
+    def speed_se_mps(self) -> np.ndarray:
+        return self.speed_sd_mps / np.sqrt(self.n_samples)
+
+    @property
+    def torque_se_nm(self) -> np.ndarray:
+        return self.torque_sd_nm / np.sqrt(self.n_samples)
+
+    def to_frame(self) -> pd.DataFrame:
+        return pd.DataFrame({
+            "speed_mps": self.speed_mps, "torque_nm": self.torque_nm, "speed_sd_mps": self.speed_sd_mps,
+            "torque_sd_nm": self.torque_sd_nm, "n_samples": self.n_samples, "start_s": self.start_s, "end_s": self.end_s,
+        })
+
+
+def _speed(frame: pd.DataFrame, where: str, wheel_radius_m: float | None) -> tuple[np.ndarray, str]:
+    col = pick_column(frame, ["speed_mps", "speed_kmh", "speed_rpm"], what="wheel speed")
+    speed = numeric_column(frame, col)
+    if col == "speed_kmh":
+        speed = speed / 3.6
+    elif col == "speed_rpm":
+        if wheel_radius_m is None:
+            raise InputError(f"{where}: column 'speed_rpm' needs --wheel-radius-m to convert to m/s")
+        speed = speed * 2 * np.pi / 60 * wheel_radius_m
+    if (speed < 0).any():
+        row = int(np.flatnonzero(speed < 0)[0]) + 2
+        raise InputError(f"{where}: column '{col}' row {row}: negative speed {speed[row - 2]:g}; expected >= 0")
+    return speed, col
+
+
+def _torque(frame: pd.DataFrame, where: str, torque_per_amp: float | None, friction_nm: float) -> tuple[np.ndarray, str]:
+    col = pick_column(frame, ["torque_nm", "brake_current_a"], what="brake load")
+    values = numeric_column(frame, col)
+    if col == "brake_current_a":
+        if torque_per_amp is None:
+            raise InputError(f"{where}: column 'brake_current_a' needs the brake model --torque-per-amp (and --friction-nm)")
+        values = torque_per_amp * values + friction_nm
+    bad = values < -NEGATIVE_TORQUE_TOLERANCE_NM
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        raise InputError(
+            f"{where}: column '{col}' row {row + 2}: negative load torque {values[row]:.4g} Nm; "
+            "the brake load must be >= 0 (wrong sign or brake model?)"
+        )
+    return values, col
+
+
+def load_rotor_blocking_log(
+    path: str | os.PathLike,
+    *,
+    wheel_radius_m: float | None = None,
+    torque_per_amp: float | None = None,
+    friction_nm: float = 0.0,
+) -> RotorBlockingLog:
+    """Read a rotor-blocking time series.
+
+    Raises
+    ------
+    InputError
+        Missing columns, NaN gaps or text cells (with the row), unsorted or repeated time,
+        negative speeds or torques, ``speed_rpm`` without a wheel radius, ``brake_current_a``
+        without a brake model.
+    """
+    frame = read_table(path, min_rows=2)
+    where = str(path)
+    time = numeric_column(frame, pick_column(frame, ["time_s"], what="time"))
+    require_increasing(time, where=where, column="time_s")
+    speed, _ = _speed(frame, where, wheel_radius_m)
+    torque, load_col = _torque(frame, where, torque_per_amp, friction_nm)
+    return RotorBlockingLog(time, speed, torque, load_col, where)
+
+
+def load_steady_points(
+    path: str | os.PathLike,
+    *,
+    wheel_radius_m: float | None = None,
+    torque_per_amp: float | None = None,
+    friction_nm: float = 0.0,
+) -> SteadyPoints:
+    """Read already-reduced steady points: a speed column, a load column, optional spreads.
+
+    Optional columns ``speed_sd_mps``, ``torque_sd_nm`` (standard deviations) and ``n_samples``.
+    """
+    frame = read_table(path, min_rows=1)
+    where = str(path)
+    speed, _ = _speed(frame, where, wheel_radius_m)
+    torque, _ = _torque(frame, where, torque_per_amp, friction_nm)
+    n = speed.size
+
+    def optional(name: str, default: float) -> np.ndarray:
+        if name not in frame.columns:
+            return np.full(n, default)
+        vals = numeric_column(frame, name)
+        if (vals < 0).any():
+            row = int(np.flatnonzero(vals < 0)[0]) + 2
+            raise InputError(f"{where}: column '{name}' row {row}: negative value; expected >= 0")
+        return vals
+
+    count = optional("n_samples", 1.0)
+    if (count < 1).any():
+        raise InputError(f"{where}: column 'n_samples' must be >= 1")
+    return SteadyPoints(speed, torque, optional("speed_sd_mps", 0.0), optional("torque_sd_nm", 0.0), count,
+                        np.full(n, np.nan), np.full(n, np.nan), where)
+
+
+def load_torque_limit_input(path: str | os.PathLike, **kwargs) -> RotorBlockingLog | SteadyPoints:
+    """A time series when the file has a ``time_s`` column, otherwise steady points."""
+    header = read_table(path, min_rows=1).columns
+    if "time_s" in header:
+        return load_rotor_blocking_log(path, **kwargs)
+    return load_steady_points(path, **kwargs)
+
+
+# ----------------------------------------------------------------------------------------------
+# steady segments
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass
+class SteadyDetection:
+    """Steady segments of a log: the reduced points and which samples they came from."""
+
+    points: SteadyPoints
+    segments: list[tuple[int, int]]  # [start, end) sample indices actually averaged
+    steady_mask: np.ndarray
+    speed_noise_mps: float
+    torque_noise_nm: float
+    n_dropped_short: int = 0
+    stats: dict = field(default_factory=dict)
+
+
+def robust_noise(x: np.ndarray) -> float:
+    """White-noise standard deviation from first differences (median absolute deviation).
+
+    Steps and transients are a minority of the differences, so they barely move the median.
+    """
+    d = np.diff(x)
+    if d.size == 0:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / math.sqrt(2))
+
+
+def _window_drift(x: np.ndarray, h: int) -> np.ndarray:
+    """Mean of the next ``h`` samples minus the mean of the previous ``h`` (inf near the ends)."""
+    c = np.concatenate([[0.0], np.cumsum(x)])
+    drift = np.full(x.size, np.inf)
+    i = np.arange(h, x.size - h + 1)
+    drift[i] = (c[i + h] - c[i]) / h - (c[i] - c[i - h]) / h
+    return drift
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[start, end) index pairs of the True runs of ``mask``."""
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()))
+
+
+def find_steady_segments(
+    log: RotorBlockingLog,
+    *,
+    window_s: float = 2.0,
+    min_duration_s: float = 3.0,
+    z: float = 4.0,
+    trim_fraction: float = 0.2,
+) -> SteadyDetection:
+    """Find the held-load, settled-speed segments of a log and reduce each to one point.
+
+    A sample is steady when neither speed nor torque drifts, between the halves of a window of
+    ``window_s`` centred on it, by more than ``z`` standard errors of that difference (noise from
+    :func:`robust_noise`) plus 0.1 % of the signal's range. Runs of steady samples shorter than
+    ``min_duration_s`` are dropped; a run is split at a gap in time (over 5 sample periods); the
+    first ``trim_fraction`` of each run is left out (the tail of the speed transient); adjacent
+    runs at the same level are merged.
+
+    Returns
+    -------
+    SteadyDetection
+        ``points`` are ordered by time; ``steady_mask`` marks the samples used.
+    """
+    t, v, T = log.time_s, log.speed_mps, log.torque_nm
+    dt = float(np.median(np.diff(t)))
+    h = max(3, int(round(window_s / 2 / dt)))
+    sig_v, sig_T = robust_noise(v), robust_noise(T)
+    tol_v = z * sig_v * math.sqrt(2 / h) + 1e-3 * float(np.ptp(v))
+    tol_T = z * sig_T * math.sqrt(2 / h) + 1e-3 * float(np.ptp(T))
+    steady = (np.abs(_window_drift(v, h)) <= tol_v) & (np.abs(_window_drift(T, h)) <= tol_T)
+    gaps = np.flatnonzero(np.diff(t) > 5 * dt) + 1
+    steady[gaps] = False  # a run never spans a gap in the record
+    runs, dropped = [], 0
+    for a, b in _runs(steady):
+        if t[b - 1] - t[a] < min_duration_s:
+            dropped += 1
+            continue
+        runs.append((a + int(trim_fraction * (b - a)), b))
+    runs = _merge_runs(runs, v, T, z, sig_v, sig_T, tol_v, tol_T)
+    mask = np.zeros(v.size, dtype=bool)
+    for a, b in runs:
+        mask[a:b] = True
+    points = _reduce(runs, t, v, T, log.where)
+    stats = {"n_samples": int(v.size), "n_steady_samples": int(mask.sum()), "n_transient_samples": int(v.size - mask.sum()),
+             "n_segments": len(runs), "n_segments_dropped_short": dropped, "window_samples": 2 * h}
+    return SteadyDetection(points, runs, mask, sig_v, sig_T, dropped, stats)
+
+
+def _merge_runs(runs, v, T, z, sig_v, sig_T, tol_v, tol_T) -> list[tuple[int, int]]:
+    """Join consecutive runs whose mean speed and torque agree (a noise flicker split one load)."""
+    out: list[tuple[int, int]] = []
+    for a, b in runs:
+        if out:
+            pa, pb = out[-1]
+            scale = math.sqrt(1 / (pb - pa) + 1 / (b - a))
+            same_v = abs(v[a:b].mean() - v[pa:pb].mean()) <= z * sig_v * scale + tol_v
+            same_T = abs(T[a:b].mean() - T[pa:pb].mean()) <= z * sig_T * scale + tol_T
+            if same_v and same_T:
+                out[-1] = (pa, b)  # the samples in between were only flagged by noise
+                continue
+        out.append((a, b))
+    return out
+
+
+def _reduce(runs, t, v, T, where: str) -> SteadyPoints:
+    def stat(fn, x):
+        return np.array([fn(x[a:b]) for a, b in runs], dtype=float)
+
+    def sd(x):
+        return float(np.std(x, ddof=1)) if x.size > 1 else 0.0
+
+    return SteadyPoints(
+        stat(np.mean, v), stat(np.mean, T), stat(sd, v), stat(sd, T),
+        np.array([b - a for a, b in runs], dtype=float),
+        np.array([t[a] for a, _ in runs], dtype=float), np.array([t[b - 1] for _, b in runs], dtype=float), where,
+    )
+
+
+def check_steady_points(points: SteadyPoints) -> None:
+    """Refuse steady points that cannot come from a rotor-blocking test.
+
+    Raises
+    ------
+    InputError
+        No point at all; speed rising with load (Spearman rank correlation >= 0: wrong sign or
+        swapped columns).
+    """
+    if points.size == 0:
+        raise InputError(f"{points.where}: no steady segment found (load held with the speed settled); "
+                         "check the log, or lower --min-duration-s / raise --window-s")
+    if points.size >= 3:
+        rho = _spearman(points.speed_mps, points.torque_nm)
+        if rho >= 0:
+            raise InputError(f"{points.where}: speed rises with load across the steady points (rank correlation {rho:+.2f}); "
+                             "expected speed to fall as the brake load rises (wrong sign or swapped columns?)")
+
+
+def _spearman(x: np.ndarray, y: np.ndarray) -> float:
+    rx = pd.Series(x).rank().to_numpy()
+    ry = pd.Series(y).rank().to_numpy()
+    if np.std(rx) == 0 or np.std(ry) == 0:
+        return 0.0
+    return float(np.corrcoef(rx, ry)[0, 1])
+
+
+# ----------------------------------------------------------------------------------------------
+# envelope fit
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass
+class _LinesFit:
+    slopes: np.ndarray  # ordered by speed: steepest (lowest speed) first
+    intercepts: np.ndarray
+    assign: np.ndarray  # line index of each (speed-sorted) point
+    chi2: float
+    covs: list[np.ndarray | None]
+
+
+def _wls_line(v: np.ndarray, T: np.ndarray, w: np.ndarray) -> tuple[float, float, np.ndarray | None]:
+    """Weighted least-squares line T = m v + b and (X'WX)^-1 (None when singular)."""
+    sw, swv, swvv = w.sum(), (w * v).sum(), (w * v * v).sum()
+    swT, swvT = (w * T).sum(), (w * v * T).sum()
+    det = sw * swvv - swv**2
+    if det <= 1e-12 * max(sw * swvv, 1e-300):
+        return 0.0, float(swT / sw), None
+    m = (sw * swvT - swv * swT) / det
+    b = (swvv * swT - swv * swvT) / det
+    return float(m), float(b), np.array([[sw, -swv], [-swv, swvv]]) / det
+
+
+def _segment_costs(v: np.ndarray, T: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """cost[i, j]: weighted RSS of the best line through points i..j-1 (inf if fewer than 2)."""
+    n = v.size
+    cs = [np.concatenate([[0.0], np.cumsum(q)]) for q in (w, w * v, w * v * v, w * T, w * v * T, w * T * T)]
+    i, j = np.triu_indices(n + 1, k=MIN_POINTS_PER_LINE)
+    sw, swv, swvv, swT, swvT, swTT = (c[j] - c[i] for c in cs)
+    det = sw * swvv - swv**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        m = np.where(det > 0, (sw * swvT - swv * swT) / det, 0.0)
+        b = np.where(det > 0, (swvv * swT - swv * swvT) / det, swT / sw)
+    rss = swTT - 2 * m * swvT - 2 * b * swT + m * m * swvv + 2 * m * b * swv + b * b * sw
+    cost = np.full((n + 1, n + 1), np.inf)
+    cost[i, j] = np.maximum(rss, 0.0)
+    return cost
+
+
+def _partition(cost: np.ndarray, k: int) -> list[tuple[int, int]]:
+    """Optimal split of points 0..n-1 into k contiguous groups (dynamic programming)."""
+    n = cost.shape[0] - 1
+    best = np.full((k + 1, n + 1), np.inf)
+    arg = np.zeros((k + 1, n + 1), dtype=int)
+    best[0, 0] = 0.0
+    for g in range(1, k + 1):
+        for j in range(MIN_POINTS_PER_LINE * g, n + 1):
+            cand = best[g - 1, :j] + cost[:j, j]
+            arg[g, j] = int(np.argmin(cand))
+            best[g, j] = cand[arg[g, j]]
+    bounds, j = [], n
+    for g in range(k, 0, -1):
+        i = arg[g, j]
+        bounds.append((i, j))
+        j = i
+    return bounds[::-1]
+
+
+def _max_affine_chi2(m, b, v, T, w) -> tuple[float, np.ndarray]:
+    vals = m[:, None] * v[None, :] + b[:, None]
+    assign = np.argmax(vals, axis=0)
+    return float(np.sum(w * (T - vals.max(axis=0)) ** 2)), assign
+
+
+def _fit_lines(v: np.ndarray, T: np.ndarray, w: np.ndarray, k: int, max_iter: int = 50) -> _LinesFit:
+    """K-line max-affine fit of speed-sorted points: DP partition, then refinement."""
+    groups = _partition(_segment_costs(v, T, w), k)
+    m = np.empty(k)
+    b = np.empty(k)
+    for g, (i, j) in enumerate(groups):
+        m[g], b[g], _ = _wls_line(v[i:j], T[i:j], w[i:j])
+    best = (*_max_affine_chi2(m, b, v, T, w), m.copy(), b.copy())
+    for _ in range(max_iter):
+        _, assign = _max_affine_chi2(m, b, v, T, w)
+        if np.bincount(assign, minlength=k).min() < MIN_POINTS_PER_LINE:
+            break
+        for g in range(k):
+            sel = assign == g
+            m[g], b[g], _ = _wls_line(v[sel], T[sel], w[sel])
+        chi2, _ = _max_affine_chi2(m, b, v, T, w)
+        if chi2 >= best[0] - 1e-12 * max(best[0], 1.0):
+            if chi2 < best[0]:
+                best = (chi2, *_max_affine_chi2(m, b, v, T, w)[1:], m.copy(), b.copy())
+            break
+        best = (chi2, *_max_affine_chi2(m, b, v, T, w)[1:], m.copy(), b.copy())
+    chi2, _, m, b = best
+    order = np.argsort(m, kind="stable")  # steepest first = lowest speeds first
+    m, b = m[order], b[order]
+    chi2, assign = _max_affine_chi2(m, b, v, T, w)
+    covs = [_wls_line(v[assign == g], T[assign == g], w[assign == g])[2] if (assign == g).sum() >= 2 else None for g in range(k)]
+    return _LinesFit(m, b, assign, chi2, covs)
+
+
+def _weights(points: SteadyPoints, slope: np.ndarray | float) -> np.ndarray:
+    """Inverse effective variances; a floor keeps one very quiet point from dominating."""
+    var = points.torque_se_nm**2 + (np.asarray(slope) * points.speed_se_mps) ** 2
+    positive = var[var > 0]
+    floor = 0.25 * float(np.median(positive)) if positive.size else 1.0
+    return 1.0 / np.maximum(var, floor)
+
+
+def _information(chi2: float, n: int, k: int) -> dict[str, float]:
+    p = 2 * k
+    base = n * math.log(max(chi2, 1e-300) / n)
+    aicc = base + 2 * p + (2 * p * (p + 1) / (n - p - 1) if n - p - 1 > 0 else math.inf)
+    return {"aic": aicc, "bic": base + p * math.log(n)}
+
+
+def _fit_k(points: SteadyPoints, order: np.ndarray, k: int) -> _LinesFit:
+    v, T = points.speed_mps[order], points.torque_nm[order]
+    sub = SteadyPoints(v, T, points.speed_sd_mps[order], points.torque_sd_nm[order], points.n_samples[order],
+                       points.start_s[order], points.end_s[order], points.where)
+    first = _fit_lines(v, T, _weights(sub, 0.0), k)
+    # second pass: effective variance with the slope of the line each point belongs to
+    return _fit_lines(v, T, _weights(sub, first.slopes[first.assign]), k)
+
+
+def _scaled_covs(fit: _LinesFit, dof: int) -> list[np.ndarray | None]:
+    if dof <= 0:
+        return [None] * len(fit.covs)
+    s2 = fit.chi2 / dof
+    return [None if c is None else s2 * c for c in fit.covs]
+
+
+def fit_torque_limit(
+    points: SteadyPoints,
+    *,
+    torque_max_nm: float,
+    n_lines: int | str = "auto",
+    criterion: str = "bic",
+    max_lines: int = MAX_AUTO_LINES,
+) -> FitResult | FailedEstimate:
+    """Fit the clipped upper envelope of K straight lines to steady (speed, torque) points.
+
+    Parameters
+    ----------
+    points
+        Steady points (from :func:`find_steady_segments` or :func:`load_steady_points`).
+    torque_max_nm
+        Motor maximum torque ``T_max`` (the upper clip; not estimated from the test, which stays
+        below 90 % of it).
+    n_lines
+        Number of lines K, or ``"auto"`` to choose 1..``max_lines`` by ``criterion``.
+    criterion
+        ``"bic"`` or ``"aic"`` (small-sample corrected AICc).
+
+    Returns
+    -------
+    FitResult
+        ``values``: ``slope_<i>_nm_per_mps``, ``intercept_<i>_nm`` (line 1 at the lowest speeds),
+        ``breakpoint_<i>_mps``, ``zero_torque_speed_mps``, with standard errors and correlations;
+        ``residuals``: torque minus envelope at each point (speed order); ``extra["lines"]``: the
+        lines with the speed interval over which each is active. A :class:`FailedEstimate`
+        (cause ``"data"``) with too few points for K lines.
+
+    Example
+    -------
+    >>> from ecobench.synth.torque_limit import steady_points
+    >>> from ecobench.fit.torque_limit import SteadyPoints
+    >>> f = steady_points(seed=3)
+    >>> pts = SteadyPoints(*(f[c].to_numpy() for c in ("speed_mps", "torque_nm", "speed_sd_mps", "torque_sd_nm")),
+    ...                    np.ones(len(f)), np.full(len(f), np.nan), np.full(len(f), np.nan))
+    >>> res = fit_torque_limit(pts, torque_max_nm=98.0, n_lines=4)
+    >>> abs(res.values["zero_torque_speed_mps"] - 14.0) < 0.2
+    True
+    """
+    if criterion not in CRITERIA:
+        raise InputError(f"criterion '{criterion}': expected one of {', '.join(CRITERIA)}")
+    n = points.size
+    if isinstance(n_lines, str):
+        if n_lines != "auto":
+            raise InputError(f"--lines '{n_lines}': expected a whole number >= 1 or 'auto'")
+        candidates = list(range(1, min(max_lines, (n - 1) // MIN_POINTS_PER_LINE) + 1))
+        if not candidates:
+            return FailedEstimate("torque_limit", f"only {n} steady point(s); at least {MIN_POINTS_PER_LINE + 1} are needed for one line", cause="data")
+    else:
+        if n_lines < 1:
+            raise InputError(f"--lines {n_lines}: expected a whole number >= 1 or 'auto'")
+        if n < MIN_POINTS_PER_LINE * n_lines + 1:
+            return FailedEstimate("torque_limit", f"only {n} steady point(s): too few for {n_lines} lines "
+                                  f"(need at least {MIN_POINTS_PER_LINE * n_lines + 1}); use fewer --lines or more load steps", cause="data")
+        candidates = [int(n_lines)]
+    order = np.argsort(points.speed_mps, kind="stable")
+    fits = {k: _fit_k(points, order, k) for k in candidates}
+    table = [{"n_lines": k, "chi_square": f.chi2, **_information(f.chi2, n, k)} for k, f in fits.items()]
+    chosen = min(table, key=lambda row: (row[criterion], row["n_lines"]))["n_lines"]
+    return _result(points, order, fits[chosen], torque_max_nm, criterion, table, auto=len(candidates) > 1)
+
+
+def _derived(m: np.ndarray, b: np.ndarray, pieces) -> tuple[list[tuple[str, float, np.ndarray]], float]:
+    """Breakpoints and zero-torque speed, each with its gradient w.r.t. (m_1, b_1, ..., m_K, b_K)."""
+    k = m.size
+    out = []
+    line_pieces = [p for p in pieces if p.kind == "line"]
+    count = 0
+    for a, c in zip(line_pieces, line_pieces[1:]):
+        if a.end_mps != c.start_mps:
+            continue
+        i, j = a.line, c.line
+        x = a.end_mps
+        g = np.zeros(2 * k)
+        den = m[j] - m[i]
+        g[2 * i], g[2 * i + 1], g[2 * j], g[2 * j + 1] = x / den, 1 / den, -x / den, -1 / den
+        count += 1
+        out.append((f"breakpoint_{count}_mps", x, g))
+    v0 = zero_torque_speed_mps(m, b)
+    g = np.zeros(2 * k)
+    if math.isfinite(v0) and v0 > 0:
+        last = int(np.argmax(np.where(m < 0, -b / np.where(m < 0, m, -1.0), -np.inf)))
+        g[2 * last], g[2 * last + 1] = b[last] / m[last] ** 2, -1 / m[last]
+    out.append(("zero_torque_speed_mps", v0, g))
+    return out, v0
+
+
+def _result(points, order, fit: _LinesFit, torque_max_nm, criterion, table, *, auto: bool) -> FitResult:
+    v, T = points.speed_mps[order], points.torque_nm[order]
+    m, b, k, n = fit.slopes, fit.intercepts, fit.slopes.size, v.size
+    dof = n - 2 * k
+    covs = _scaled_covs(fit, dof)
+    pieces = envelope_pieces(m, b, torque_max_nm)
+    derived, v0 = _derived(m, b, pieces)
+    theta_cov = np.zeros((2 * k, 2 * k))
+    known = all(c is not None for c in covs)
+    for g, c in enumerate(covs):
+        if c is not None:
+            theta_cov[2 * g:2 * g + 2, 2 * g:2 * g + 2] = c
+    names = [nm for g in range(k) for nm in (f"slope_{g + 1}_nm_per_mps", f"intercept_{g + 1}_nm")]
+    values = {nm: float(x) for nm, x in zip(names, np.column_stack([m, b]).ravel())}
+    grad = [np.eye(2 * k)[r] for r in range(2 * k)]
+    for name, x, g in derived:
+        values[name] = float(x)
+        names.append(name)
+        grad.append(g)
+    jac = np.array(grad)
+    cov = jac @ theta_cov @ jac.T if known else None
+    stderr = {nm: (float(math.sqrt(max(cov[r, r], 0.0))) if cov is not None and math.isfinite(values[nm]) else None) for r, nm in enumerate(names)}
+    model = envelope_nm(v, m, b, torque_max_nm)
+    resid = T - model
+    lines = _line_table(m, b, pieces, fit.assign)
+    warnings = _fit_warnings(lines, v, T, v0, torque_max_nm)
+    quality = {
+        "rms_error_nm": float(np.sqrt(np.mean(resid**2))), "max_abs_error_nm": float(np.max(np.abs(resid))),
+        "chi_square": fit.chi2, "reduced_chi_square": fit.chi2 / dof if dof > 0 else None,
+        "aic": next(r["aic"] for r in table if r["n_lines"] == k), "bic": next(r["bic"] for r in table if r["n_lines"] == k),
+        "n_points": int(n), "n_lines": int(k), "n_lines_chosen_by": criterion if auto else "given",
+        "measured_speed_min_mps": float(v.min()), "measured_speed_max_mps": float(v.max()),
+        "measured_torque_max_nm": float(T.max()),
+    }
+    steady = points.to_frame().iloc[order].assign(residual_nm=resid, line=fit.assign + 1)
+    extra = {
+        "torque_max_nm": float(torque_max_nm), "lines": lines,
+        "breakpoints_mps": [x for nm, x, _ in derived if nm.startswith("breakpoint")], "zero_torque_speed_mps": v0,
+        "selection": table, "steady_points": steady.to_dict(orient="records"),
+    }
+    return FitResult("torque_limit", values, stderr, correlation_from_covariance(cov), resid, quality, extra,
+                     message=f"{k} line(s) fitted to {n} steady points", warnings=warnings)
+
+
+def _line_table(m, b, pieces, assign) -> list[dict]:
+    rows = []
+    for g in range(m.size):
+        spans = [p for p in pieces if p.line == g]
+        rows.append({
+            "line": g + 1, "slope_nm_per_mps": float(m[g]), "intercept_nm": float(b[g]),
+            "start_mps": spans[0].start_mps if spans else None, "end_mps": spans[-1].end_mps if spans else None,
+            "n_points": int((assign == g).sum()),
+        })
+    return rows
+
+
+def _fit_warnings(lines, v, T, v0, torque_max_nm) -> list[str]:
+    out = []
+    for row in lines:
+        if row["start_mps"] is None:
+            out.append(f"line {row['line']} is never on the envelope (redundant); try fewer lines")
+        elif row["end_mps"] < v.min() or row["start_mps"] > v.max():
+            out.append(f"line {row['line']} is active only outside the measured speeds "
+                       f"{v.min():.3g}-{v.max():.3g} m/s (extrapolated)")
+    if not math.isfinite(v0):
+        out.append("the envelope never reaches zero torque (the fastest line does not fall)")
+    elif v0 > 1.2 * v.max():
+        out.append(f"zero-torque speed {v0:.3g} m/s is extrapolated well beyond the fastest steady point ({v.max():.3g} m/s)")
+    if T.max() > torque_max_nm:
+        out.append(f"steady torque {T.max():.4g} Nm is above T_max {torque_max_nm:g} Nm")
+    elif T.max() > 0.9 * torque_max_nm:
+        out.append(f"steady torque {T.max():.4g} Nm is above 90% of T_max ({torque_max_nm:g} Nm): the test's safety limit")
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# safety rule, eq. 4.6 comparison, the whole pipeline
+# ----------------------------------------------------------------------------------------------
+
+
+def safety_warning(speeds_mps: np.ndarray, speed_max_mps: float) -> str | None:
+    """The test's rule: the rotor must stay at or above 30 % of the maximum speed (§5.2.4)."""
+    floor = SAFETY_SPEED_FRACTION * speed_max_mps
+    low = speeds_mps < floor
+    if not low.any():
+        return None
+    return (f"speeds below 30% of the maximum speed ({floor:.3g} of {speed_max_mps:.3g} m/s, "
+            f"lowest {float(speeds_mps.min()):.3g} m/s): the test's safety rule was broken (torque may exceed 90% of T_max)")
+
+
+def compare_power_limit(
+    slopes, intercepts, torque_max_nm: float, *,
+    power_max_w: float, eta_bat: float, eta_inv: float, eta_mot: float, wheel_radius_m: float,
+    speed_end_mps: float | None = None, n_grid: int = 4001, tolerance_nm: float = 0.01,
+) -> dict:
+    """Where the constant-power limit of eq. 4.6 (clipped to T_max) lies above the envelope.
+
+    Both are shaft torques; wheel speed is turned into rpm with ``wheel_radius_m``.
+
+    Returns
+    -------
+    dict
+        ``optimistic_ranges_mps`` (list of [start, end] speed intervals, up to ``speed_end_mps``,
+        default the zero-torque speed; beyond it the envelope is zero and the curve is always
+        optimistic), ``max_excess_nm`` and ``speed_at_max_excess_mps``, and the inputs.
+    """
+    if not wheel_radius_m > 0:
+        raise InputError(f"wheel radius {wheel_radius_m:g} m: must be > 0")
+    v0 = zero_torque_speed_mps(slopes, intercepts)
+    end = speed_end_mps if speed_end_mps is not None else v0
+    if not math.isfinite(end):
+        raise InputError("the envelope never reaches zero torque: give the speed range to compare over")
+    grid = np.linspace(0.0, end, n_grid)
+    power = np.minimum(torque_max_nm, power_limited_torque_nm(wheel_speed_to_rpm(grid, wheel_radius_m), power_max_w, eta_bat, eta_inv, eta_mot))
+    excess = power - envelope_nm(grid, slopes, intercepts, torque_max_nm)
+    ranges = [[_edge(grid, excess, a, tolerance_nm), _edge(grid, excess, c - 1, tolerance_nm, upper=True)]
+              for a, c in _runs(excess > tolerance_nm)]
+    top = int(np.argmax(excess))
+    return {
+        "power_max_w": power_max_w, "eta_bat": eta_bat, "eta_inv": eta_inv, "eta_mot": eta_mot, "wheel_radius_m": wheel_radius_m,
+        "optimistic_ranges_mps": ranges, "optimistic_beyond_mps": float(end),
+        "max_excess_nm": float(max(excess[top], 0.0)), "speed_at_max_excess_mps": float(grid[top]) if excess[top] > 0 else None,
+    }
+
+
+def _edge(grid, excess, i, tol, upper=False) -> float:
+    """Speed where ``excess`` crosses ``tol`` next to grid index ``i`` (linear interpolation)."""
+    j = i + 1 if upper else i - 1
+    if j < 0 or j >= grid.size:
+        return float(grid[i])
+    e0, e1 = excess[j] - tol, excess[i] - tol
+    return float(grid[j] + (grid[i] - grid[j]) * (-e0) / (e1 - e0)) if e1 != e0 else float(grid[i])
+
+
+def fit_torque_limit_log(
+    data: RotorBlockingLog | SteadyPoints,
+    *,
+    torque_max_nm: float,
+    n_lines: int | str = "auto",
+    criterion: str = "bic",
+    speed_max_mps: float | None = None,
+    window_s: float = 2.0,
+    min_duration_s: float = 3.0,
+    power_limit: dict | None = None,
+) -> FitResult | FailedEstimate:
+    """The whole identification: steady segments, envelope fit, safety rule, eq. 4.6 comparison.
+
+    Parameters
+    ----------
+    data
+        A log (steady segments are found) or already-reduced steady points.
+    speed_max_mps
+        The motor's maximum speed for the 30 % rule; default the fitted zero-torque speed (or
+        the fastest steady speed when the envelope never reaches zero).
+    power_limit
+        Keyword arguments of :func:`compare_power_limit` (``power_max_w``, ``eta_bat``,
+        ``eta_inv``, ``eta_mot``, ``wheel_radius_m``), or ``None`` to skip the comparison.
+
+    Raises
+    ------
+    InputError
+        No steady segment, speed rising with load (see :func:`check_steady_points`).
+    """
+    detection = None
+    if isinstance(data, RotorBlockingLog):
+        detection = find_steady_segments(data, window_s=window_s, min_duration_s=min_duration_s)
+        points = detection.points
+    else:
+        points = data
+    check_steady_points(points)
+    result = fit_torque_limit(points, torque_max_nm=torque_max_nm, n_lines=n_lines, criterion=criterion)
+    if not result:
+        return result
+    v0 = result.values["zero_torque_speed_mps"]
+    reference = speed_max_mps or (v0 if math.isfinite(v0) else float(points.speed_mps.max()))
+    speeds = points.speed_mps
+    if detection is not None:
+        # from the first steady segment on (the spin-up from rest is not part of the test),
+        # averaged over the detection window so that sensor noise alone does not trip the rule
+        h = max(1, detection.stats["window_samples"] // 2)
+        running = np.convolve(data.speed_mps, np.ones(h) / h, mode="valid")
+        speeds = np.concatenate([points.speed_mps, running[detection.segments[0][0]:]])
+        result.quality.update(detection.stats)
+        result.quality["speed_noise_mps"] = detection.speed_noise_mps
+        result.quality["torque_noise_nm"] = detection.torque_noise_nm
+    warning = safety_warning(speeds, reference)
+    if warning:
+        result.warnings.append(warning)
+    result.quality["safety_speed_floor_mps"] = SAFETY_SPEED_FRACTION * reference
+    result.extra["input"] = "log" if detection is not None else "steady points"
+    result.extra["segments"] = [[int(a), int(b)] for a, b in detection.segments] if detection is not None else None
+    if power_limit is not None:
+        m = [row["slope_nm_per_mps"] for row in result.extra["lines"]]
+        b = [row["intercept_nm"] for row in result.extra["lines"]]
+        result.extra["power_limit_comparison"] = compare_power_limit(m, b, torque_max_nm, **power_limit)
+    return result
+
+
+def torque_limit_section(result: FitResult) -> dict:
+    """The ``[torque_limit]`` table for a fitted result (provenance added by the caller)."""
+    lines = result.extra["lines"]
+    v0 = result.extra["zero_torque_speed_mps"]
+    q = result.quality
+    k = len(lines)
+    stderr = [{"slope_nm_per_mps": result.stderr.get(f"slope_{i}_nm_per_mps"), "intercept_nm": result.stderr.get(f"intercept_{i}_nm")}
+              for i in range(1, k + 1)]
+    section = {
+        "torque_max_nm": result.extra["torque_max_nm"],
+        "speed_max_mps": v0 if math.isfinite(v0) else q["measured_speed_max_mps"],
+        "lines": [{"slope_nm_per_mps": row["slope_nm_per_mps"], "intercept_nm": row["intercept_nm"]} for row in lines],
+        "breakpoints_mps": list(result.extra["breakpoints_mps"]),
+        "rms_error_nm": q["rms_error_nm"],
+        "measured_speed_min_mps": q["measured_speed_min_mps"], "measured_speed_max_mps": q["measured_speed_max_mps"],
+    }
+    if math.isfinite(v0) and v0 > 0:
+        section["zero_torque_speed_mps"] = v0
+        if result.stderr.get("zero_torque_speed_mps") is not None:
+            section["zero_torque_speed_stderr_mps"] = result.stderr["zero_torque_speed_mps"]
+    if all(s["slope_nm_per_mps"] is not None for s in stderr):
+        section["line_stderr"] = stderr
+    return section
