@@ -1,0 +1,513 @@
+"""Fit the paraboloid efficiency model to a map, with the thesis's error analysis (SPEC §3, §4.2.1).
+
+Two methods:
+
+* ``"nonlinear"`` (default): least squares of all five parameters with lmfit, unweighted over
+  every selected feasible point like the thesis. The paraboloid is a quadratic in speed and
+  torque without cross term, so an ordinary linear least-squares fit of
+  ``[1, n, n^2, T, T^2]`` is its exact unconstrained optimum; that is the starting point, and
+  lmfit then solves the bounded problem (``B1, B2 >= 0``, ``0 < B0 <= 100``, centres within two
+  axis spans of the data) with an analytic Jacobian and reports standard errors and
+  correlations. Speed and torque are scaled to their spans inside the fit.
+* ``"centroid"``: the thesis's procedure: the centre of the highest-efficiency island first
+  (points within ``island_drop_pct`` of the top of the map, the connected piece of the grid
+  that holds the most of them, efficiency-weighted centroid), then linear least squares of
+  ``eta`` on ``[1, -(n - n_c)^2, -(T - T_c)^2]`` for B0, B1, B2.
+
+Torque enters as ``|T|`` for the generating region (and for ``"both"``), which is how
+:func:`ecobench.models.efficiency.efficiency_pct` evaluates the fitted section when braking.
+
+Error analysis (``error = fitted surface - map``, percentage points): (a) every feasible map
+point of the region, with the surface as fitted; (b) the operating points of a drive cycle and
+(c) the operating points of any trace, with the model as the simulator uses it (clipped to
+``[floor_pct, B0]``), against the map interpolated at those points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from types import SimpleNamespace
+
+import lmfit
+import numpy as np
+import pandas as pd
+
+from ecobench.data.efficiency_map import EfficiencyMap
+from ecobench.errors import InputError
+from ecobench.fit.result import FailedEstimate, FitResult, correlation_from_covariance
+from ecobench.models.efficiency import efficiency_pct, paraboloid_pct
+
+METHODS = ("nonlinear", "centroid")
+REGIONS = ("motoring", "generating", "both")
+WEIGHTS = ("none", "efficiency")
+PARAM_NAMES = ("b0_pct", "b1_per_rpm2", "b2_per_nm2", "speed_center_rpm", "torque_center_nm")
+N_PARAMETERS = 5
+#: a cycle whose points fall off the map more often than this gets a warning
+OUTSIDE_WARN_FRACTION = 0.2
+
+
+@dataclass(frozen=True)
+class FitOptions:
+    """How to fit (validated when made).
+
+    Attributes
+    ----------
+    method
+        ``"nonlinear"`` or ``"centroid"``.
+    region
+        ``"motoring"`` (T >= 0), ``"generating"`` (T <= 0, fitted on |T|) or ``"both"``.
+    min_efficiency_pct
+        Fit only points at or above this efficiency.
+    speed_window_rpm, torque_window_nm
+        Fit only points inside these ``(min, max)`` windows (torque as fitted, i.e. |T| for
+        the generating region).
+    weight
+        ``"none"`` (the thesis) or ``"efficiency"`` (weight proportional to the efficiency,
+        which favours the high-efficiency region the vehicle drives in).
+    floor_pct
+        Lower clip of the model in simulation (recorded in the section).
+    island_drop_pct
+        Centroid method: the island is the points within this many percentage points of the
+        99th percentile of the map.
+    max_nfev
+        Most residual evaluations of the nonlinear fit (``None``: lmfit's default).
+    """
+
+    method: str = "nonlinear"
+    region: str = "motoring"
+    min_efficiency_pct: float | None = None
+    speed_window_rpm: tuple[float, float] | None = None
+    torque_window_nm: tuple[float, float] | None = None
+    weight: str = "none"
+    floor_pct: float = 5.0
+    island_drop_pct: float = 2.0
+    max_nfev: int | None = None
+
+    def __post_init__(self) -> None:
+        for name, value, allowed in (("method", self.method, METHODS), ("region", self.region, REGIONS),
+                                     ("weight", self.weight, WEIGHTS)):
+            if value not in allowed:
+                raise InputError(f"--{name} {value}: expected one of {', '.join(allowed)}")
+        for name, window in (("speed-window", self.speed_window_rpm), ("torque-window", self.torque_window_nm)):
+            if window is not None and not window[0] < window[1]:
+                raise InputError(f"--{name} {window[0]:g} {window[1]:g}: the minimum must be below the maximum")
+        if not 0.0 <= self.floor_pct < 100.0:
+            raise InputError(f"--floor-pct {self.floor_pct:g}: expected 0 <= floor < 100")
+        if self.min_efficiency_pct is not None and not 0.0 <= self.min_efficiency_pct < 100.0:
+            raise InputError(f"--min-efficiency {self.min_efficiency_pct:g}: expected a percentage in [0, 100)")
+        if self.island_drop_pct <= 0:
+            raise InputError(f"--island-drop {self.island_drop_pct:g}: must be > 0 percentage points")
+        if self.max_nfev is not None and self.max_nfev < 1:
+            raise InputError(f"--max-evaluations {self.max_nfev}: must be >= 1")
+
+
+# ---------------------------------------------------------------------------------------------
+# point selection
+
+
+def region_torque(torque_nm: np.ndarray, region: str) -> tuple[np.ndarray, np.ndarray]:
+    """Mask of points in ``region`` and the torque as fitted (|T| outside pure motoring)."""
+    t = np.asarray(torque_nm, dtype=float)
+    if region == "motoring":
+        return t >= 0, t
+    if region == "generating":
+        return t <= 0, np.abs(t)
+    return np.ones(t.shape, dtype=bool), np.abs(t)
+
+
+def select_points(speed_rpm: np.ndarray, torque_nm: np.ndarray, efficiency: np.ndarray,
+                  options: FitOptions) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Which points the fit uses: feasible, in the region, inside the windows.
+
+    Returns
+    -------
+    mask, torque_fit, counts
+        Boolean mask, the torque as fitted, and how many points each rule removed.
+    """
+    feasible = np.isfinite(efficiency)
+    in_region, torque_fit = region_torque(torque_nm, options.region)
+    mask = feasible & in_region
+    counts = {"n_points": int(efficiency.size), "n_feasible": int(feasible.sum()),
+              "n_in_region": int(mask.sum())}
+    if options.min_efficiency_pct is not None:
+        mask &= ~(efficiency < options.min_efficiency_pct)
+    if options.speed_window_rpm is not None:
+        lo, hi = options.speed_window_rpm
+        mask &= (speed_rpm >= lo) & (speed_rpm <= hi)
+    if options.torque_window_nm is not None:
+        lo, hi = options.torque_window_nm
+        mask &= (torque_fit >= lo) & (torque_fit <= hi)
+    counts["n_fitted"] = int(mask.sum())
+    return mask, torque_fit, counts
+
+
+def _check_support(speed: np.ndarray, torque: np.ndarray, region: str) -> FailedEstimate | None:
+    if speed.size < N_PARAMETERS:
+        return FailedEstimate("efficiency", f"{speed.size} feasible points in the {region} region after selection; "
+                              f"need at least {N_PARAMETERS} (one per parameter)", cause="data")
+    for name, values in (("speed", speed), ("torque", torque)):
+        distinct = np.unique(np.round(values, 9)).size
+        if distinct < 3:
+            return FailedEstimate("efficiency", f"only {distinct} distinct {name} value(s) among the selected points; "
+                                  f"a paraboloid needs at least 3 along each axis", cause="data")
+    return None
+
+
+# ---------------------------------------------------------------------------------------------
+# the fits
+
+
+def _scales(speed: np.ndarray, torque: np.ndarray) -> tuple[float, float, float, float]:
+    """Offsets (mid-range) and spans that make both axes O(1) inside the fit."""
+    n0, t0 = 0.5 * (speed.min() + speed.max()), 0.5 * (torque.min() + torque.max())
+    return float(n0), float(max(np.ptp(speed), 1e-9)), float(t0), float(max(np.ptp(torque), 1e-9))
+
+
+def _linear_start(s: np.ndarray, t: np.ndarray, eta: np.ndarray, w: np.ndarray) -> dict[str, float]:
+    """Scaled parameters from the linear least-squares quadratic (exact when curvatures > 0)."""
+    design = np.column_stack([np.ones_like(s), s, s * s, t, t * t])
+    sw = np.sqrt(w)
+    coef, *_ = np.linalg.lstsq(design * sw[:, None], eta * sw, rcond=None)
+    best = int(np.argmax(eta))
+    start = {}
+    for key, c1, c2, x in (("s", coef[1], coef[2], s), ("t", coef[3], coef[4], t)):
+        if c2 < -1e-9:
+            curv, centre = -c2, c1 / (-2.0 * c2)
+        else:  # not concave along this axis: start gently curved at the best point
+            curv, centre = 1e-3, float(x[best])
+        start[f"b_{key}"], start[f"c_{key}"] = float(curv), float(np.clip(centre, -2.4, 2.4))
+    start["b0"] = float(np.clip(coef[0] + start["b_s"] * start["c_s"] ** 2 + start["b_t"] * start["c_t"] ** 2, 1e-3, 100.0))
+    return start
+
+
+def _model_scaled(p: dict, s: np.ndarray, t: np.ndarray) -> np.ndarray:
+    return p["b0"] - p["b_s"] * (s - p["c_s"]) ** 2 - p["b_t"] * (t - p["c_t"]) ** 2
+
+
+def _nonlinear(speed, torque, eta, w, options: FitOptions):
+    """lmfit on scaled axes; returns (values, covariance or None, lmfit result) or a FailedEstimate."""
+    n0, sn, t0, st = _scales(speed, torque)
+    s, t = (speed - n0) / sn, (torque - t0) / st
+    sw = np.sqrt(w)
+    start = _linear_start(s, t, eta, w)
+    params = lmfit.Parameters()
+    params.add("b0", value=start["b0"], min=0.0, max=100.0)
+    params.add("b_s", value=start["b_s"], min=0.0)
+    params.add("b_t", value=start["b_t"], min=0.0)
+    params.add("c_s", value=start["c_s"], min=-2.5, max=2.5)
+    params.add("c_t", value=start["c_t"], min=-2.5, max=2.5)
+
+    def residual(p):
+        return sw * (_model_scaled(p.valuesdict(), s, t) - eta)
+
+    def jacobian(p):
+        v = p.valuesdict()
+        ds, dt = s - v["c_s"], t - v["c_t"]
+        cols = [np.ones_like(s), -ds * ds, -dt * dt, 2.0 * v["b_s"] * ds, 2.0 * v["b_t"] * dt]
+        return np.column_stack(cols) * sw[:, None]
+
+    out = lmfit.minimize(residual, params, method="least_squares", Dfun=jacobian, max_nfev=options.max_nfev)
+    if not out.success or getattr(out, "aborted", False):
+        return FailedEstimate("efficiency", f"no convergence after {out.nfev} evaluations ({out.message})")
+    v = {k: out.params[k].value for k in ("b0", "b_s", "b_t", "c_s", "c_t")}
+    values = {
+        "b0_pct": v["b0"], "b1_per_rpm2": v["b_s"] / sn**2, "b2_per_nm2": v["b_t"] / st**2,
+        "speed_center_rpm": n0 + v["c_s"] * sn, "torque_center_nm": t0 + v["c_t"] * st,
+    }
+    cov = None
+    if out.covar is not None and np.all(np.isfinite(out.covar)):
+        scale = np.diag([1.0, 1.0 / sn**2, 1.0 / st**2, sn, st])
+        cov = scale @ out.covar @ scale
+    at_bound = [k for k in ("b0", "b_s", "b_t", "c_s", "c_t")
+                if np.isclose(out.params[k].value, out.params[k].min, atol=1e-9) or np.isclose(out.params[k].value, out.params[k].max, atol=1e-9)]
+    names = dict(zip(("b0", "b_s", "b_t", "c_s", "c_t"), PARAM_NAMES))
+    return values, cov, {"nfev": int(out.nfev), "at_bound": [names[k] for k in at_bound]}
+
+
+def _island_centre(speed, torque, eta, drop_pct: float) -> tuple[float, float, int, float]:
+    """Centre of the highest-efficiency island: (speed, torque, n points, level)."""
+    level = float(np.percentile(eta, 99)) - drop_pct
+    island = eta >= level
+    us, ut = np.unique(speed), np.unique(torque)
+    if us.size * ut.size <= 4 * speed.size:  # points on a (possibly partial) grid: keep one connected piece
+        from scipy.ndimage import label
+
+        image = np.zeros((ut.size, us.size), dtype=bool)
+        ii, jj = np.searchsorted(ut, torque), np.searchsorted(us, speed)
+        image[ii[island], jj[island]] = True
+        labels, count = label(image, structure=np.ones((3, 3)))
+        if count > 1:
+            lab = labels[ii, jj]
+            score = [float(np.sum((eta - level)[island & (lab == k)])) for k in range(1, count + 1)]
+            island &= lab == (int(np.argmax(score)) + 1)
+    wgt = eta[island] - level + 1e-9
+    return (float(np.average(speed[island], weights=wgt)), float(np.average(torque[island], weights=wgt)),
+            int(island.sum()), level)
+
+
+def _centroid(speed, torque, eta, w, options: FitOptions):
+    nc, tc, n_island, level = _island_centre(speed, torque, eta, options.island_drop_pct)
+    design = np.column_stack([np.ones_like(speed), -(speed - nc) ** 2, -(torque - tc) ** 2])
+    sw = np.sqrt(w)
+    coef, *_ = np.linalg.lstsq(design * sw[:, None], eta * sw, rcond=None)
+    b0, b1, b2 = (float(c) for c in coef)
+    if b1 < 0 or b2 < 0:
+        axis = "speed" if b1 < 0 else "torque"
+        return FailedEstimate("efficiency", f"linear least squares around the island centre gave a negative {axis} "
+                              "curvature (the map does not fall off that way); use --method nonlinear")
+    dof = speed.size - 3
+    cov3 = None
+    if dof > 0:
+        resid = (eta - design @ coef) * sw
+        cov3 = float(resid @ resid) / dof * np.linalg.pinv((design * w[:, None]).T @ design)
+    values = {"b0_pct": b0, "b1_per_rpm2": b1, "b2_per_nm2": b2, "speed_center_rpm": nc, "torque_center_nm": tc}
+    return values, cov3, {"island_points": n_island, "island_level_pct": level, "at_bound": []}
+
+
+def fit_efficiency(
+    samples,
+    torque_nm: np.ndarray | None = None,
+    efficiency_pct: np.ndarray | None = None,
+    options: FitOptions | None = None,
+    *,
+    weights: np.ndarray | None = None,
+) -> FitResult | FailedEstimate:
+    """Fit the paraboloid to efficiency samples.
+
+    Parameters
+    ----------
+    samples
+        Speeds in rpm (array), or a frame / :class:`EfficiencyMap` with ``speed_rpm``,
+        ``torque_nm``, ``efficiency_pct`` (then leave ``torque_nm`` and ``efficiency_pct`` out).
+    torque_nm, efficiency_pct
+        Torques (Nm, negative = generating) and efficiencies (percent, NaN = infeasible).
+    options
+        :class:`FitOptions` (method, region, selection, weighting, floor).
+    weights
+        Optional per-point weights (multiplied with ``options.weight``).
+
+    Returns
+    -------
+    FitResult
+        ``values``: ``b0_pct, b1_per_rpm2, b2_per_nm2, speed_center_rpm, torque_center_nm``
+        with ``stderr`` and ``correlation`` (that order; centres have no standard error with the
+        centroid method); ``quality``: RMS/mean/min/max error (surface - map) over the fitted
+        points, R^2, AIC/BIC; ``residuals``: map - surface at the fitted points. A
+        :class:`FailedEstimate` when the points cannot support a paraboloid or the fit fails.
+
+    Example
+    -------
+    >>> from ecobench.synth.efficiency_map import paraboloid_map
+    >>> res = fit_efficiency(paraboloid_map(seed=1, noise_pct=0.2))
+    >>> round(res.values["speed_center_rpm"]), round(res.values["torque_center_nm"])
+    (158, 73)
+    """
+    options = options or FitOptions()
+    speed, torque, eta = _arrays(samples, torque_nm, efficiency_pct)
+    mask, torque_fit, counts = select_points(speed, torque, eta, options)
+    s, t, e = speed[mask], torque_fit[mask], eta[mask]
+    failed = _check_support(s, t, options.region)
+    if failed is not None:
+        return failed
+    w = np.ones_like(e) if options.weight == "none" else np.maximum(e, 1e-3) / 100.0
+    if weights is not None:
+        w = w * np.asarray(weights, dtype=float)[mask]
+        if not (np.isfinite(w).all() and (w >= 0).all() and w.sum() > 0):
+            raise InputError("weights must be finite, >= 0 and not all zero")
+    fitted = (_nonlinear if options.method == "nonlinear" else _centroid)(s, t, e, w, options)
+    if isinstance(fitted, FailedEstimate):
+        return fitted
+    values, cov, info = fitted
+    return _result(values, cov, info, s, t, e, w, counts, options)
+
+
+def _arrays(samples, torque_nm, efficiency_pct) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    if isinstance(samples, EfficiencyMap):
+        return samples.speed_rpm, samples.torque_nm, samples.efficiency_pct
+    if isinstance(samples, pd.DataFrame):
+        missing = [c for c in ("speed_rpm", "torque_nm", "efficiency_pct") if c not in samples.columns]
+        if missing:
+            raise InputError(f"samples lack column(s) {', '.join(missing)}")
+        samples, torque_nm, efficiency_pct = samples["speed_rpm"], samples["torque_nm"], samples["efficiency_pct"]
+    if torque_nm is None or efficiency_pct is None:
+        raise InputError("give speed, torque and efficiency arrays (or one frame with all three)")
+    arrays = [np.asarray(a, dtype=float).ravel() for a in (samples, torque_nm, efficiency_pct)]
+    if len({a.size for a in arrays}) != 1:
+        raise InputError("speed, torque and efficiency arrays have different lengths")
+    if not (np.isfinite(arrays[0]).all() and np.isfinite(arrays[1]).all()):
+        raise InputError("speed and torque must be finite numbers (mark infeasible points with NaN efficiency)")
+    return arrays[0], arrays[1], arrays[2]
+
+
+def error_stats(model_pct: np.ndarray, data_pct: np.ndarray) -> dict:
+    """Mean, RMS, min, max of ``model - data`` (percentage points) and the point count."""
+    err = np.asarray(model_pct, dtype=float) - np.asarray(data_pct, dtype=float)
+    if err.size == 0:
+        return {"n_points": 0, "mean_error_pct": None, "rms_error_pct": None, "min_error_pct": None, "max_error_pct": None}
+    return {"n_points": int(err.size), "mean_error_pct": float(err.mean()), "rms_error_pct": float(np.sqrt(np.mean(err**2))),
+            "min_error_pct": float(err.min()), "max_error_pct": float(err.max())}
+
+
+def _result(values, cov, info, s, t, e, w, counts, options: FitOptions) -> FitResult:
+    model = paraboloid_pct(s, t, **values)
+    stats = error_stats(model, e)
+    rss = float(np.sum(w * (e - model) ** 2))
+    n = e.size
+    k = N_PARAMETERS if options.method == "nonlinear" else 3
+    tss = float(np.sum(w * (e - np.average(e, weights=w)) ** 2))
+    quality = {
+        "rms_error_pct": stats["rms_error_pct"], "mean_error_pct": stats["mean_error_pct"],
+        "min_error_pct": stats["min_error_pct"], "max_error_pct": stats["max_error_pct"],
+        "r_squared": 1.0 - rss / tss if tss > 0 else float("nan"),
+        "aic": n * np.log(max(rss, 1e-300) / n) + 2 * k, "bic": n * np.log(max(rss, 1e-300) / n) + np.log(n) * k,
+        "chi_square": rss, **counts,
+    }
+    if "nfev" in info:
+        quality["evaluations"] = info["nfev"]
+    stderr: dict[str, float | None] = {name: None for name in PARAM_NAMES}
+    correlation = None
+    warnings = []
+    if cov is not None:
+        size = cov.shape[0]
+        for i, name in enumerate(PARAM_NAMES[:size]):
+            stderr[name] = float(np.sqrt(max(cov[i, i], 0.0)))
+        correlation = correlation_from_covariance(cov) if size == N_PARAMETERS else None
+    elif options.method == "nonlinear":
+        warnings.append("standard errors unavailable: the fit's covariance matrix is singular (a parameter is not determined by the data)")
+    for name in info.get("at_bound", []):
+        warnings.append(f"{name} ended at a bound of the fit (the unconstrained optimum lies beyond it)")
+    extra = {"method": options.method, "region": options.region, "weight": options.weight,
+             "floor_pct": options.floor_pct, "parameter_order": list(PARAM_NAMES)}
+    if options.method == "centroid":
+        extra["island"] = {"n_points": info["island_points"], "level_pct": info["island_level_pct"]}
+    return FitResult(kind="efficiency", values={k2: float(v) for k2, v in values.items()}, stderr=stderr,
+                     correlation=correlation, residuals=e - model, quality=quality, extra=extra, warnings=warnings)
+
+
+# ---------------------------------------------------------------------------------------------
+# error analysis
+
+
+def as_section(result: FitResult) -> SimpleNamespace:
+    """The fitted values as an object :func:`ecobench.models.efficiency.efficiency_pct` accepts."""
+    return SimpleNamespace(**result.values, floor_pct=result.extra.get("floor_pct", 5.0))
+
+
+def model_pct(result: FitResult, speed_rpm, torque_nm) -> np.ndarray:
+    """The fitted model as the simulator evaluates it (|T|, clipped to ``[floor_pct, B0]``)."""
+    section = as_section(result)
+    floor = min(section.floor_pct, section.b0_pct - 1e-9)
+    return np.clip(efficiency_pct(speed_rpm, torque_nm, section), floor, section.b0_pct)
+
+
+def map_errors(result: FitResult, emap: EfficiencyMap) -> dict:
+    """Error analysis (a): the surface as fitted against every feasible map point of the region."""
+    in_region, torque_fit = region_torque(emap.torque_nm, result.extra["region"])
+    m = in_region & emap.feasible
+    surface = paraboloid_pct(emap.speed_rpm[m], torque_fit[m], **result.values)
+    return error_stats(surface, emap.efficiency_pct[m])
+
+
+def operating_point_errors(result: FitResult, emap: EfficiencyMap, points: pd.DataFrame) -> dict:
+    """Error analysis (b)/(c): clipped model against the map interpolated at operating points.
+
+    Points outside the fitted region (by the sign of torque) and points where the map has no
+    value (outside its feasible area) are counted and left out. Braking points read the map at
+    ``|T|`` when the map has no generating region (SPEC §2).
+    """
+    speed = np.asarray(points["speed_rpm"], dtype=float)
+    torque = np.asarray(points["torque_nm"], dtype=float)
+    region = result.extra["region"]
+    if region == "motoring":
+        use = torque > 0
+    elif region == "generating":
+        use = torque < 0
+    else:
+        use = torque != 0
+    lookup_t = torque if emap.has_generating else np.abs(torque)
+    data = np.full(speed.shape, np.nan)
+    if use.any():
+        data[use] = emap.interpolate(speed[use], lookup_t[use])
+    on_map = use & np.isfinite(data)
+    stats = error_stats(model_pct(result, speed[on_map], torque[on_map]), data[on_map])
+    stats.update({"n_total": int(speed.size), "n_in_region": int(use.sum()), "n_outside_map": int((use & ~on_map).sum())})
+    return stats
+
+
+def fit_efficiency_map(
+    emap: EfficiencyMap,
+    options: FitOptions | None = None,
+    *,
+    cycle_points: pd.DataFrame | None = None,
+    cycle_name: str | None = None,
+    trace_points: pd.DataFrame | None = None,
+    trace_name: str | None = None,
+) -> FitResult | FailedEstimate:
+    """Fit a map and run the thesis's error analysis.
+
+    Parameters
+    ----------
+    emap
+        The map (:func:`ecobench.data.efficiency_map.load_efficiency_map` or ``map_from_samples``).
+    cycle_points
+        Operating points of a drive cycle (:func:`ecobench.models.operating_points.cycle_operating_points`).
+    trace_points
+        Operating points from a trace (:func:`ecobench.data.efficiency_map.load_operating_points`).
+
+    Returns
+    -------
+    FitResult
+        As :func:`fit_efficiency`, with ``extra["error_analysis"]`` holding ``map`` and, when
+        given, ``cycle`` and ``operating_points``; ``quality["rms_error_pct"]`` is the map
+        figure (a); ``extra["map"]`` describes the map and what was assumed reading it.
+    """
+    options = options or FitOptions()
+    result = fit_efficiency(emap, options=options)
+    if isinstance(result, FailedEstimate):
+        return result
+    analysis = {"map": map_errors(result, emap)}
+    result.quality["fit_rms_error_pct"] = result.quality["rms_error_pct"]
+    result.quality["rms_error_pct"] = analysis["map"]["rms_error_pct"]
+    for key, points, name in (("cycle", cycle_points, cycle_name), ("operating_points", trace_points, trace_name)):
+        if points is None:
+            continue
+        stats = operating_point_errors(result, emap, points)
+        if name:
+            stats["source"] = name
+        if key == "cycle" and "clipped" in points:
+            stats["n_torque_clipped"] = int(np.asarray(points["clipped"]).sum())
+        analysis[key] = stats
+        if stats["n_in_region"] and stats["n_outside_map"] > OUTSIDE_WARN_FRACTION * stats["n_in_region"]:
+            result.warnings.append(f"{stats['n_outside_map']} of {stats['n_in_region']} {key.replace('_', ' ')} points "
+                                   f"fall outside the map's feasible area and were left out of the error figures")
+        if stats["n_points"] == 0:
+            result.warnings.append(f"no {key.replace('_', ' ')} point lies on the map in the {options.region} region")
+    result.extra["error_analysis"] = analysis
+    result.extra["map"] = emap.summary()
+    result.warnings[:0] = list(emap.warnings)
+    return result
+
+
+def efficiency_section(result: FitResult) -> dict:
+    """The ``[efficiency]`` table for a fitted result (provenance added by the caller)."""
+    v = result.values
+    section = {name: float(v[name]) for name in PARAM_NAMES}
+    section.update({f"{name}_stderr": result.stderr.get(name) for name in PARAM_NAMES})
+    section = {k: val for k, val in section.items() if val is not None}
+    analysis = result.extra.get("error_analysis", {})
+    section.update({
+        "floor_pct": float(min(result.extra["floor_pct"], v["b0_pct"] - 1e-6)),
+        "rms_error_pct": float(result.quality["rms_error_pct"]),
+        "region": result.extra["region"], "method": result.extra["method"],
+        "n_points": int(result.quality["n_fitted"]),
+    })
+    if "map" in analysis and analysis["map"]["n_points"]:
+        section["mean_error_pct"] = analysis["map"]["mean_error_pct"]
+        section["max_abs_error_pct"] = max(abs(analysis["map"]["min_error_pct"]), abs(analysis["map"]["max_error_pct"]))
+    if analysis.get("cycle", {}).get("rms_error_pct") is not None:
+        section["cycle_rms_error_pct"] = analysis["cycle"]["rms_error_pct"]
+        if analysis["cycle"].get("source"):
+            section["cycle_name"] = analysis["cycle"]["source"]
+    if result.correlation is not None:
+        section["correlation"] = [[float(x) for x in row] for row in np.asarray(result.correlation)]
+    return section
