@@ -193,15 +193,6 @@ class TorqueLimit(Section):
     torque_max_nm: Positive
     speed_max_mps: Positive
     lines: list[TorqueLine] = Field(default_factory=list)
-    # written by fit-torque-limit: lines ordered by speed, where the active line changes, where
-    # the envelope reaches zero, the fit's RMS torque error and standard errors
-    breakpoints_mps: list[float] | None = None
-    zero_torque_speed_mps: Positive | None = None
-    zero_torque_speed_stderr_mps: NonNegative | None = None
-    rms_error_nm: NonNegative | None = None
-    line_stderr: list[dict[str, float]] | None = None
-    measured_speed_min_mps: NonNegative | None = None
-    measured_speed_max_mps: NonNegative | None = None
 
 
 class ThermalStage(Strict):
@@ -217,13 +208,6 @@ class Thermal(Section):
     stages: list[ThermalStage] = Field(min_length=1)
     stage_stderr: list[dict[str, float]] | None = None
     limit_c: float | None = None
-    #: measured node this network predicts (e.g. "junction", "case"); "" for the only one
-    node: str = ""
-    #: derived from the stages (sum of R_i), kept for readers of the file
-    total_resistance_k_per_w: Positive | None = None
-    rms_error_k: NonNegative | None = None
-    #: equivalent Cauer ladder from the input node (same impedance; physical node temperatures)
-    cauer: list[ThermalStage] | None = None
 
 
 class Pacejka(Strict):
@@ -235,11 +219,6 @@ class Pacejka(Strict):
     e: Annotated[float, Field(le=1)]
     camber_per_n: float = 0.0
     nominal_load_n: Positive | None = None
-    #: which axle's tyre this is ("front" / "rear"), written by fit-tyre pacejka
-    axle: str | None = None
-    #: B*C*D at the nominal load (N/rad) and the fit's RMS force error as a fraction of D
-    cornering_stiffness_n_per_rad: Positive | None = None
-    rms_error_fraction_of_d: NonNegative | None = None
 
 
 class Tyre(Section):
@@ -252,15 +231,6 @@ class Tyre(Section):
     pacejka: Pacejka | None = None
     pacejka_front: Pacejka | None = None
     pacejka_rear: Pacejka | None = None
-
-
-class Lateral(Section):
-    """Geometry and inertia of the lateral motorcycle model (SPEC §6, Table 3.7)."""
-
-    lf_m: Positive
-    lr_m: Positive
-    yaw_inertia_kg_m2: Positive
-    caster_rad: Annotated[float, Field(ge=0, lt=1.5707963267948966)]
 
 
 class Throttle(Section):
@@ -325,7 +295,6 @@ class ParameterSet(Strict):
     torque_limit: TorqueLimit | None = None
     thermal: dict[str, Thermal] = Field(default_factory=dict)
     tyre: Tyre | None = None
-    lateral: Lateral | None = None
     throttle: Throttle | None = None
     controller: Controller | None = None
 
