@@ -193,6 +193,15 @@ class TorqueLimit(Section):
     torque_max_nm: Positive
     speed_max_mps: Positive
     lines: list[TorqueLine] = Field(default_factory=list)
+    # written by fit-torque-limit: lines ordered by speed, where the active line changes, where
+    # the envelope reaches zero, the fit's RMS torque error and standard errors
+    breakpoints_mps: list[float] | None = None
+    zero_torque_speed_mps: Positive | None = None
+    zero_torque_speed_stderr_mps: NonNegative | None = None
+    rms_error_nm: NonNegative | None = None
+    line_stderr: list[dict[str, float]] | None = None
+    measured_speed_min_mps: NonNegative | None = None
+    measured_speed_max_mps: NonNegative | None = None
 
 
 class ThermalStage(Strict):
