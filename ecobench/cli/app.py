@@ -8,6 +8,7 @@ import typer
 
 from ecobench import __version__
 from ecobench.cli import calibrate_throttle, datasets, params, recipe
+from ecobench.cli import fit_torque_limit
 
 app = typer.Typer(
     name="ecobench",
@@ -34,6 +35,7 @@ def _main(
 
 
 app.command("calibrate-throttle", help=calibrate_throttle.HELP)(calibrate_throttle.command)
+app.command("fit-torque-limit", help=fit_torque_limit.HELP)(fit_torque_limit.command)
 app.add_typer(params.app, name="params")
 app.add_typer(datasets.app, name="datasets")
 app.add_typer(recipe.app, name="recipe")
