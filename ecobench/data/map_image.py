@@ -1,0 +1,831 @@
+"""Efficiency-map pictures -> (speed, torque, efficiency) samples (SPEC §3, issue 4).
+
+A datasheet figure or an FEA screenshot of a motor efficiency map is read in five steps:
+
+1. **frame**: the axes frame is found as the largest rectangle of long, thin, dark, straight lines
+   (morphological opening of the dark-pixel mask with long line kernels);
+2. **colour bar**: a tall (or wide) thin filled strip outside the frame; its central column gives
+   the palette (colour -> value, linearly between the two ends of the bar);
+3. **axes**: pixel -> speed/torque from the ranges at the frame edges or from two reference pixels;
+4. **colours**: every pixel inside the frame is compared with the palette in CIE Lab (perceptual
+   distances); pixels far from every palette colour are not data (white background and the blank
+   region above the torque limit, black contour lines, text), nor are straight grid lines and the
+   anti-aliased rim around all of those;
+5. **samples**: kept pixels on a regular stride, plus the centre of the highest-efficiency island
+   (the thesis takes the paraboloid centre "from image analysis").
+
+Maps drawn only as iso-efficiency lines (no colour bar) are read with ``levels``: the lines are
+ordered by their elliptic distance from the innermost closed line and given the levels in turn.
+
+Example
+-------
+>>> from ecobench.data.map_image import ImageOptions, extract_map_samples  # doctest: +SKIP
+>>> ext = extract_map_samples("map.png", ImageOptions(speed_range=(0, 800), torque_range=(0, 190),
+...                                                   colorbar_range=(40, 96)))  # doctest: +SKIP
+>>> ext.samples.head()  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import cv2
+import numpy as np
+import pandas as pd
+from scipy.ndimage import median_filter
+from scipy.spatial import cKDTree
+
+from ecobench.errors import InputError
+from ecobench.models.efficiency import RAD_S_PER_RPM
+
+#: smallest picture accepted (width, height in pixels)
+MIN_IMAGE_PX = (120, 100)
+#: a pixel farther than this from every colour-bar colour (CIE76 Delta E) is not data
+REJECT_DELTA_E = 10.0
+#: colour-bar entries closer than this to each other belong to one band of a banded bar
+BAND_DELTA_E = 3.0
+#: pixels this close to a rejected pixel are dropped too (anti-aliasing, JPEG ringing)
+RIM_PX = 2
+#: default number of samples returned (a regular stride is chosen to stay near it)
+MAX_SAMPLES = 5000
+SPEED_UNITS = {"rpm": 1.0, "rad_s": 1.0 / RAD_S_PER_RPM}
+REASONS = ("background", "dark", "grid", "rim", "other")
+
+Box = tuple[int, int, int, int]
+
+
+@dataclass(frozen=True)
+class ImageOptions:
+    """How to read an efficiency-map picture.
+
+    Parameters
+    ----------
+    speed_range, torque_range
+        Axis values at the plot frame's left/right (speed) and bottom/top (torque) edges.
+    colorbar_range
+        Efficiency (%) at the low and high ends of the colour bar.
+    plot_box, colorbar_box
+        ``x0, y0, x1, y1`` pixels overriding detection: the frame lines, or the first and last
+        coloured pixels of the colour bar (inclusive).
+    speed_ref, torque_ref
+        ``px1, value1, px2, value2``: two reference pixels per axis (x pixels for speed, y
+        pixels for torque), instead of the ranges, for frames that are not the axis range.
+    levels
+        Efficiency levels (%) of an iso-line map without a colour bar.
+    speed_unit
+        ``"rpm"`` or ``"rad_s"``: the unit of the speed axis (samples are always in rpm).
+    max_samples
+        About how many samples to return (regular pixel stride).
+    """
+
+    speed_range: tuple[float, float] | None = None
+    torque_range: tuple[float, float] | None = None
+    colorbar_range: tuple[float, float] | None = None
+    plot_box: tuple[int, int, int, int] | None = None
+    colorbar_box: tuple[int, int, int, int] | None = None
+    speed_ref: tuple[float, float, float, float] | None = None
+    torque_ref: tuple[float, float, float, float] | None = None
+    levels: list[float] | None = None
+    speed_unit: str = "rpm"
+    max_samples: int = MAX_SAMPLES
+
+
+@dataclass(frozen=True)
+class AxisMap:
+    """Linear pixel <-> value map of one axis: ``value = value1 + (px - px1) * scale``."""
+
+    px1: float
+    value1: float
+    scale: float
+
+    def value(self, px):
+        return self.value1 + (np.asarray(px, dtype=float) - self.px1) * self.scale
+
+    def pixel(self, value):
+        return self.px1 + (np.asarray(value, dtype=float) - self.value1) / self.scale
+
+
+@dataclass
+class Palette:
+    """Colour-bar colours (Lab) from the low end to the high end, with the value of each."""
+
+    lab: np.ndarray
+    values_pct: np.ndarray
+    banded: bool
+    band_width_pct: float | None
+
+
+@dataclass
+class MapImageExtraction:
+    """What was read from an efficiency-map picture.
+
+    Attributes
+    ----------
+    samples
+        Tidy table with columns ``speed_rpm``, ``torque_nm``, ``efficiency_pct``.
+    """
+
+    samples: pd.DataFrame
+    path: str
+    image_bgr: np.ndarray = field(repr=False)
+    plot_box: Box
+    colorbar_box: Box | None
+    detection: dict[str, str]
+    speed_axis: AxisMap
+    torque_axis: AxisMap
+    #: per pixel of the frame interior: -1 kept, else index into REASONS
+    pixel_class: np.ndarray = field(repr=False)
+    interior: Box
+    stride_px: int
+    island: dict[str, Any]
+    palette: Palette | None = field(default=None, repr=False)
+    levels: list[float] | None = None
+    warnings: list[str] = field(default_factory=list)
+
+    def pixel_counts(self) -> dict[str, Any]:
+        """Pixels of the frame interior kept and rejected (by reason)."""
+        cls = self.pixel_class
+        by = {name: int(np.count_nonzero(cls == i)) for i, name in enumerate(REASONS)}
+        return {"plot": int(cls.size), "kept": int(np.count_nonzero(cls < 0)),
+                "rejected": int(np.count_nonzero(cls >= 0)), "rejected_by_reason": by}
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready description of the extraction."""
+        h, w = self.image_bgr.shape[:2]
+        eff = self.samples["efficiency_pct"]
+        out = {
+            "image": self.path,
+            "image_size_px": [w, h],
+            "plot_box": list(self.plot_box),
+            "colorbar_box": None if self.colorbar_box is None else list(self.colorbar_box),
+            "detection": dict(self.detection),
+            "pixels": self.pixel_counts(),
+            "samples": int(len(self.samples)),
+            "sample_stride_px": self.stride_px,
+            "speed_range_rpm": [float(self.speed_axis.value(self.plot_box[0])), float(self.speed_axis.value(self.plot_box[2]))],
+            "torque_range_nm": [float(self.torque_axis.value(self.plot_box[3])), float(self.torque_axis.value(self.plot_box[1]))],
+            "efficiency_range_pct": [float(eff.min()), float(eff.max())],
+            "island_center": dict(self.island),
+            "warnings": list(self.warnings),
+        }
+        if self.palette is not None:
+            out["colorbar"] = {"banded": self.palette.banded, "band_width_pct": self.palette.band_width_pct,
+                               "entries": int(len(self.palette.values_pct))}
+        if self.levels is not None:
+            out["levels_pct"] = list(self.levels)
+        return _plain(out)
+
+    def overlay_png(self, eta_model: Callable | None = None) -> bytes:
+        """The picture with what was detected drawn over it, as PNG bytes.
+
+        Frame (green), colour bar (magenta), rejected pixels tinted red, the sample points,
+        the island centre (cross) and, with ``eta_model(speed_rpm, torque_nm) -> %``, that
+        model's contours at the colour-bar levels.
+        """
+        return _overlay(self, eta_model)
+
+
+# --------------------------------------------------------------------------------------------
+# public entry point
+
+
+def extract_map_samples(path: str | os.PathLike, options: ImageOptions) -> MapImageExtraction:
+    """Read (speed, torque, efficiency) samples from an efficiency-map picture.
+
+    Parameters
+    ----------
+    path
+        PNG or JPEG (anything OpenCV decodes).
+    options
+        Axis ranges or reference pixels, colour-bar range (or iso-line levels), overrides.
+
+    Returns
+    -------
+    MapImageExtraction
+
+    Raises
+    ------
+    InputError
+        Not an image, tiny image, invalid ranges, no detectable frame or colour bar (the message
+        names ``--plot-box`` / ``--colorbar-box``), greyscale picture with a colour colour-bar,
+        too few pixels matching the colour bar.
+    """
+    name = str(path)
+    _check_options(name, options)
+    bgr = read_image(path)
+    h, w = bgr.shape[:2]
+    gray = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+    lab = bgr_to_lab(bgr)
+    detection: dict[str, str] = {}
+    if options.plot_box is not None:
+        plot_box = _check_box(name, options.plot_box, (w, h), "--plot-box")
+        detection["plot_box"] = "override"
+    else:
+        plot_box = detect_plot_box(gray)
+        if plot_box is None:
+            raise InputError(f"{name}: no plot frame detected (no rectangle of long dark lines); "
+                             "give --plot-box X0 Y0 X1 Y1 (pixels of the frame lines)")
+        detection["plot_box"] = "frame-lines"
+    speed_axis, torque_axis = _axes(name, options, plot_box)
+    interior = _interior(name, plot_box)
+    if options.levels is not None:
+        return _extract_levels(name, bgr, lab, plot_box, interior, detection, speed_axis, torque_axis, options)
+    if options.colorbar_box is not None:
+        cbar_box = _check_box(name, options.colorbar_box, (w, h), "--colorbar-box")
+        detection["colorbar_box"] = "override"
+    else:
+        cbar_box = detect_colorbar(lab, plot_box)
+        if cbar_box is None:
+            raise InputError(f"{name}: no colour bar detected beside the plot; give --colorbar-box X0 Y0 X1 Y1 "
+                             "(first and last coloured pixels), or --levels for an iso-line map")
+        detection["colorbar_box"] = "strip"
+    palette = colorbar_palette(lab, cbar_box, options.colorbar_range)
+    detection["colorbar_orientation"] = _orientation(cbar_box)
+    return _extract_colours(name, bgr, lab, plot_box, interior, cbar_box, palette, detection,
+                            speed_axis, torque_axis, options)
+
+
+# --------------------------------------------------------------------------------------------
+# reading and validation
+
+
+def read_image(path: str | os.PathLike) -> np.ndarray:
+    """Decode a picture as 8-bit BGR (alpha composited on white, grey expanded, 16-bit scaled)."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{p}: file not found")
+    raw = np.fromfile(p, dtype=np.uint8)
+    img = cv2.imdecode(raw, cv2.IMREAD_UNCHANGED) if raw.size else None
+    if img is None:
+        raise InputError(f"{p}: not an image OpenCV can read (expected PNG or JPEG)")
+    if img.dtype == np.uint16:
+        img = (img / 257.0 + 0.5).astype(np.uint8)
+    elif img.dtype != np.uint8:
+        raise InputError(f"{p}: unsupported pixel type {img.dtype} (expected 8- or 16-bit PNG/JPEG)")
+    if img.ndim == 2:
+        img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    elif img.shape[2] == 4:
+        alpha = img[:, :, 3:4].astype(np.float32) / 255.0
+        img = (img[:, :, :3] * alpha + 255.0 * (1.0 - alpha) + 0.5).astype(np.uint8)
+    h, w = img.shape[:2]
+    if w < MIN_IMAGE_PX[0] or h < MIN_IMAGE_PX[1]:
+        raise InputError(f"{p}: image is {w}x{h} pixels, too small to read a map from "
+                         f"(at least {MIN_IMAGE_PX[0]}x{MIN_IMAGE_PX[1]})")
+    return np.ascontiguousarray(img)
+
+
+def bgr_to_lab(bgr: np.ndarray) -> np.ndarray:
+    """CIE L*a*b* (L 0-100) of 8-bit BGR pixels, float32."""
+    return cv2.cvtColor(bgr.astype(np.float32) / 255.0, cv2.COLOR_BGR2Lab)
+
+
+def _range(name: str, value, flag: str, unit: str) -> tuple[float, float] | None:
+    if value is None:
+        return None
+    lo, hi = (float(v) for v in value)
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        raise InputError(f"{name}: {flag} {lo:g} {hi:g}: values must be finite")
+    if hi <= lo:
+        what = "zero-width" if hi == lo else "reversed"
+        raise InputError(f"{name}: {flag} {lo:g} {hi:g} is {what}; give LOW HIGH with LOW < HIGH ({unit})")
+    return lo, hi
+
+
+def _check_options(name: str, opt: ImageOptions) -> None:
+    if opt.speed_unit not in SPEED_UNITS:
+        raise InputError(f"{name}: speed unit {opt.speed_unit!r} unknown; use one of {', '.join(SPEED_UNITS)}")
+    _range(name, opt.speed_range, "--speed-range", opt.speed_unit)
+    _range(name, opt.torque_range, "--torque-range", "Nm")
+    cb = _range(name, opt.colorbar_range, "--colorbar-range", "%")
+    if cb is not None and (cb[0] < 0 or cb[1] > 100):
+        raise InputError(f"{name}: --colorbar-range {cb[0]:g} {cb[1]:g} is outside 0-100 (efficiency in percent)")
+    if opt.levels is not None:
+        lv = [float(v) for v in opt.levels]
+        if len(lv) < 2 or any(b <= a for a, b in zip(lv, lv[1:])) or lv[0] < 0 or lv[-1] > 100:
+            raise InputError(f"{name}: --levels {','.join(f'{v:g}' for v in lv)}: give at least two increasing "
+                             "efficiency levels within 0-100")
+    elif cb is None:
+        raise InputError(f"{name}: give --colorbar-range LOW HIGH (efficiency % at the colour bar's ends), "
+                         "or --levels for an iso-line map")
+    for ref, flag in ((opt.speed_ref, "--speed-ref"), (opt.torque_ref, "--torque-ref")):
+        if ref is not None:
+            px1, v1, px2, v2 = (float(v) for v in ref)
+            if px1 == px2 or v1 == v2 or not np.all(np.isfinite([px1, v1, px2, v2])):
+                raise InputError(f"{name}: {flag} {px1:g} {v1:g} {px2:g} {v2:g}: the two reference pixels "
+                                 "and their values must differ")
+    if opt.speed_ref is None and opt.speed_range is None:
+        raise InputError(f"{name}: give --speed-range LOW HIGH (at the frame's left/right edges) or --speed-ref PX VALUE PX VALUE")
+    if opt.torque_ref is None and opt.torque_range is None:
+        raise InputError(f"{name}: give --torque-range LOW HIGH (at the frame's bottom/top edges) or --torque-ref PX VALUE PX VALUE")
+    if opt.max_samples < 10:
+        raise InputError(f"{name}: max_samples {opt.max_samples} is too small (at least 10)")
+
+
+def _check_box(name: str, box, size: tuple[int, int], flag: str) -> Box:
+    x0, y0, x1, y1 = (int(round(float(v))) for v in box)
+    w, h = size
+    if not (0 <= x0 < x1 < w and 0 <= y0 < y1 < h):
+        raise InputError(f"{name}: {flag} {x0} {y0} {x1} {y1} must satisfy 0 <= X0 < X1 < {w} and 0 <= Y0 < Y1 < {h}")
+    if max(x1 - x0, y1 - y0) < 10:
+        raise InputError(f"{name}: {flag} {x0} {y0} {x1} {y1} is smaller than 10 pixels")
+    return x0, y0, x1, y1
+
+
+def _axes(name: str, opt: ImageOptions, plot_box: Box) -> tuple[AxisMap, AxisMap]:
+    x0, y0, x1, y1 = plot_box
+    to_rpm = SPEED_UNITS[opt.speed_unit]
+    if opt.speed_ref is not None:
+        px1, v1, px2, v2 = (float(v) for v in opt.speed_ref)
+    else:
+        (v1, v2), px1, px2 = opt.speed_range, x0, x1
+    speed = AxisMap(px1, v1 * to_rpm, (v2 - v1) * to_rpm / (px2 - px1))
+    if opt.torque_ref is not None:
+        py1, t1, py2, t2 = (float(v) for v in opt.torque_ref)
+    else:
+        (t1, t2), py1, py2 = opt.torque_range, y1, y0
+    torque = AxisMap(py1, t1, (t2 - t1) / (py2 - py1))
+    if speed.scale <= 0 or torque.scale >= 0:
+        raise InputError(f"{name}: the reference pixels make speed decrease to the right or torque decrease "
+                         "upwards; check --speed-ref / --torque-ref")
+    return speed, torque
+
+
+def _interior(name: str, plot_box: Box) -> Box:
+    x0, y0, x1, y1 = plot_box
+    m = 3
+    if x1 - x0 < 40 or y1 - y0 < 30:
+        raise InputError(f"{name}: the plot frame {x0} {y0} {x1} {y1} is too small to read "
+                         "(at least 40x30 pixels); check --plot-box")
+    return x0 + m, y0 + m, x1 - m + 1, y1 - m + 1
+
+
+def _orientation(box: Box) -> str:
+    return "vertical" if box[3] - box[1] >= box[2] - box[0] else "horizontal"
+
+
+# --------------------------------------------------------------------------------------------
+# detection
+
+
+def _line_masks(gray: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Long thin dark horizontal and vertical lines."""
+    h, w = gray.shape
+    dark = (gray < 110).astype(np.uint8)
+    # thin: a line pixel has light pixels within 3 px across the line (a filled dark area does not)
+    thick_v = cv2.erode(dark, np.ones((7, 1), np.uint8))
+    thick_h = cv2.erode(dark, np.ones((1, 7), np.uint8))
+    thin_h = dark & (1 - thick_v)
+    thin_v = dark & (1 - thick_h)
+    hl = cv2.morphologyEx(thin_h, cv2.MORPH_OPEN, np.ones((1, max(20, w // 8)), np.uint8))
+    vl = cv2.morphologyEx(thin_v, cv2.MORPH_OPEN, np.ones((max(20, h // 8), 1), np.uint8))
+    return hl, vl
+
+
+def detect_plot_box(gray: np.ndarray) -> Box | None:
+    """The axes frame: the largest rectangle (or L) of long thin dark lines, or ``None``.
+
+    Returns the pixel positions of the frame lines ``(x0, y0, x1, y1)``.
+    """
+    h, w = gray.shape
+    hl, vl = _line_masks(gray)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(hl | vl, connectivity=8)
+    best, best_area = None, 0
+    for k in range(1, n):
+        bx, by, bw, bh, _ = stats[k]
+        if bw < w / 5 or bh < h / 5 or (bw > 0.97 * w and bh > 0.97 * h) or bw * bh <= best_area:
+            continue
+        comp = labels[by:by + bh, bx:bx + bw] == k
+        rows = (hl[by:by + bh, bx:bx + bw].astype(bool) & comp).sum(axis=1)
+        cols = (vl[by:by + bh, bx:bx + bw].astype(bool) & comp).sum(axis=0)
+        if rows.max() < 0.6 * bw or cols.max() < 0.6 * bh:
+            continue
+        best, best_area = (bx, by, bw, bh, rows, cols), bw * bh
+    if best is None:
+        return None
+    bx, by, bw, bh, rows, cols = best
+    return (bx + _edge_line(cols[:6], 0.5 * bh, 0), by + _edge_line(rows[:6], 0.5 * bw, 0),
+            bx + _edge_line(cols[-6:], 0.5 * bh, bw - 6), by + _edge_line(rows[-6:], 0.5 * bw, bh - 6))
+
+
+def _edge_line(coverage: np.ndarray, needed: float, offset: int) -> int:
+    """Centre of the line rows/columns near one edge of the frame's bounding box."""
+    idx = np.flatnonzero(coverage >= needed)
+    if idx.size == 0:  # missing side (an L-shaped frame): the bounding box edge is the best guess
+        return offset if offset == 0 else offset + len(coverage) - 1
+    return int(round(offset + idx.mean()))
+
+
+def detect_colorbar(lab: np.ndarray, plot_box: Box) -> Box | None:
+    """The colour bar: a tall (or wide) thin filled strip outside the frame, or ``None``.
+
+    Returns the first and last coloured pixels ``(x0, y0, x1, y1)`` (inclusive), without the
+    bar's outline.
+    """
+    h, w = lab.shape[:2]
+    L, chroma = lab[:, :, 0], np.hypot(lab[:, :, 1], lab[:, :, 2])
+    content = ((L < 94) | (chroma > 12)).astype(np.uint8)
+    x0, y0, x1, y1 = plot_box
+    m = 6
+    content[max(0, y0 - m):y1 + m + 1, max(0, x0 - m):x1 + m + 1] = 0
+    content = cv2.morphologyEx(content, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(content, connectivity=4)
+    pw, ph = x1 - x0, y1 - y0
+    best, best_area = None, 0
+    for k in range(1, n):
+        bx, by, bw, bh, area = stats[k]
+        vertical = bh >= 3 * bw and bh >= 0.3 * ph and bw >= 4
+        horizontal = bw >= 3 * bh and bw >= 0.3 * pw and bh >= 4
+        if (vertical or horizontal) and area >= 0.8 * bw * bh and area > best_area:
+            best, best_area = (bx, by, bx + bw - 1, by + bh - 1), area
+    if best is None:
+        return None
+    return _trim_outline(L, chroma, best)
+
+
+def _trim_outline(L: np.ndarray, chroma: np.ndarray, box: Box) -> Box | None:
+    """Drop the black outline rows/columns at the edges of a detected colour-bar strip."""
+    x0, y0, x1, y1 = box
+    black = (L < 20) & (chroma < 10)
+    for _ in range(4):
+        sub = black[y0:y1 + 1, x0:x1 + 1]
+        moved = False
+        if sub[:, 0].mean() > 0.6:
+            x0, moved = x0 + 1, True
+        if sub[:, -1].mean() > 0.6:
+            x1, moved = x1 - 1, True
+        if sub[0, :].mean() > 0.6:
+            y0, moved = y0 + 1, True
+        if sub[-1, :].mean() > 0.6:
+            y1, moved = y1 - 1, True
+        if not moved or x1 - x0 < 2 or y1 - y0 < 2:
+            break
+    return (x0, y0, x1, y1) if x1 - x0 >= 2 and y1 - y0 >= 2 else None
+
+
+# --------------------------------------------------------------------------------------------
+# colour bar -> palette
+
+
+def colorbar_palette(lab: np.ndarray, box: Box, value_range: tuple[float, float]) -> Palette:
+    """Colours of the colour bar from its low to its high end, with their values.
+
+    The bar's central part is median-filtered across and along its length (JPEG noise, thin
+    edge lines). Each entry's value is the middle of the run of near-identical colours around it:
+    the band centre on a banded bar, the entry's own value on a continuous one.
+    """
+    x0, y0, x1, y1 = box
+    strip = lab[y0:y1 + 1, x0:x1 + 1]
+    if _orientation(box) == "vertical":
+        c = strip.shape[1]
+        prof = np.median(strip[:, c // 5: max(c // 5 + 1, c - c // 5)], axis=1)[::-1]  # bottom (low) first
+    else:
+        r = strip.shape[0]
+        prof = np.median(strip[r // 5: max(r // 5 + 1, r - r // 5)], axis=0)
+    prof = median_filter(prof, size=(5, 1), mode="nearest")
+    n = len(prof)
+    lo, hi = value_range
+    pos = lo + (np.arange(n) + 0.5) / n * (hi - lo)
+    values = np.empty(n)
+    for i in range(n):
+        near = np.linalg.norm(prof - prof[i], axis=1) < BAND_DELTA_E
+        left = i - (np.flatnonzero(~near[:i][::-1])[:1].tolist() or [i])[0]
+        right = i + (np.flatnonzero(~near[i + 1:])[:1].tolist() or [n - 1 - i])[0]
+        values[i] = 0.5 * (pos[left] + pos[right])
+    # banded: long runs of entries share one value (a continuous bar's values change every pixel
+    # or every few pixels where the bar is quantised)
+    edges = np.flatnonzero(np.diff(values) != 0) + 1
+    runs = np.diff(np.concatenate([[0], edges, [n]]))
+    long_runs = runs[runs >= max(6, n // 40)]
+    banded = bool(long_runs.sum() > 0.6 * n)
+    band_width = float(np.median(long_runs) * (hi - lo) / n) if banded else None
+    return Palette(prof.astype(np.float32), values, banded, band_width)
+
+
+# --------------------------------------------------------------------------------------------
+# pixel classification
+
+
+def _nearest(bgr_region: np.ndarray, palette: Palette) -> tuple[np.ndarray, np.ndarray]:
+    """Distance (Delta E) to, and index of, the nearest palette colour for every pixel.
+
+    Done once per distinct colour (a flat-coloured map has few), with a KD-tree on the palette.
+    """
+    flat = bgr_region.reshape(-1, 3).astype(np.int32)
+    codes = (flat[:, 0] << 16) | (flat[:, 1] << 8) | flat[:, 2]
+    uniq, inverse = np.unique(codes, return_inverse=True)
+    colours = np.stack([(uniq >> 16) & 255, (uniq >> 8) & 255, uniq & 255], axis=1).astype(np.uint8)
+    lab_u = bgr_to_lab(colours[None, :, :])[0]
+    dist, idx = cKDTree(palette.lab).query(lab_u, k=1)
+    shape = bgr_region.shape[:2]
+    return dist[inverse].reshape(shape), idx[inverse].reshape(shape)
+
+
+def _grid_mask(lab: np.ndarray) -> np.ndarray:
+    """Pixels on straight horizontal or vertical lines that cross much of the plot (grid lines)."""
+    mask = np.zeros(lab.shape[:2], dtype=bool)
+    for axis in (0, 1):
+        a = np.moveaxis(lab, axis, 0)
+        d = np.zeros(a.shape[:2], dtype=np.float32)
+        # second difference across the line: large on a 1-3 px line, small on smooth colour
+        d[2:-2] = np.linalg.norm(a[2:-2] - 0.5 * (a[:-4] + a[4:]), axis=2)
+        hot = d > 6.0
+        lines = hot.mean(axis=1) > 0.25
+        lines = lines | np.roll(lines, 1) | np.roll(lines, -1)
+        m = lines[:, None] & (d > 3.0)
+        mask |= m if axis == 0 else m.T
+    return mask
+
+
+def _classify(bgr_in: np.ndarray, lab_in: np.ndarray, dist: np.ndarray, tol: float) -> np.ndarray:
+    """-1 for kept pixels, else the index of the rejection reason in :data:`REASONS`."""
+    L, chroma = lab_in[:, :, 0], np.hypot(lab_in[:, :, 1], lab_in[:, :, 2])
+    far = dist > tol
+    cls = np.full(dist.shape, -1, dtype=np.int8)
+    cls[far] = REASONS.index("other")
+    cls[far & (L > 90) & (chroma < 8)] = REASONS.index("background")
+    cls[far & (L < 45) & (chroma < 15)] = REASONS.index("dark")
+    grid = _grid_mask(lab_in) & ~far
+    cls[grid] = REASONS.index("grid")
+    bad = (cls >= 0).astype(np.uint8)
+    k = 2 * RIM_PX + 1
+    rim = (cv2.dilate(bad, np.ones((k, k), np.uint8)) > 0) & (cls < 0)
+    cls[rim] = REASONS.index("rim")
+    return cls
+
+
+def _extract_colours(name, bgr, lab, plot_box, interior, cbar_box, palette, detection,
+                     speed_axis, torque_axis, options) -> MapImageExtraction:
+    ix0, iy0, ix1, iy1 = interior
+    bgr_in, lab_in = bgr[iy0:iy1, ix0:ix1], lab[iy0:iy1, ix0:ix1]
+    _refuse_grey_plot(name, lab_in, palette)
+    dist, idx = _nearest(bgr_in, palette)
+    cls = _classify(bgr_in, lab_in, dist, REJECT_DELTA_E)
+    value = np.where(cls < 0, palette.values_pct[idx], np.nan)
+    kept = int(np.count_nonzero(cls < 0))
+    if kept < max(200, 0.03 * cls.size):
+        raise InputError(f"{name}: only {kept} of {cls.size} plot pixels match a colour-bar colour; "
+                         "check the colour bar (give --colorbar-box X0 Y0 X1 Y1) and the plot frame (--plot-box)")
+    samples, stride = _sample(value, interior, speed_axis, torque_axis, options.max_samples)
+    warnings = _clip_warnings(samples, options.colorbar_range, palette)
+    island = _island(value, cls == REASONS.index("background"), interior, speed_axis, torque_axis, palette)
+    if island.get("touches_edge"):
+        warnings.append("the highest-efficiency island touches the frame or a blank region: its centre is biased")
+    return MapImageExtraction(samples, name, bgr, plot_box, cbar_box, detection, speed_axis, torque_axis, cls,
+                              interior, stride, island, palette=palette, warnings=warnings)
+
+
+def _refuse_grey_plot(name: str, lab_in: np.ndarray, palette: Palette) -> None:
+    pal_chroma = np.hypot(palette.lab[:, 1], palette.lab[:, 2])
+    if np.median(pal_chroma) < 15:
+        return
+    L, chroma = lab_in[:, :, 0], np.hypot(lab_in[:, :, 1], lab_in[:, :, 2])
+    content = (L > 10) & (L < 92)
+    if np.count_nonzero(content) > 0.05 * content.size and np.percentile(chroma[content], 95) < 6:
+        raise InputError(f"{name}: the plot is greyscale but the colour bar is in colour: colours cannot be "
+                         "matched; use the original colour picture")
+
+
+def _sample(value: np.ndarray, interior: Box, speed_axis: AxisMap, torque_axis: AxisMap,
+            max_samples: int) -> tuple[pd.DataFrame, int]:
+    """Kept pixels on a regular stride (about ``max_samples`` of them)."""
+    ok = np.isfinite(value)
+    stride = max(1, int(np.sqrt(np.count_nonzero(ok) / max_samples)))
+    off = stride // 2
+    sub = value[off::stride, off::stride]
+    rows, cols = np.nonzero(np.isfinite(sub))
+    py = interior[1] + off + rows * stride
+    px = interior[0] + off + cols * stride
+    frame = pd.DataFrame({
+        "speed_rpm": speed_axis.value(px),
+        "torque_nm": torque_axis.value(py),
+        "efficiency_pct": sub[rows, cols].astype(float),
+    })
+    frame = frame.sort_values(["speed_rpm", "torque_nm"], kind="stable").reset_index(drop=True)
+    return frame, stride
+
+
+def _clip_warnings(samples: pd.DataFrame, cb_range, palette: Palette) -> list[str]:
+    if palette.banded or cb_range is None:
+        return []
+    lo, hi = cb_range
+    tol = 0.005 * (hi - lo)
+    eff = samples["efficiency_pct"]
+    out = []
+    for frac, end, val in ((np.mean(eff <= palette.values_pct[0] + tol), "low", lo),
+                           (np.mean(eff >= palette.values_pct[-1] - tol), "high", hi)):
+        if frac > 0.05:
+            out.append(f"{100 * frac:.0f}% of the samples sit at the colour bar's {end} end ({val:g} %): "
+                       "the map may be clipped there")
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# the highest-efficiency island (the thesis's centroid)
+
+
+def _island(value: np.ndarray, blank: np.ndarray, interior: Box, speed_axis: AxisMap, torque_axis: AxisMap,
+            palette: Palette | None, band: float | None = None) -> dict[str, Any]:
+    """Centroid of the largest connected region of the highest efficiencies in the picture.
+
+    ``blank`` marks background pixels: an island bordering them (or the frame) is cut off by
+    the torque limit or the axis range, and its centroid is not the map's centre.
+    """
+    ok = np.isfinite(value)
+    top = float(np.percentile(value[ok], 99.5))
+    if palette is not None and palette.banded:
+        thr = top - 0.5 * palette.band_width_pct
+    elif band is not None:
+        thr = top - 0.5 * band
+    else:
+        span = float(palette.values_pct[-1] - palette.values_pct[0]) if palette is not None else 10.0
+        thr = top - 0.03 * span
+    above = (ok & (value >= thr)).astype(np.uint8)
+    # bridge the contour lines, grid lines and labels that cut the island into pieces: close the
+    # mask, but only across rejected pixels (never into known pixels below the threshold)
+    closed = cv2.morphologyEx(above, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (15, 15)))
+    mask = (above.astype(bool) | (closed.astype(bool) & ~ok)).astype(np.uint8)
+    n, labels, stats, cent = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    cx, cy = cent[k]
+    comp = labels == k
+    vals = value[comp & ok]
+    grown = cv2.dilate(comp.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
+    bx, by, bw, bh = stats[k, :4]
+    h, w = value.shape
+    at_frame = bx <= 1 or by <= 1 or bx + bw >= w - 1 or by + bh >= h - 1
+    ring = grown & ~comp
+    touches_blank = bool(np.mean(blank[ring]) > 0.2) if np.any(ring) else False
+    px, py = interior[0] + cx, interior[1] + cy
+    return {
+        "speed_rpm": float(speed_axis.value(px)),
+        "torque_nm": float(torque_axis.value(py)),
+        "efficiency_pct": float(np.median(vals)) if vals.size else top,
+        "threshold_pct": thr,
+        "area_px": int(stats[k, cv2.CC_STAT_AREA]),
+        "pixel": [float(px), float(py)],
+        "method": "centroid of the largest region at or above threshold_pct",
+        "touches_edge": bool(at_frame or touches_blank),
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# iso-line maps (no colour bar): lines ordered by elliptic distance from the innermost line
+
+
+def _extract_levels(name, bgr, lab, plot_box, interior, detection, speed_axis, torque_axis,
+                    options) -> MapImageExtraction:
+    levels = [float(v) for v in options.levels]
+    ix0, iy0, ix1, iy1 = interior
+    lab_in = lab[iy0:iy1, ix0:ix1]
+    L, chroma = lab_in[:, :, 0], np.hypot(lab_in[:, :, 1], lab_in[:, :, 2])
+    line = ((L < 75) | (chroma > 25)).astype(np.uint8)
+    grid = _grid_mask(lab_in)
+    line[grid] = 0
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(line, connectivity=8)
+    h, w = line.shape
+    # contour lines are long; label glyphs, tick marks and specks are small
+    big = [k for k in range(1, n) if max(stats[k, 2], stats[k, 3]) >= 0.08 * max(h, w)]
+    if len(big) < len(levels):
+        raise InputError(f"{name}: found {len(big)} iso-efficiency lines for {len(levels)} --levels; "
+                         "check --levels and --plot-box")
+    closed = [k for k in big if _is_closed(labels == k, stats[k])]
+    inner = min(closed or big, key=lambda k: stats[k, 2] * stats[k, 3])
+    ys, xs = np.nonzero(labels == inner)
+    pts = np.stack([xs, ys], axis=1).astype(np.float32)
+    (ecx, ecy), (ea, eb), angle = cv2.fitEllipse(pts) if len(pts) >= 5 else ((xs.mean(), ys.mean()), (1, 1), 0)
+    radius = {}
+    theta = np.deg2rad(angle)
+    for k in big:
+        yy, xx = np.nonzero(labels == k)
+        dx, dy = xx - ecx, yy - ecy
+        u = dx * np.cos(theta) + dy * np.sin(theta)
+        v = -dx * np.sin(theta) + dy * np.cos(theta)
+        radius[k] = float(np.median(np.hypot(u / max(ea / 2, 1), v / max(eb / 2, 1))))
+    groups = _group_by_gaps(sorted(big, key=radius.get), radius, len(levels))
+    value = np.full((h, w), np.nan)
+    for level, group in zip(levels[::-1], groups):
+        for k in group:
+            value[labels == k] = level
+    cls = np.where(np.isfinite(value), -1, REASONS.index("background")).astype(np.int8)
+    cls[(L < 45) & ~np.isfinite(value)] = REASONS.index("dark")
+    cls[grid] = REASONS.index("grid")
+    samples, stride = _sample(value, interior, speed_axis, torque_axis, options.max_samples)
+    detection = dict(detection, colorbar_box="none (iso-line levels)")
+    band = levels[-1] - levels[-2]
+    island_val = np.where(labels == inner, levels[-1], np.nan)
+    filled = _fill_closed(labels == inner)
+    island_val = np.where(filled, levels[-1], island_val)
+    island = _island(island_val, cls == REASONS.index("background") & ~filled, interior, speed_axis, torque_axis,
+                     None, band=band)
+    island["efficiency_pct"] = levels[-1]
+    island["method"] = "centroid of the region inside the innermost (highest-level) iso-line"
+    return MapImageExtraction(samples, name, bgr, plot_box, None, detection, speed_axis, torque_axis, cls,
+                              interior, stride, island, levels=levels)
+
+
+def _is_closed(mask: np.ndarray, stat) -> bool:
+    return bool(np.count_nonzero(_fill_closed(mask)) > 2 * np.count_nonzero(mask))
+
+
+def _fill_closed(mask: np.ndarray) -> np.ndarray:
+    """The line with the area it encloses (empty interior if the line is open)."""
+    m = mask.astype(np.uint8)
+    contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    filled = np.zeros_like(m)
+    cv2.drawContours(filled, contours, -1, 1, thickness=cv2.FILLED)
+    # an open line's filled contour is the line itself; a closed one encloses its interior
+    return filled.astype(bool)
+
+
+def _group_by_gaps(order: list[int], radius: dict[int, float], n_groups: int) -> list[list[int]]:
+    """Split components sorted by radius into ``n_groups`` at the largest relative gaps."""
+    r = np.array([radius[k] for k in order])
+    if len(order) == n_groups:
+        return [[k] for k in order]
+    gaps = np.diff(r) / np.maximum(r[1:], 1e-9)
+    cuts = np.sort(np.argsort(gaps)[::-1][:n_groups - 1]) + 1
+    return [list(g) for g in np.split(np.array(order), cuts)]
+
+
+# --------------------------------------------------------------------------------------------
+# overlay
+
+
+def _overlay(ext: MapImageExtraction, eta_model: Callable | None) -> bytes:
+    img = ext.image_bgr.copy()
+    ix0, iy0, ix1, iy1 = ext.interior
+    region = img[iy0:iy1, ix0:ix1].astype(np.float32)
+    red = np.array([40, 40, 230], np.float32)
+    # blank background lightly, everything else that was rejected strongly
+    for mask, share in ((ext.pixel_class == REASONS.index("background"), 0.15),
+                        ((ext.pixel_class >= 0) & (ext.pixel_class != REASONS.index("background")), 0.6)):
+        region[mask] = (1 - share) * region[mask] + share * red
+    img[iy0:iy1, ix0:ix1] = region.astype(np.uint8)
+    x0, y0, x1, y1 = ext.plot_box
+    cv2.rectangle(img, (x0, y0), (x1, y1), (40, 200, 40), 2)
+    if ext.colorbar_box is not None:
+        cx0, cy0, cx1, cy1 = ext.colorbar_box
+        cv2.rectangle(img, (cx0 - 2, cy0 - 2), (cx1 + 2, cy1 + 2), (200, 40, 200), 2)
+    px = ext.speed_axis.pixel(ext.samples["speed_rpm"].to_numpy())
+    py = ext.torque_axis.pixel(ext.samples["torque_nm"].to_numpy())
+    img[np.clip(np.round(py).astype(int), 0, img.shape[0] - 1), np.clip(np.round(px).astype(int), 0, img.shape[1] - 1)] = (255, 255, 255)
+    if eta_model is not None:
+        _draw_model(img, ext, eta_model)
+    cx, cy = (int(round(v)) for v in ext.island["pixel"])
+    cv2.drawMarker(img, (cx, cy), (255, 255, 255), cv2.MARKER_CROSS, 22, 4)
+    cv2.drawMarker(img, (cx, cy), (0, 0, 0), cv2.MARKER_CROSS, 20, 2)
+    counts = ext.pixel_counts()
+    text = f"kept {counts['kept']} px, rejected {counts['rejected']} px (red); {len(ext.samples)} samples; + island centre"
+    cv2.putText(img, text, (8, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 3, cv2.LINE_AA)
+    cv2.putText(img, text, (8, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    ok, png = cv2.imencode(".png", img)
+    if not ok:
+        raise InputError(f"{ext.path}: could not encode the overlay as PNG")
+    return png.tobytes()
+
+
+def _draw_model(img: np.ndarray, ext: MapImageExtraction, eta_model: Callable) -> None:
+    ix0, iy0, ix1, iy1 = ext.interior
+    cols = np.arange(ix0, ix1)
+    rows = np.arange(iy0, iy1)
+    speed, torque = np.meshgrid(ext.speed_axis.value(cols), ext.torque_axis.value(rows))
+    eta = np.asarray(eta_model(speed, torque), dtype=float)
+    if ext.levels is not None:
+        levels = ext.levels
+    else:
+        lo, hi = float(ext.palette.values_pct[0]), float(ext.palette.values_pct[-1])
+        step = _nice_step((hi - lo) / 8)
+        levels = list(np.arange(np.ceil(lo / step) * step, hi + 1e-9, step))
+    for level in levels:
+        mask = (eta >= level).astype(np.uint8)
+        contours, _ = cv2.findContours(mask, cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE, offset=(ix0, iy0))
+        cv2.drawContours(img, contours, -1, (255, 255, 255), 3, cv2.LINE_AA)
+        cv2.drawContours(img, contours, -1, (120, 30, 30), 1, cv2.LINE_AA)
+        for c in contours:
+            if len(c) > 20:
+                x, y = c[len(c) // 4][0]
+                cv2.putText(img, f"{level:g}", (int(x) + 3, int(y) - 3), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (120, 30, 30), 1, cv2.LINE_AA)
+                break
+
+
+def _nice_step(raw: float) -> float:
+    mag = 10 ** np.floor(np.log10(max(raw, 1e-9)))
+    for m in (1, 2, 2.5, 5, 10):
+        if raw <= m * mag:
+            return float(m * mag)
+    return float(10 * mag)
+
+
+def _plain(value):
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
