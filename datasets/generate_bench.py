@@ -34,8 +34,23 @@ def throttle_sweep() -> list[dict]:
     }]
 
 
+def rotor_blocking() -> list[dict]:
+    """Rotor-blocking log (issue 5): full throttle, brake-load staircase, on the Table 5.2 envelope."""
+    from ecobench.synth.torque_limit import rotor_blocking_log
+
+    seed = 55
+    atomic_write_text(HERE / "rotor_blocking.csv", rotor_blocking_log(seed=seed).to_csv(index=False))
+    return [{
+        "file": "rotor_blocking.csv", "description": "rotor-blocking log: time_s, speed_mps, torque_nm (brake load staircase)",
+        "generator": "ecobench.synth.torque_limit.rotor_blocking_log", "seed": seed,
+        "parameters": "Table 5.2 lines, T_max 98 Nm, spin-up 8 s, 22 load steps of 15 s from 1.5 Nm to the load at 31% of "
+                      "the 14.0 m/s zero-torque speed, speed tau 1.2 s (+/-20% per step), load tau 0.2 s, 10 Hz, "
+                      "noise 0.03 m/s and 0.4 Nm",
+    }]
+
+
 #: one entry per generator; append yours
-GENERATORS = [throttle_sweep]
+GENERATORS = [throttle_sweep, rotor_blocking]
 
 
 def main() -> None:
