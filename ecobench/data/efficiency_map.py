@@ -642,6 +642,20 @@ def map_from_samples(frame: pd.DataFrame, *, source: str = "", fmt: str = "image
                          pct, source, fmt)
 
 
+def map_from_image(path: str | os.PathLike, image_options) -> tuple[EfficiencyMap, object]:
+    """Samples read from an efficiency-map picture (:mod:`ecobench.data.map_image`) as a map.
+
+    Returns the map (the extraction's warnings carried over) and the extraction itself (for its
+    ``summary()`` and ``overlay_png()``).
+    """
+    from ecobench.data.map_image import extract_map_samples
+
+    extraction = extract_map_samples(path, image_options)
+    emap = map_from_samples(extraction.samples, source=str(path), fmt="image")
+    emap.warnings.extend(getattr(extraction, "warnings", []))
+    return emap, extraction
+
+
 # ---------------------------------------------------------------------------------------------
 # writers and operating points
 

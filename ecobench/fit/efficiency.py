@@ -458,16 +458,18 @@ def fit_efficiency_map(
     -------
     FitResult
         As :func:`fit_efficiency`, with ``extra["error_analysis"]`` holding ``map`` and, when
-        given, ``cycle`` and ``operating_points``; ``quality["rms_error_pct"]`` is the map
-        figure (a); ``extra["map"]`` describes the map and what was assumed reading it.
+        given, ``cycle`` and ``operating_points``; ``quality`` ``rms/mean/min/max_error_pct``
+        are the map figures (a) (``fit_*`` the same over the fitted points only);
+        ``extra["map"]`` describes the map and what was assumed reading it.
     """
     options = options or FitOptions()
     result = fit_efficiency(emap, options=options)
     if isinstance(result, FailedEstimate):
         return result
     analysis = {"map": map_errors(result, emap)}
-    result.quality["fit_rms_error_pct"] = result.quality["rms_error_pct"]
-    result.quality["rms_error_pct"] = analysis["map"]["rms_error_pct"]
+    for stat in ("rms", "mean", "min", "max"):  # figures over the fitted points kept as fit_*
+        result.quality[f"fit_{stat}_error_pct"] = result.quality[f"{stat}_error_pct"]
+        result.quality[f"{stat}_error_pct"] = analysis["map"][f"{stat}_error_pct"]
     for key, points, name in (("cycle", cycle_points, cycle_name), ("operating_points", trace_points, trace_name)):
         if points is None:
             continue

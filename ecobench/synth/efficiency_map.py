@@ -36,17 +36,10 @@ def _grid(speed_max_rpm: float, torque_min_nm: float, torque_max_nm: float, n_sp
           zero_axes: bool = True):
     """Speed x torque grid; without ``zero_axes`` the zero-speed column and zero-torque row are
     left out (an FEA export starts at its first computed point, not at the origin)."""
-    if zero_axes:
-        speed = np.linspace(0.0, speed_max_rpm, n_speed)
-        torque = np.linspace(torque_min_nm, torque_max_nm, n_torque)
-    else:
-        speed = np.linspace(speed_max_rpm / n_speed, speed_max_rpm, n_speed)
-        if torque_min_nm < 0:
-            half = n_torque // 2
-            pos = np.linspace(torque_max_nm / half, torque_max_nm, half)
-            torque = np.concatenate([np.linspace(torque_min_nm, torque_min_nm / (n_torque - half), n_torque - half), pos])
-        else:
-            torque = np.linspace(torque_max_nm / n_torque, torque_max_nm, n_torque)
+    speed = np.linspace(0.0, speed_max_rpm, n_speed)
+    torque = np.linspace(torque_min_nm, torque_max_nm, n_torque)
+    if not zero_axes:
+        speed, torque = speed[np.abs(speed) > 1e-9], torque[np.abs(torque) > 1e-9]
     return np.meshgrid(speed, torque)
 
 
