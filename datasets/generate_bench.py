@@ -34,6 +34,26 @@ def throttle_sweep() -> list[dict]:
     }]
 
 
+def thermal_logs() -> list[dict]:
+    """Foster-network temperature logs (issue 6): power-step training and random-profile validation."""
+    from ecobench.synth.thermal import BATTERY_TRUTH, INVERTER_TRUTH, training_log, validation_log
+
+    entries = []
+    for name, truth, seeds in (("inverter", INVERTER_TRUTH, (61, 62)), ("battery", BATTERY_TRUTH, (63, 64))):
+        net = (f"3-stage Foster R = {truth['resistances_k_per_w']} K/W, tau = {truth['taus_s']} s, "
+               f"{truth['n_samples']} samples every {truth['dt_s']} s, ambient 25 C, noise 0.1 K")
+        for suffix, make, seed, what in (("", training_log, seeds[0], "power steps (training)"),
+                                         ("_validation", validation_log, seeds[1], "random power levels (validation)")):
+            file = f"{name}_temperature{suffix}.csv"
+            atomic_write_text(HERE / file, make(truth, seed=seed).to_csv(index=False))
+            entries.append({
+                "file": file, "description": f"{name} temperature log, {what}",
+                "generator": f"ecobench.synth.thermal.{make.__name__}", "seed": seed,
+                "parameters": f"{net}, up to {truth['power_w']:g} W nominal",
+            })
+    return entries
+
+
 def rotor_blocking() -> list[dict]:
     """Rotor-blocking log (issue 5): full throttle, brake-load staircase, on the Table 5.2 envelope."""
     from ecobench.synth.torque_limit import rotor_blocking_log
@@ -50,7 +70,7 @@ def rotor_blocking() -> list[dict]:
 
 
 #: one entry per generator; append yours
-GENERATORS = [throttle_sweep, rotor_blocking]
+GENERATORS = [throttle_sweep, thermal_logs, rotor_blocking]
 
 
 def main() -> None:

@@ -9,6 +9,7 @@ import typer
 from ecobench import __version__
 from ecobench.cli import calibrate_throttle, datasets, params, recipe
 from ecobench.cli import fit_torque_limit
+from ecobench.cli import fit_thermal
 from ecobench.cli import fit_efficiency
 
 app = typer.Typer(
@@ -36,6 +37,7 @@ def _main(
 
 
 app.command("calibrate-throttle", help=calibrate_throttle.HELP)(calibrate_throttle.command)
+app.command("fit-thermal", help=fit_thermal.HELP)(fit_thermal.command)
 app.command("fit-torque-limit", help=fit_torque_limit.HELP)(fit_torque_limit.command)
 app.command("fit-efficiency", help=fit_efficiency.HELP)(fit_efficiency.command)
 app.add_typer(params.app, name="params")

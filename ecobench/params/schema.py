@@ -217,6 +217,13 @@ class Thermal(Section):
     stages: list[ThermalStage] = Field(min_length=1)
     stage_stderr: list[dict[str, float]] | None = None
     limit_c: float | None = None
+    #: measured node this network predicts (e.g. "junction", "case"); "" for the only one
+    node: str = ""
+    #: derived from the stages (sum of R_i), kept for readers of the file
+    total_resistance_k_per_w: Positive | None = None
+    rms_error_k: NonNegative | None = None
+    #: equivalent Cauer ladder from the input node (same impedance; physical node temperatures)
+    cauer: list[ThermalStage] | None = None
 
 
 class Pacejka(Strict):
