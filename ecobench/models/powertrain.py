@@ -95,7 +95,7 @@ def inverter_loss_w(current_a: float, rds_on_ohm: float, inv) -> float:
         Current through the bridge; zero means the bridge is idle (no switching losses).
     rds_on_ohm
         MOSFET on-resistance at the device temperature (Table 3.4 lookup, see
-        :func:`rds_on_at`).
+        :func:`ecobench.models.lookup.rds_on_ohm`).
     inv
         The ``[inverter]`` table (devices, switching energies, frequency, diode data).
 
@@ -116,14 +116,6 @@ def inverter_loss_w(current_a: float, rds_on_ohm: float, inv) -> float:
     diode = CONDUCTING_DEVICES * (inv.diode_voltage_v * i + inv.diode_resistance_ohm * i * i)
     switching = inv.devices * inv.switching_energy_on_j * inv.switching_frequency_hz / 3.0
     return diode + switching
-
-
-def rds_on_at(temperature_c: float, inv) -> float:
-    """R_ds_on (ohm) at a device temperature: the ``rds_on_table`` when given, else ``rds_on_ohm``."""
-    table = inv.rds_on_table
-    if table is None:
-        return inv.rds_on_ohm
-    return interp_scalar(temperature_c, table.x, table.y)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -160,13 +152,6 @@ def battery_current_a(power_w: float, open_v: float, r0_ohm: float) -> tuple[flo
 def rc_update_v(u1_v: float, current_a: float, r1_ohm: float, decay: float) -> float:
     """RC-pair voltage after one step with the current held: exact ZOH, ``decay = exp(-dt/(R1 C1))``."""
     return u1_v * decay + r1_ohm * current_a * (1.0 - decay)
-
-
-def factor_at(temperature_c: float, table) -> float:
-    """Multiplier from a ``resistance_factor_table`` / ``capacity_factor_table`` (1.0 when absent)."""
-    if table is None:
-        return 1.0
-    return interp_scalar(temperature_c, table.x, table.y)
 
 
 def ocv_energy_ws(soc_high: float, soc_low: float, battery, capacity_ah: float) -> float:

@@ -33,6 +33,7 @@ import math
 from dataclasses import dataclass, field
 
 from ecobench.errors import InputError
+from ecobench.models import lookup
 from ecobench.models import powertrain as pt
 from ecobench.models.efficiency import RAD_S_PER_RPM
 from ecobench.models.vehicle import grade_sin_cos
@@ -143,7 +144,7 @@ class Plant:
         self._init_limits(params)
         self._t_batt = _Temperature(params, "battery", self.battery.temperature_c, ambient_c)
         self._t_inv = _Temperature(params, "inverter", self.inv.temperature_c, ambient_c)
-        self.capacity_ah = self.battery.capacity_ah * pt.factor_at(self._t_batt.value_c, self.battery.capacity_factor_table)
+        self.capacity_ah = self.battery.capacity_ah * lookup.battery_capacity_factor(self.battery, self._t_batt.value_c)
         self.soc_min = float(self.battery.soc_min)
         if initial_soc <= self.soc_min:
             raise InputError(f"initial SoC {initial_soc:g} is not above the battery's soc_min {self.soc_min:g}")
@@ -156,6 +157,7 @@ class Plant:
         self.limited_s = 0.0            # time the pack's power/current limit reduced the torque
         self.state = PlantState(0.0, 0.0, 0.0, float(initial_soc), 0.0, dict(self._e), self._temps(), 0.0, 0.0,
                                 self._grade(0.0))
+        self._temps_used: tuple[float, float] | None = None
         self._refresh_temperature_params()
 
     # -- set-up ------------------------------------------------------------------------------
@@ -181,13 +183,18 @@ class Plant:
         self.current_max_a = self.battery.current_max_a or math.inf
 
     def _refresh_temperature_params(self) -> None:
+        """Re-read the Table 3.4 lookups when a temperature moved by more than 0.01 C."""
+        temps = (self._t_batt.value_c, self._t_inv.value_c)
+        if self._temps_used is not None and max(abs(a - b) for a, b in zip(temps, self._temps_used)) < 0.01:
+            return
+        self._temps_used = temps
         b = self.battery
-        rf = pt.factor_at(self._t_batt.value_c, b.resistance_factor_table)
+        rf = lookup.battery_resistance_factor(b, temps[0])
         self._r0 = b.r0_ohm * rf
         self._r1 = b.r1_ohm * rf
         tau = self._r1 * b.c1_f
         self._decay = math.exp(-self.substep_s / tau) if tau > 0 else 0.0
-        self._rds = pt.rds_on_at(self._t_inv.value_c, self.inv)
+        self._rds = lookup.rds_on_ohm(self.inv, temps[1])
 
     def _temps(self) -> dict:
         return {"battery": self._t_batt.value_c, "inverter": self._t_inv.value_c}
@@ -296,8 +303,8 @@ class Plant:
             torque_sum += torque
             inv_sum += p_inv * h
             bat_sum += bat_loss * h
-            t, d, v, soc = t + h, d + dd, v_new, soc_new
             done += 1
+            t, d, v, soc = s.time_s + done * h, d + dd, v_new, soc_new
             if depleted:
                 break
         span = done * h

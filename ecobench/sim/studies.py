@@ -1,0 +1,172 @@
+"""Open-loop studies on a parameter set: the xi(beta2) curve of a profile, beta2 sweeps.
+
+The energy loop (SPEC §8, thesis §4.5.2) needs, for the estimated speed profile, the energy
+coefficient xi (Ws/m) the controller reaches at each beta2. :func:`xi_curve` computes it as the
+thesis does, by open-loop runs: the NMPC drives the nominal plant (no noise, flat road) over one
+pass of the profile for every beta2 of a grid, and xi = energy drawn / distance covered.
+
+Curves are cached in memory, keyed by the parameter set's hash, the profile, the grid, the SoC
+and the substep, so a trip (or many trials in one process) computes each profile once. The runs
+are deterministic (same inputs, same curve), so the cache never changes a result.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from ecobench.control.energy_loop import XiCurve
+from ecobench.data.cycles import Cycle, load_cycle
+from ecobench.params.schema import Controller, ParameterSet
+from ecobench.sim.plant import Plant
+
+#: beta2 grid as fractions of [beta2_min, beta2_max]: denser at low beta2 where xi falls fastest
+GRID_FRACTIONS = (0.0, 0.1, 0.25, 0.5, 1.0)
+#: SoC granularity of the cache key (the open-loop xi hardly moves within 5 % of SoC)
+SOC_STEP = 0.05
+
+_CACHE: dict[tuple, XiCurve] = {}
+
+
+def params_hash(params: ParameterSet) -> str:
+    """SHA-256 of the parameter set's canonical JSON (provenance excluded: it does not change physics)."""
+    data = params.model_dump_json(exclude={"meta"})
+    return hashlib.sha256(data.encode()).hexdigest()
+
+
+def controller_section(params: ParameterSet) -> Controller:
+    """The ``[controller]`` table, or its defaults."""
+    return params.controller or Controller()
+
+
+def default_beta2_grid(params: ParameterSet) -> tuple[float, ...]:
+    """The beta2 grid of the xi curve: :data:`GRID_FRACTIONS` of ``[beta2_min, beta2_max]``."""
+    c = controller_section(params)
+    lo, hi = c.beta2_min, c.beta2_max
+    return tuple(sorted({round(lo + f * (hi - lo), 6) for f in GRID_FRACTIONS}))
+
+
+def load_profile(profile: str | Cycle) -> Cycle:
+    """A profile name (``"wltc-class-1"``, ``"wltc-class-1:urban"``, a CSV) as a cycle."""
+    if isinstance(profile, Cycle):
+        return profile
+    from ecobench.control.style_estimator import split_profile
+
+    name, road = split_profile(profile)
+    cycle = load_cycle(name)
+    return cycle.part(road) if road else cycle
+
+
+@dataclass(frozen=True)
+class OpenLoopRun:
+    """One open-loop pass of a profile at a fixed beta2."""
+
+    beta2: float
+    xi_ws_per_m: float
+    distance_m: float
+    energy_ws: float
+    duration_s: float
+    rms_tracking_mps: float
+
+
+def open_loop_run(params: ParameterSet, profile: str | Cycle, beta2: float, *, initial_soc: float = 0.6,
+                  substep_s: float = 0.1, controller_factory: Callable | None = None) -> OpenLoopRun:
+    """Drive one pass of ``profile`` with the NMPC at a fixed ``beta2`` on the nominal plant.
+
+    No noise, flat road, the cycle's own speed as reference (previewed over the horizon).
+    """
+    cycle = load_profile(profile)
+    ctrl = _make_controller(params, controller_factory)
+    ts = controller_section(params).sample_time_s
+    ref = reference_period(cycle, ts)
+    plant = Plant(params, initial_soc=initial_soc, substep_s=substep_s)
+    if hasattr(ctrl, "energy_budget_ws"):
+        ctrl.energy_budget_ws = plant.usable_energy_ws
+    n = getattr(ctrl, "horizon_steps", 10)
+    steps = len(ref)
+    sq = 0.0
+    for k in range(steps):
+        s = plant.state
+        preview = ref[(k + 1 + np.arange(n)) % steps]
+        step = ctrl.make_step(np.array([s.distance_m, s.speed_mps, s.energy_drawn_ws]), preview, beta2)
+        s = plant.make_step(step.torque_nm, ts)
+        sq += (s.speed_mps - ref[(k + 1) % steps]) ** 2
+        if s.depleted:
+            break
+    s = plant.state
+    xi = s.energy_drawn_ws / s.distance_m if s.distance_m > 0 else float("inf")
+    return OpenLoopRun(float(beta2), float(xi), s.distance_m, s.energy_drawn_ws, s.time_s, float(np.sqrt(sq / max(k + 1, 1))))
+
+
+def reference_period(cycle: Cycle, sample_time_s: float) -> np.ndarray:
+    """One period of the cycle's speed sampled every ``sample_time_s`` (repeats end to end)."""
+    t = np.arange(0.0, cycle.duration_s, sample_time_s)
+    return np.asarray(cycle.speed_at(t + cycle.time_s[0]), dtype=float)
+
+
+def xi_curve(params: ParameterSet, profile: str, grid: Sequence[float] | None = None, *, initial_soc: float = 0.6,
+             substep_s: float = 0.1, controller_factory: Callable | None = None) -> XiCurve:
+    """xi(beta2) of ``profile`` by open-loop runs, cached in memory (see the module docstring).
+
+    Parameters
+    ----------
+    params
+        Parameter set (plant and controller).
+    profile
+        Profile name as the style estimator gives it (``"wltc-class-1:urban"``) or a cycle name.
+    grid
+        beta2 values; :func:`default_beta2_grid` when ``None``.
+    initial_soc
+        SoC of the open-loop runs (rounded to :data:`SOC_STEP`); the trip passes the middle of
+        its SoC range so battery losses match the trip on average.
+
+    Returns
+    -------
+    XiCurve
+        Monotone non-increasing (repaired, and flagged, if an open-loop run broke that).
+    """
+    grid = tuple(float(b) for b in (grid if grid is not None else default_beta2_grid(params)))
+    soc = min(1.0, max(SOC_STEP, round(initial_soc / SOC_STEP) * SOC_STEP))
+    key = (params_hash(params), str(profile), grid, round(soc, 4), substep_s, controller_factory is None)
+    cached = _CACHE.get(key) if controller_factory is None else None
+    if cached is not None:
+        return cached
+    runs = [open_loop_run(params, profile, b, initial_soc=soc, substep_s=substep_s,
+                          controller_factory=controller_factory) for b in grid]
+    curve = XiCurve(np.array(grid), np.array([r.xi_ws_per_m for r in runs]), profile=str(profile))
+    if controller_factory is None:
+        _CACHE[key] = curve
+    return curve
+
+
+def clear_cache() -> None:
+    """Forget every cached xi curve."""
+    _CACHE.clear()
+
+
+def beta2_sweep(params: ParameterSet, profile: str, grid: Sequence[float], *, initial_soc: float = 0.6,
+                substep_s: float = 0.1) -> pd.DataFrame:
+    """Open-loop runs of ``profile`` for each beta2: xi, distance, energy, RMS tracking error.
+
+    The ``autonomy_km`` column is the usable energy from ``initial_soc`` divided by xi.
+    """
+    usable = Plant(params, initial_soc=initial_soc, substep_s=substep_s).usable_energy_ws
+    rows = []
+    for b in grid:
+        r = open_loop_run(params, profile, float(b), initial_soc=initial_soc, substep_s=substep_s)
+        rows.append({"beta2": r.beta2, "xi_ws_per_m": r.xi_ws_per_m, "distance_m": r.distance_m,
+                     "energy_ws": r.energy_ws, "rms_tracking_mps": r.rms_tracking_mps,
+                     "autonomy_km": usable / r.xi_ws_per_m / 1000.0})
+    return pd.DataFrame(rows)
+
+
+def _make_controller(params: ParameterSet, factory: Callable | None):
+    if factory is not None:
+        return factory(params)
+    from ecobench.control.nmpc import NmpcController
+
+    return NmpcController(params)

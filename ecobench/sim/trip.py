@@ -1,0 +1,463 @@
+"""The closed-loop eco-driving trial (SPEC §8, thesis §4.5, Tables 4.10 and 5.6).
+
+One trip is a loop over stepping objects, once per control step (1 s)::
+
+    speed seen   = plant speed + speed-sensor noise
+    style        = StyleEstimator.make_step(t, speed seen)          (every 100 s window)
+    beta2        = fixed, or EnergyLoop.make_step(...)              (every 1000 s)
+    torque       = NmpcController.make_step([d, v seen, e], preview of the driven cycle, beta2)
+    plant        = Plant.make_step(torque + actuator noise, 1 s)    (ten 0.1 s substeps)
+
+Trial protocol: the driven cycle repeats until the usable energy runs out (SoC reaches
+``soc_min``); the obtained autonomy is the distance covered then, the distance error is
+``(obtained - required) / required`` and the trip is *completed* when ``|error| <= tolerance``
+(1.5 % by default; a positive error, energy left, is the preferred side). A trip that passes the
+required distance by more than the tolerance with energy left cannot be completed any more; it
+is stopped there (``outcome = "surplus"``) and its autonomy extrapolated from the measured xi,
+unless ``run_to_empty`` asks for the full protocol.
+
+The energy loop chooses beta2 from the xi(beta2) curve of the estimated profile
+(:func:`ecobench.sim.studies.xi_curve`). The profile starts as ``TripConfig.cycle`` and follows
+the style estimator: at each energy-loop update the most frequent profile of the windows since
+the previous update is used (one noisy window does not swap the curve). At each update after the
+first, when the curve's xi for the beta2 in use differs from the xi measured over the last period
+by more than 10 Ws/m, the estimator's urban/rural guess is replaced by the road category of the
+route (the driven cycle's part, or ``TripConfig.road_category``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ecobench.data.cycles import Cycle, Route, load_cycle, load_route
+from ecobench.errors import InputError
+from ecobench.models.torque_limit import torque_limit_nm
+from ecobench.models.vehicle import wheel_torque_for_nm
+from ecobench.params.schema import ParameterSet
+from ecobench.sim.disturbances import trip_noises
+from ecobench.sim.plant import Plant, check_plant_params
+from ecobench.sim.studies import controller_section, default_beta2_grid, load_profile, reference_period, xi_curve
+
+DEFAULT_TOLERANCE_PCT = 1.5
+#: margin (fraction of the limit, plus 1 Nm) before a cycle's torque demand is called infeasible
+FEASIBILITY_MARGIN = 0.02
+#: columns that depend on wall-clock time, left out of the trace so equal seeds give equal traces
+TIMING_KEY = "timing"
+
+
+@dataclass
+class TripConfig:
+    """What to drive and how (see the module docstring)."""
+
+    cycle: str = "wltc-class-1"          # the estimated/intended profile name (registry) or CSV
+    driven_cycle: str | None = None      # what the rider actually drives (default: cycle)
+    initial_soc: float = 0.5
+    distance_km: float = 35.0            # required distance
+    beta2: float | None = None           # fixed beta2 (energy loop off) or None = energy loop on
+    route: str | None = None
+    grade_pct: float = 0.0
+    noise: bool = True
+    seed: int = 0
+    ambient_c: float | None = None
+    max_time_s: float | None = None      # default: generous, from the distance and the cycle's mean speed
+    road_category: str | None = None     # "urban"/"rural" for the style fallback (default: the driven cycle's part)
+    tolerance_pct: float = DEFAULT_TOLERANCE_PCT
+    substep_s: float = 0.1
+    beta2_grid: tuple[float, ...] | None = None   # xi-curve grid (default: studies.default_beta2_grid)
+    run_to_empty: bool = False           # keep driving after a surplus is certain
+    estimate_autonomy: bool = True       # with a fixed beta2, still compute xi(beta2) for the expected autonomy
+
+
+@dataclass
+class TripResult:
+    """A finished trip: the per-step trace and the summary."""
+
+    trace: pd.DataFrame
+    info: dict
+    config: TripConfig
+    energy_loop_history: list[dict] = field(default_factory=list)
+    style_estimates: list[dict] = field(default_factory=list)
+
+    def summary(self) -> dict:
+        """Plain, JSON-ready dict: outcome, energy by component, beta2/xi history, styles, timing."""
+        return {**self.info, "config": asdict(self.config),
+                "energy_loop_history": self.energy_loop_history, "style_estimates": self.style_estimates}
+
+    def to_pandas(self) -> pd.DataFrame:
+        """The trace, one row per control step."""
+        return self.trace.copy()
+
+    def plot(self, path: str | os.PathLike) -> Path:
+        """Speed vs reference, beta2 and xi, SoC and expected autonomy (Figures 4.19-4.22)."""
+        from ecobench.data.files import save_figure
+        from ecobench.report.trip import plot_trip
+
+        return save_figure(plot_trip(self), path)
+
+
+# ------------------------------------------------------------------------------------------------
+# Validation
+# ------------------------------------------------------------------------------------------------
+
+def check_config(config: TripConfig) -> None:
+    """Refuse impossible trip settings with one line naming the value."""
+    if not 0.0 < config.initial_soc <= 1.0:
+        raise InputError(f"initial SoC {config.initial_soc:g}: must be in (0, 1]")
+    if not (math.isfinite(config.distance_km) and config.distance_km > 0):
+        raise InputError(f"required distance {config.distance_km:g} km: must be > 0")
+    if config.beta2 is not None and not (math.isfinite(config.beta2) and config.beta2 >= 0):
+        raise InputError(f"beta2 {config.beta2:g}: must be >= 0")
+    if not (math.isfinite(config.grade_pct) and abs(config.grade_pct) <= 40):
+        raise InputError(f"grade {config.grade_pct:g} %: must be within +-40 %")
+    if config.route is not None and config.grade_pct != 0.0:
+        raise InputError("give either a route or a constant grade, not both")
+    if config.tolerance_pct <= 0:
+        raise InputError(f"tolerance {config.tolerance_pct:g} %: must be > 0")
+    if config.road_category is not None and config.road_category not in ("urban", "rural"):
+        raise InputError(f"road category '{config.road_category}': expected 'urban' or 'rural'")
+    if config.max_time_s is not None and config.max_time_s <= 0:
+        raise InputError(f"max time {config.max_time_s:g} s: must be > 0")
+
+
+def check_reference_feasible(params: ParameterSet, cycle: Cycle, grade_pct: float = 0.0) -> None:
+    """Refuse a cycle the vehicle cannot follow: above the top speed or the torque limit.
+
+    The torque demand is the inverse longitudinal model at each sample interval's mean speed and
+    acceleration (flat road, or ``grade_pct``), compared with ``min(torque_max, T_limit(v))``
+    plus :data:`FEASIBILITY_MARGIN`.
+
+    Raises
+    ------
+    InputError
+        Naming the time and speed where the reference is infeasible.
+    """
+    vh = params.vehicle
+    v_max = vh.speed_max_mps
+    if params.torque_limit is not None:
+        v_max = min(v_max, params.torque_limit.speed_max_mps)
+    t, v = cycle.time_s, cycle.speed_mps
+    over = np.flatnonzero(v > v_max + 1e-9)
+    if over.size:
+        k = int(over[0])
+        raise InputError(f"cycle '{cycle.name}' asks for {v[k]:.2f} m/s at t = {t[k]:g} s, above the "
+                         f"vehicle's top speed {v_max:g} m/s (infeasible reference)")
+    dt = np.diff(t)
+    v_mid = 0.5 * (v[1:] + v[:-1])
+    accel = np.diff(v) / dt
+    demand = wheel_torque_for_nm(v_mid, accel, grade_pct, vh)
+    limit = np.full(v_mid.shape, float(vh.torque_max_nm))
+    if params.torque_limit is not None:
+        limit = np.minimum(limit, torque_limit_nm(v_mid, params.torque_limit))
+    bad = np.flatnonzero(demand > limit * (1 + FEASIBILITY_MARGIN) + 1.0)
+    if bad.size:
+        k = int(bad[0])
+        raise InputError(f"cycle '{cycle.name}' needs {demand[k]:.1f} Nm at t = {t[k]:g} s (speed {v_mid[k]:.2f} m/s, "
+                         f"acceleration {accel[k]:.2f} m/s2) but the torque limit allows {limit[k]:.1f} Nm "
+                         "(infeasible reference)")
+
+
+# ------------------------------------------------------------------------------------------------
+# The loop
+# ------------------------------------------------------------------------------------------------
+
+@dataclass
+class _Setup:
+    estimated: Cycle
+    driven: Cycle
+    route: Route | None
+    notes: list[str]
+    max_time_s: float
+
+
+def _prepare(params: ParameterSet, config: TripConfig) -> _Setup:
+    check_config(config)
+    check_plant_params(params)
+    estimated = load_profile(config.cycle)
+    driven = load_profile(config.driven_cycle) if config.driven_cycle else estimated
+    check_reference_feasible(params, driven, config.grade_pct)
+    notes: list[str] = []
+    route = None
+    required_m = config.distance_km * 1000.0
+    if config.route is not None:
+        route = load_route(config.route)
+        if route.length_m < required_m:
+            notes.append(f"route '{route.name}' is {route.length_m / 1000:.2f} km, shorter than the "
+                         f"{config.distance_km:g} km trip: it is repeated end to end")
+    max_time = config.max_time_s
+    if max_time is None:
+        max_time = 6.0 * required_m / max(driven.mean_speed_mps, 0.5) + 3600.0
+    return _Setup(estimated, driven, route, notes, float(max_time))
+
+
+def run_trip(params: ParameterSet, config: TripConfig, progress: Callable[[float], None] | None = None, *,
+             controller=None) -> TripResult:
+    """Run one closed-loop trial.
+
+    Parameters
+    ----------
+    params
+        Parameter set (plant, NMPC, energy loop settings from ``[controller]``).
+    config
+        The trip (cycle, SoC, required distance, beta2 or energy loop, disturbances...).
+    progress
+        Called with the distance covered (km) since the previous call, every few steps.
+    controller
+        A controller object with the :class:`ecobench.control.nmpc.NmpcController` interface
+        (``make_step(state, speed_ref, beta2, grade) -> step`` with ``torque_nm``); the NMPC on
+        ``params`` when ``None``.
+
+    Returns
+    -------
+    TripResult
+
+    Raises
+    ------
+    InputError
+        Bad settings, a parameter set missing plant tables, an unknown cycle or route, an
+        infeasible reference.
+    """
+    setup = _prepare(params, config)
+    if controller is None:
+        from ecobench.control.nmpc import NmpcController
+
+        controller = NmpcController(params)
+    return _TripLoop(params, config, setup, controller, progress).run()
+
+
+class _TripLoop:
+    """The state of one trip while it runs (kept apart so :func:`run_trip` reads in one screen)."""
+
+    def __init__(self, params, config: TripConfig, setup: _Setup, controller, progress) -> None:
+        self.params, self.config, self.setup, self.ctrl, self.progress = params, config, setup, controller, progress
+        csec = controller_section(params)
+        self.ts = float(getattr(controller, "sample_time_s", csec.sample_time_s))
+        self.n = int(getattr(controller, "horizon_steps", csec.horizon_steps))
+        self.plant = Plant(params, initial_soc=config.initial_soc, route=setup.route, grade_pct=config.grade_pct,
+                           substep_s=config.substep_s, ambient_c=config.ambient_c)
+        if hasattr(controller, "energy_budget_ws"):
+            controller.energy_budget_ws = self.plant.usable_energy_ws
+        self.required_m = config.distance_km * 1000.0
+        self.ref = reference_period(setup.driven, self.ts)
+        self.driven_road = list(setup.driven.road_at(np.arange(len(self.ref)) * self.ts + setup.driven.time_s[0]))
+        self.est_road = list(setup.estimated.road_at(np.arange(len(self.ref)) * self.ts + setup.estimated.time_s[0]))
+        vh = params.vehicle
+        self.torque_noise, self.speed_noise = trip_noises(vh.torque_max_nm, vh.speed_max_mps, config.seed, config.noise)
+        self._init_outer_loops(csec)
+
+    # -- outer loops ---------------------------------------------------------------------------
+    def _init_outer_loops(self, csec) -> None:
+        from ecobench.control.energy_loop import EnergyLoop
+        from ecobench.control.style_estimator import StyleEstimator
+
+        cfg = self.config
+        self.grid = tuple(cfg.beta2_grid) if cfg.beta2_grid else default_beta2_grid(self.params)
+        self.curve_soc = 0.5 * (cfg.initial_soc + self.plant.soc_min)
+        self.profile = str(cfg.cycle)
+        self.curves_used: dict[str, dict] = {}
+        self.style = StyleEstimator(window_s=csec.style_window_s, road=self.est_road[0])
+        self.window_profiles: list[str] = []
+        self.loop = None
+        self.curve = None
+        if cfg.beta2 is None:
+            self.curve = self._curve(self.profile)
+            self.loop = EnergyLoop(self.curve, period_s=csec.energy_loop_period_s, gain=csec.energy_loop_gain,
+                                   beta2_min=csec.beta2_min, beta2_max=csec.beta2_max)
+        elif cfg.estimate_autonomy:
+            self.curve = self._curve(self.profile, grid=(float(cfg.beta2),))
+        self.period_s = csec.energy_loop_period_s
+        self.next_update_s = 0.0
+        self.last_update = (0.0, 0.0, 0.0)  # time, energy, distance at the previous update
+
+    def _curve(self, profile: str, grid=None):
+        curve = xi_curve(self.params, profile, grid or self.grid, initial_soc=self.curve_soc,
+                         substep_s=self.config.substep_s)
+        self.curves_used[profile] = curve.summary()
+        return curve
+
+    def _beta2(self, s) -> float:
+        if self.loop is None:
+            return float(self.config.beta2)
+        if s.time_s >= self.next_update_s - 1e-9:
+            self._outer_update(s)
+        return self.loop.make_step(s.time_s, s.energy_drawn_ws, s.distance_m, self.plant.remaining_energy_ws(),
+                                   max(self.required_m - s.distance_m, 0.0))
+
+    def _outer_update(self, s) -> None:
+        """At an energy-loop update: road fallback check, then the profile of the recent windows."""
+        t0, e0, d0 = self.last_update
+        if s.time_s > 0 and s.distance_m - d0 > 1.0 and self.loop.beta2 is not None:
+            xi_period = (s.energy_drawn_ws - e0) / (s.distance_m - d0)
+            road = self.config.road_category or self._road_now(s.time_s)
+            if not self.style.road_fallback and self.style.apply_road_fallback(self.loop.xi_estimate, xi_period, road):
+                self.window_profiles.append(self.style.profile)
+        if self.window_profiles:
+            counts = Counter(self.window_profiles)
+            best = max(counts.values())
+            # most frequent; ties go to the most recent of the tied profiles
+            profile = next(p for p in reversed(self.window_profiles) if counts[p] == best)
+            if profile != self.profile:
+                self.profile = profile
+                self.curve = self._curve(profile)
+                self.loop.set_curve(self.curve)
+        self.window_profiles = []
+        self.last_update = (s.time_s, s.energy_drawn_ws, s.distance_m)
+        self.next_update_s += self.period_s
+
+    def _road_now(self, time_s: float) -> str:
+        return self.driven_road[int(round(time_s / self.ts)) % len(self.driven_road)]
+
+    # -- the loop ------------------------------------------------------------------------------
+    def run(self) -> TripResult:
+        plant, ctrl, ref, n_ref, ts = self.plant, self.ctrl, self.ref, len(self.ref), self.ts
+        rows: list[tuple] = []
+        solve_times: list[float] = []
+        failures = fallbacks = 0
+        offsets = np.arange(1, self.n + 1)
+        k = 0
+        reported_m = 0.0
+        outcome_stop = None
+        while True:
+            s = plant.state
+            v_seen = s.speed_mps + self.speed_noise.make_step(s.time_s)
+            estimate = self.style.make_step(s.time_s, v_seen)
+            if estimate is not None:
+                self.window_profiles.append(estimate.profile or self.profile)
+            beta2 = self._beta2(s)
+            preview = ref[(k + offsets) % n_ref]
+            grade = self._grade_preview(s)
+            step = ctrl.make_step(np.array([s.distance_m, v_seen, s.energy_drawn_ws]), preview, beta2, grade)
+            solve_times.append(float(getattr(step, "solve_time_s", 0.0)))
+            failures += int(not getattr(step, "success", True))
+            fallbacks += int(getattr(step, "fallback", False))
+            cmd = float(step.torque_nm)
+            noise_t = self.torque_noise.make_step(s.time_s)
+            new = plant.make_step(cmd + noise_t, ts)
+            k += 1
+            rows.append(self._row(new, ref[k % n_ref], v_seen, cmd, beta2, estimate, bool(getattr(step, "fallback", False))))
+            if self.progress is not None and (new.distance_m - reported_m >= 250.0 or new.depleted):
+                self.progress((new.distance_m - reported_m) / 1000.0)
+                reported_m = new.distance_m
+            if new.depleted:
+                break
+            if not self.config.run_to_empty and new.distance_m > self.required_m * (1 + 2 * self.config.tolerance_pct / 100):
+                outcome_stop = "surplus"
+                break
+            if new.time_s >= self.setup.max_time_s:
+                outcome_stop = "time limit"
+                break
+        return self._result(rows, solve_times, failures, fallbacks, outcome_stop)
+
+    def _grade_preview(self, s):
+        if self.setup.route is None:
+            return self.config.grade_pct
+        d_ahead = s.distance_m + np.maximum(s.speed_mps, 0.0) * self.ts * np.arange(self.n)
+        return self.setup.route.grade_at(d_ahead, repeat=True)
+
+    def _row(self, s, v_ref, v_seen, cmd, beta2, estimate, fallback) -> tuple:
+        xi = s.energy_drawn_ws / s.distance_m if s.distance_m > 1.0 else float("nan")
+        xi_est = self.curve.xi_at(beta2) if self.curve is not None else float("nan")
+        remaining = self.plant.remaining_energy_ws()
+        expected = s.distance_m + remaining / xi_est if xi_est > 0 else float("nan")
+        latest = self.style.latest
+        return (s.time_s, s.distance_m, s.speed_mps, v_seen, v_ref, cmd, s.torque_nm, s.battery_power_w, s.soc,
+                s.energy_drawn_ws, s.temperatures_c["battery"], s.temperatures_c["inverter"], s.grade_pct, beta2,
+                xi, xi_est, expected, latest.style if latest else "", fallback)
+
+    # -- results -------------------------------------------------------------------------------
+    def _result(self, rows, solve_times, failures, fallbacks, outcome_stop) -> TripResult:
+        trace = pd.DataFrame(rows, columns=TRACE_COLUMNS)
+        info = _summarise(self, trace, solve_times, failures, fallbacks, outcome_stop)
+        history = list(self.loop.history) if self.loop is not None else []
+        styles = [{"time_s": e.time_s, "style": e.style, "road": e.road, "profile": e.profile,
+                   "mean_speed_mps": e.mean_speed_mps, "max_accel_mps2": e.max_accel_mps2,
+                   "road_fallback": e.road_fallback} for e in self.style.estimates]
+        return TripResult(trace, info, self.config, history, styles)
+
+
+TRACE_COLUMNS = ["time_s", "distance_m", "speed_mps", "speed_measured_mps", "speed_ref_mps", "torque_cmd_nm",
+                 "torque_nm", "battery_power_w", "soc", "energy_drawn_ws", "temperature_battery_c",
+                 "temperature_inverter_c", "grade_pct", "beta2", "xi_ws_per_m", "xi_estimate_ws_per_m",
+                 "expected_autonomy_m", "style", "nmpc_fallback"]
+
+
+def _summarise(run: _TripLoop, trace: pd.DataFrame, solve_times, failures, fallbacks, outcome_stop) -> dict:
+    plant, cfg = run.plant, run.config
+    s = plant.state
+    required_m = run.required_m
+    extrapolated = not s.depleted
+    if s.depleted:
+        obtained_m = float(s.depletion_distance_m)
+        travel_s = float(s.depletion_time_s)
+    else:
+        xi_now = s.energy_drawn_ws / s.distance_m if s.distance_m > 0 else float("inf")
+        obtained_m = s.distance_m + plant.remaining_energy_ws() / xi_now
+        travel_s = s.time_s
+    error = (obtained_m - required_m) / required_m
+    tol = cfg.tolerance_pct / 100.0
+    completed = abs(error) <= tol
+    outcome = "completed" if completed else ("short" if error < 0 else "surplus")
+    e = s.energy_by_component_ws
+    drawn = s.energy_drawn_ws
+    losses = {k: e[k] for k in ("motor", "inverter", "battery")}
+    xi_est0 = trace["xi_estimate_ws_per_m"].iloc[0] if len(trace) else float("nan")
+    expected_start = plant.usable_energy_ws / xi_est0 if xi_est0 > 0 else float("nan")
+    times = np.asarray(solve_times) * 1e3
+    notes = list(run.setup.notes)
+    if outcome_stop == "surplus":
+        notes.append("stopped once the required distance was passed with energy left; autonomy extrapolated "
+                     "from the measured xi (run_to_empty=True drives on)")
+    if outcome_stop == "time limit":
+        notes.append(f"stopped at the time limit {run.setup.max_time_s:g} s before the energy ran out; autonomy extrapolated")
+    if plant.limited_s > 0:
+        notes.append(f"the pack's power/current limit reduced the torque for {plant.limited_s:.1f} s")
+    if run.curve is not None and getattr(run.curve, "repaired", False):
+        notes.append(f"xi(beta2) of '{run.curve.profile}' was not monotone in open loop; repaired by a running minimum")
+    return {
+        "cycle": str(cfg.cycle), "driven_cycle": str(cfg.driven_cycle or cfg.cycle),
+        "route": run.setup.route.name if run.setup.route is not None else None, "grade_pct": cfg.grade_pct,
+        "initial_soc": cfg.initial_soc, "final_soc": float(s.soc),
+        "required_km": required_m / 1000.0, "obtained_km": obtained_m / 1000.0,
+        "distance_error_pct": 100.0 * error, "tolerance_pct": cfg.tolerance_pct,
+        "completed": bool(completed), "outcome": outcome,
+        "shortfall_km": max(required_m - obtained_m, 0.0) / 1000.0, "autonomy_extrapolated": bool(extrapolated),
+        "expected_autonomy_km": expected_start / 1000.0,
+        "expected_autonomy_final_km": float(trace["expected_autonomy_m"].iloc[-1]) / 1000.0 if len(trace) else float("nan"),
+        "travel_time_s": travel_s, "mean_speed_kmh": 3.6 * s.distance_m / s.time_s if s.time_s > 0 else 0.0,
+        "rms_tracking_mps": float(np.sqrt(np.mean((trace["speed_mps"] - trace["speed_ref_mps"]) ** 2))) if len(trace) else 0.0,
+        "beta2_mode": "fixed" if cfg.beta2 is not None else "energy loop",
+        "beta2_mean": float(trace["beta2"].mean()) if len(trace) else float("nan"),
+        "xi_ws_per_m": drawn / s.distance_m if s.distance_m > 0 else float("nan"),
+        "usable_energy_wh": plant.usable_energy_ws / 3600.0,
+        "energy": _energy_table(drawn, e["traction"], losses, plant),
+        "temperatures_c": {"battery_max": float(trace["temperature_battery_c"].max()) if len(trace) else float("nan"),
+                           "inverter_max": float(trace["temperature_inverter_c"].max()) if len(trace) else float("nan")},
+        "style_counts": dict(Counter(e.style for e in run.style.estimates)),
+        "road_fallback": bool(run.style.road_fallback),
+        "xi_curves": run.curves_used,
+        "nmpc": {"steps": len(solve_times), "failures": int(failures), "fallbacks": int(fallbacks)},
+        TIMING_KEY: {"solve_time_median_ms": float(np.median(times)) if times.size else 0.0,
+                     "solve_time_p99_ms": float(np.percentile(times, 99)) if times.size else 0.0,
+                     "solve_time_max_ms": float(times.max()) if times.size else 0.0},
+        "notes": notes,
+    }
+
+
+def _energy_table(drawn: float, traction: float, losses: dict, plant: Plant) -> dict:
+    """Energy drawn and its split (Wh and % of drawn), the shape of thesis Table 3.6."""
+    wh = 1 / 3600.0
+    share = (lambda x: 100.0 * x / drawn) if drawn > 0 else (lambda x: float("nan"))
+    out = {"drawn_wh": drawn * wh, "traction_wh": traction * wh,
+           "balance_error_pct": share(drawn - traction - sum(losses.values())) if drawn > 0 else 0.0,
+           "regen_wheel_wh": plant.regen_wheel_ws * wh, "regen_battery_wh": plant.regen_battery_ws * wh}
+    for name, value in losses.items():
+        out[f"{name}_loss_wh"] = value * wh
+        out[f"{name}_loss_pct"] = share(value)
+    return out

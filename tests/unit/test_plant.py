@@ -1,0 +1,178 @@
+"""Trip plant (SPEC §1-§2): energy balance, regeneration, limits, substeps, temperatures, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ecobench.data.cycles import Route, load_cycle
+from ecobench.errors import InputError
+from ecobench.models.powertrain import ocv_energy_ws
+from ecobench.models.vehicle import wheel_torque_for_nm
+from ecobench.params.presets import load_preset
+from ecobench.params.schema import ParameterSet
+from ecobench.sim.plant import Plant
+
+
+@pytest.fixture
+def pset() -> ParameterSet:
+    return load_preset("forest-litio")
+
+
+def with_thermal(pset: ParameterSet) -> ParameterSet:
+    data = pset.model_dump()
+    data["thermal"] = {
+        "battery": {"ambient_c": 25.0, "stages": [{"resistance_k_per_w": 0.05, "capacitance_j_per_k": 2.0e4}]},
+        "inverter": {"ambient_c": 25.0, "stages": [{"resistance_k_per_w": 0.4, "capacitance_j_per_k": 300.0},
+                                                   {"resistance_k_per_w": 0.3, "capacitance_j_per_k": 3000.0}]},
+    }
+    return ParameterSet.model_validate(data)
+
+
+def follow(plant: Plant, speeds, grade_pct: float = 0.0):
+    """Feed-forward torque to reach each next speed, one 1 s step each; returns (torques, distances)."""
+    vh = plant.vehicle
+    torques, distances = [], []
+    for target in speeds:
+        s = plant.state
+        torque = float(wheel_torque_for_nm(s.speed_mps, target - s.speed_mps, grade_pct, vh))
+        before = s.distance_m
+        s = plant.make_step(torque, 1.0)
+        torques.append(s.torque_nm)
+        distances.append(s.distance_m - before)
+    return np.array(torques), np.array(distances)
+
+
+def test_energy_balance_closes_within_0p1_percent(pset):
+    """Chemical energy from the SoC change = wheel work (torque x distance) + component losses."""
+    plant = Plant(with_thermal(pset), initial_soc=0.8)
+    cycle = load_cycle("wltc-class-1")
+    torques, distances = follow(plant, cycle.speed_at(np.arange(1.0, 1023.0)))
+    s = plant.state
+    from_soc = ocv_energy_ws(0.8, s.soc, pset.battery, plant.capacity_ah)
+    traction = float(np.sum(torques * distances) / pset.vehicle.wheel_radius_m)
+    e = s.energy_by_component_ws
+    losses = e["motor"] + e["inverter"] + e["battery"]
+    assert abs(from_soc - (traction + losses)) / from_soc < 1e-3
+    assert abs(s.energy_drawn_ws - from_soc) / from_soc < 1e-3
+    assert traction == pytest.approx(e["traction"], rel=1e-3)
+    assert min(e["motor"], e["inverter"], e["battery"]) > 0
+
+
+def test_regeneration_never_returns_more_than_was_spent(pset):
+    plant = Plant(pset, initial_soc=0.5)
+    speeds = np.r_[np.linspace(1.0, 20.0, 20), np.full(10, 20.0)]
+    follow(plant, speeds)
+    spent = plant.state.energy_drawn_ws
+    kinetic = 0.5 * pset.vehicle.mass_kg * plant.state.speed_mps ** 2
+    drawn = []
+    for _ in range(40):  # hardest regenerative braking to a stop
+        drawn.append(plant.make_step(pset.vehicle.torque_min_nm, 1.0).energy_drawn_ws)
+    assert plant.state.speed_mps == 0.0
+    assert min(drawn) > 0.0
+    returned = spent - plant.state.energy_drawn_ws
+    assert 0.0 < returned <= plant.regen_wheel_ws <= kinetic
+    assert plant.regen_battery_ws <= plant.regen_wheel_ws
+
+
+def test_substeps_converge(pset):
+    cycle = load_cycle("wltc-class-1")
+    speeds = cycle.speed_at(np.arange(1.0, 400.0))
+    results = []
+    for h in (0.1, 0.02):
+        plant = Plant(pset, initial_soc=0.5, substep_s=h)
+        follow(plant, speeds)
+        results.append((plant.state.distance_m, plant.state.energy_drawn_ws))
+    assert results[0][0] == pytest.approx(results[1][0], rel=5e-3)
+    assert results[0][1] == pytest.approx(results[1][1], rel=1e-2)
+
+
+def test_torque_is_clipped_to_the_torque_limit():
+    bench = load_preset("test-bench")
+    plant = Plant(bench, initial_soc=0.9)
+    for _ in range(30):
+        s = plant.make_step(500.0, 1.0)
+    from ecobench.models.torque_limit import torque_limit_nm
+
+    assert s.speed_mps <= bench.vehicle.speed_max_mps + 1e-9
+    assert s.torque_nm <= float(torque_limit_nm(s.speed_mps, bench.torque_limit)) + 2.0
+    s = plant.make_step(-500.0, 1.0)
+    assert s.torque_nm >= bench.vehicle.torque_min_nm
+
+
+def test_speed_never_goes_negative(pset):
+    plant = Plant(pset, initial_soc=0.5, grade_pct=8.0)
+    for _ in range(5):
+        s = plant.make_step(-220.0, 1.0)
+    assert s.speed_mps == 0.0
+    assert s.distance_m == 0.0
+
+
+def test_route_grade_costs_energy_uphill(pset):
+    """Same speed trace on the flat and up a 6 % route (repeated beyond its 500 m)."""
+    route = Route("ramp", np.array([0.0, 500.0]), np.array([6.0, 6.0]))
+    flat, hill = Plant(pset, initial_soc=0.5), Plant(pset, initial_soc=0.5, route=route)
+    speeds = np.r_[np.linspace(1.0, 8.0, 8), np.full(120, 8.0)]
+    follow(flat, speeds)
+    follow(hill, speeds, grade_pct=6.0)
+    assert hill.state.grade_pct == pytest.approx(6.0)
+    assert hill.state.distance_m == pytest.approx(flat.state.distance_m, rel=1e-3)
+    climb = pset.vehicle.mass_kg * pset.vehicle.gravity_mps2 * 0.06 / np.sqrt(1.0036) * hill.state.distance_m
+    extra = hill.state.energy_by_component_ws["traction"] - flat.state.energy_by_component_ws["traction"]
+    assert extra == pytest.approx(climb, rel=0.02)
+
+
+def test_thermal_networks_heat_up_and_raise_losses(pset):
+    hot = Plant(with_thermal(pset), initial_soc=0.8)
+    cold = Plant(pset, initial_soc=0.8)
+    for p in (hot, cold):
+        for _ in range(600):
+            p.make_step(150.0 if p.state.speed_mps < 15 else 40.0, 1.0)
+    t = hot.state.temperatures_c
+    assert t["battery"] > 26.0 and t["inverter"] > 26.0
+    assert cold.state.temperatures_c == {"battery": 25.0, "inverter": 25.0}
+    # hotter MOSFETs conduct worse; a warmer pack has less resistance (Table 3.4)
+    assert hot._rds > cold._rds
+    assert hot._r0 < cold._r0
+
+
+def test_cold_battery_has_less_usable_energy(pset):
+    warm = Plant(pset, initial_soc=1.0)
+    cold = Plant(pset, initial_soc=1.0, ambient_c=0.0)
+    assert cold.usable_energy_ws / warm.usable_energy_ws == pytest.approx(0.82, rel=1e-9)
+    assert cold._r0 == pytest.approx(2.69 * warm._r0)
+
+
+def test_pack_power_limit_reduces_torque_and_is_counted(pset):
+    plant = Plant(pset, initial_soc=0.05)
+    for _ in range(15):
+        plant.make_step(280.0, 1.0)
+    assert plant.limited_s > 0
+    e = plant.state.energy_by_component_ws
+    assert plant.state.energy_drawn_ws == pytest.approx(sum(e.values()), rel=1e-9)
+
+
+def test_depletion_is_detected_inside_a_step(pset):
+    plant = Plant(pset, initial_soc=0.002)
+    for _ in range(300):
+        s = plant.make_step(60.0, 1.0)
+        if s.depleted:
+            break
+    assert s.depleted
+    assert s.depletion_distance_m <= s.distance_m
+    assert plant.remaining_energy_ws() == 0.0
+    assert plant.make_step(60.0, 1.0) is s
+
+
+def test_missing_tables_are_named(pset):
+    data = pset.model_dump()
+    data["inverter"] = None
+    data["battery"]["ocv_table"] = None
+    with pytest.raises(InputError, match=r"\[battery\]\.ocv_table, \[inverter\]"):
+        Plant(ParameterSet.model_validate(data), initial_soc=0.5)
+
+
+@pytest.mark.parametrize("soc", [0.0, -0.1, 1.2])
+def test_soc_outside_range_is_refused(pset, soc):
+    with pytest.raises(InputError, match="must be in"):
+        Plant(pset, initial_soc=soc)
