@@ -8,6 +8,7 @@ import typer
 
 from ecobench import __version__
 from ecobench.cli import calibrate_throttle, datasets, params, recipe
+from ecobench.cli import optimize_trip
 from ecobench.cli import fit_torque_limit
 from ecobench.cli import fit_thermal
 from ecobench.cli import fit_efficiency
@@ -40,6 +41,7 @@ app.command("calibrate-throttle", help=calibrate_throttle.HELP)(calibrate_thrott
 app.command("fit-thermal", help=fit_thermal.HELP)(fit_thermal.command)
 app.command("fit-torque-limit", help=fit_torque_limit.HELP)(fit_torque_limit.command)
 app.command("fit-efficiency", help=fit_efficiency.HELP)(fit_efficiency.command)
+app.command("optimize-trip", help=optimize_trip.HELP)(optimize_trip.command)
 app.add_typer(params.app, name="params")
 app.add_typer(datasets.app, name="datasets")
 app.add_typer(recipe.app, name="recipe")

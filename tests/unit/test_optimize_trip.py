@@ -1,0 +1,40 @@
+"""Whole-trip open-loop optimisation (Table 4.6 cost functions) on a short real cycle."""
+
+from __future__ import annotations
+
+import pytest
+
+from ecobench.errors import InputError
+from ecobench.params import load_preset
+from ecobench.sim.optimize import optimize_trip
+
+
+@pytest.fixture(scope="module")
+def results():
+    params = load_preset("forest-litio")
+    return {cost: optimize_trip(params, "ece-15", cost) for cost in ("J0", "J1", "J3")}
+
+
+def test_tracking_cost_tracks_the_reference(results):
+    s = results["J0"].summary()
+    assert s["solver"]["status"] == "Solve_Succeeded"
+    assert s["rms_tracking_error_mps"] < 0.1
+    assert s["distance_km"] == pytest.approx(0.994, abs=0.01)
+
+
+def test_efficiency_costs_raise_motor_efficiency(results):
+    eta = {c: r.summary()["mean_motor_efficiency_pct"] for c, r in results.items()}
+    assert eta["J1"] > eta["J0"] + 1.0
+    assert eta["J3"] > eta["J0"]
+
+
+def test_energy_balance_of_the_plant_replay(results):
+    r = results["J0"]
+    parts = sum(r.losses_ws[k] for k in ("traction", "motor", "inverter", "battery"))
+    assert parts == pytest.approx(r.energy_ws, rel=1e-3)
+    assert r.autonomy_km == pytest.approx(r.usable_energy_ws / r.xi_ws_per_m / 1000)
+
+
+def test_unknown_cost_is_refused():
+    with pytest.raises(InputError, match="unknown cost 'J9'"):
+        optimize_trip(load_preset("forest-litio"), "ece-15", "J9")
