@@ -243,6 +243,10 @@ def extract_map_samples(path: str | os.PathLike, options: ImageOptions) -> MapIm
                              "(first and last coloured pixels), or --levels for an iso-line map")
         detection["colorbar_box"] = "strip"
     palette = colorbar_palette(lab, cbar_box, options.colorbar_range)
+    spread = float(np.linalg.norm(palette.lab - palette.lab[0], axis=1).max())
+    if spread < 15.0:
+        raise InputError(f"{name}: the colour bar at {' '.join(map(str, cbar_box))} has no colour gradient "
+                         f"(Delta E {spread:.1f}); give --colorbar-box X0 Y0 X1 Y1 of the coloured strip")
     detection["colorbar_orientation"] = _orientation(cbar_box)
     return _extract_colours(name, bgr, lab, plot_box, interior, cbar_box, palette, detection,
                             speed_axis, torque_axis, options)

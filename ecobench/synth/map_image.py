@@ -110,7 +110,7 @@ class MapImageSpec:
     """How to draw the picture."""
 
     cmap: str = "jet"
-    style: str = "continuous"  # "continuous" (pcolormesh) | "banded" (contourf)
+    style: str = "continuous"  # "continuous" (pcolormesh) | "banded" (contourf) | "lines" (contour only)
     width_px: int = 1000
     height_px: int = 800
     dpi: int = 100
@@ -120,6 +120,8 @@ class MapImageSpec:
     torque_range: tuple[float, float] = (0.0, 190.0)
     colorbar_range: tuple[float, float] = (40.0, 96.0)
     band_step_pct: float = 4.0
+    #: iso-efficiency levels drawn by the "lines" style
+    line_levels: tuple[float, ...] = (70.0, 78.0, 84.0, 88.0, 91.0)
     contour_lines: bool = True
     grid: bool = True
     limit_line: bool = True
@@ -137,7 +139,7 @@ class MapImageTruth:
     known: KnownMap
     spec: MapImageSpec
     plot_box: tuple[float, float, float, float]
-    colorbar_box: tuple[float, float, float, float]
+    colorbar_box: tuple[float, float, float, float] | None
     levels: list[float] = field(default_factory=list)
 
     def clipped_truth(self, speed_rpm, torque_nm) -> np.ndarray:
@@ -157,15 +159,18 @@ def render_map_image(path: str | os.PathLike, spec: MapImageSpec = MapImageSpec(
     known = known if known is not None else known_map(seed)
     fig = Figure(figsize=(spec.width_px / spec.dpi, spec.height_px / spec.dpi), dpi=spec.dpi)
     vertical = spec.colorbar_orientation == "vertical"
-    ax = fig.add_axes([0.11, 0.10, 0.70, 0.80] if vertical else [0.11, 0.24, 0.84, 0.68])
-    cax = fig.add_axes([0.85, 0.10, 0.035, 0.80] if vertical else [0.11, 0.08, 0.84, 0.035])
+    if spec.style == "lines":  # iso-efficiency lines only, no colour bar
+        ax, cax = fig.add_axes([0.11, 0.10, 0.84, 0.80]), None
+    else:
+        ax = fig.add_axes([0.11, 0.10, 0.70, 0.80] if vertical else [0.11, 0.24, 0.84, 0.68])
+        cax = fig.add_axes([0.85, 0.10, 0.035, 0.80] if vertical else [0.11, 0.08, 0.84, 0.035])
     levels = _draw_map(ax, cax, known, spec)
     canvas = FigureCanvasAgg(fig)
     canvas.draw()
     rgba = np.asarray(canvas.buffer_rgba())
     bgr = cv2.cvtColor(rgba[:, :, :3].copy(), cv2.COLOR_RGB2BGR)
     h = bgr.shape[0]
-    truth = MapImageTruth(Path(path), known, spec, _box_px(ax, h), _box_px(cax, h), levels)
+    truth = MapImageTruth(Path(path), known, spec, _box_px(ax, h), None if cax is None else _box_px(cax, h), levels)
     params = [cv2.IMWRITE_JPEG_QUALITY, int(spec.jpeg_quality)] if spec.fmt == "jpg" else [cv2.IMWRITE_PNG_COMPRESSION, 9]
     ok, data = cv2.imencode("." + spec.fmt, bgr, params)
     if not ok:
@@ -189,12 +194,13 @@ def _draw_map(ax, cax, known: KnownMap, spec: MapImageSpec) -> list[float]:
     lo, hi = spec.colorbar_range
     # values beyond the colour bar are drawn at its ends (as a datasheet with vmin/vmax would)
     eta = np.ma.masked_where(tt > known.torque_limit_nm(nn), np.clip(known.efficiency_pct(nn, tt), lo, hi))
-    cmap = colormap(spec.cmap)
-    cmap.set_bad((1, 1, 1, 0))
+    cmap = colormap(spec.cmap).with_extremes(bad=(1, 1, 1, 0))
     levels = list(np.arange(lo, hi + 1e-9, spec.band_step_pct))
     if levels[-1] < hi - 1e-9:
         levels.append(hi)
     x = nn * to_axis
+    if spec.style == "lines":
+        return _draw_lines(ax, x, tt, eta, n * to_axis, known.torque_limit_nm(n), spec)
     if spec.style == "banded":
         mappable = ax.contourf(x, tt, eta, levels=levels, cmap=cmap, vmin=lo, vmax=hi)
     else:
@@ -207,12 +213,29 @@ def _draw_map(ax, cax, known: KnownMap, spec: MapImageSpec) -> list[float]:
         ax.plot(n * to_axis, known.torque_limit_nm(n), color="k", linewidth=1.4)
     if spec.grid:
         ax.grid(True, color="0.55", linestyle="--", linewidth=0.6, alpha=0.8)
-    ax.set_xlim(s0, s1)
-    ax.set_ylim(t0, t1)
+    _decorate(ax, spec)
+    bar = ax.figure.colorbar(mappable, cax=cax, orientation=spec.colorbar_orientation)
+    bar.set_label("Efficiency (%)")
+    return levels
+
+
+def _draw_lines(ax, x, tt, eta, limit_x, limit_t, spec: MapImageSpec) -> list[float]:
+    """Labelled iso-efficiency lines at ``spec.line_levels`` (no fill, no colour bar)."""
+    levels = list(spec.line_levels)
+    cs = ax.contour(x, tt, eta, levels=levels, colors="k", linewidths=1.0)
+    ax.clabel(cs, fmt="%g", fontsize=8, inline=True)
+    if spec.limit_line:
+        ax.plot(limit_x, limit_t, color="k", linewidth=1.4)
+    if spec.grid:
+        ax.grid(True, color="0.7", linestyle=":", linewidth=0.6)
+    _decorate(ax, spec)
+    return levels
+
+
+def _decorate(ax, spec: MapImageSpec) -> None:
+    ax.set_xlim(*spec.speed_range)
+    ax.set_ylim(*spec.torque_range)
     unit = "rad/s" if spec.speed_unit == "rad_s" else "rpm"
     ax.set_xlabel(f"Speed ({unit})")
     ax.set_ylabel("Torque (Nm)")
     ax.set_title(spec.title)
-    bar = ax.figure.colorbar(mappable, cax=cax, orientation=spec.colorbar_orientation)
-    bar.set_label("Efficiency (%)")
-    return levels
