@@ -12,6 +12,7 @@ from ecobench.cli import optimize_trip
 from ecobench.cli import fit_torque_limit
 from ecobench.cli import fit_thermal
 from ecobench.cli import fit_efficiency
+from ecobench.cli import run_trip
 
 app = typer.Typer(
     name="ecobench",
@@ -42,6 +43,7 @@ app.command("fit-thermal", help=fit_thermal.HELP)(fit_thermal.command)
 app.command("fit-torque-limit", help=fit_torque_limit.HELP)(fit_torque_limit.command)
 app.command("fit-efficiency", help=fit_efficiency.HELP)(fit_efficiency.command)
 app.command("optimize-trip", help=optimize_trip.HELP)(optimize_trip.command)
+app.command("run-trip", help=run_trip.HELP)(run_trip.command)
 app.add_typer(params.app, name="params")
 app.add_typer(datasets.app, name="datasets")
 app.add_typer(recipe.app, name="recipe")

@@ -6,15 +6,23 @@ thesis does, by open-loop runs: the NMPC drives the nominal plant (no noise, fla
 pass of the profile for every beta2 of a grid, and xi = energy drawn / distance covered.
 
 Curves are cached in memory, keyed by the parameter set's hash, the profile, the grid, the SoC
-and the substep, so a trip (or many trials in one process) computes each profile once. The runs
-are deterministic (same inputs, same curve), so the cache never changes a result.
+and the substep, so a trip (or many trials in one process) computes each profile once. They are
+also kept on disk (``$ECOBENCH_CACHE_DIR``, default ``~/.cache/ecobench``, folder ``xi/``; set
+``ECOBENCH_XI_CACHE=0`` to turn it off), keyed in addition by a fingerprint of the code that
+computes them (the plant, the loss chain and the controller sources, the ecobench, numpy and
+CasADi versions), so an edited controller never reuses stale curves. The open-loop runs are
+deterministic and the file stores the raw xi values with full float precision (``repr``), so a
+curve read from the cache is bit-identical to a recomputed one: the cache never changes a result.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -23,6 +31,11 @@ from ecobench.control.energy_loop import XiCurve
 from ecobench.data.cycles import Cycle, load_cycle
 from ecobench.params.schema import Controller, ParameterSet
 from ecobench.sim.plant import Plant
+
+#: modules whose source decides an open-loop xi (fingerprinted into the disk-cache key)
+CODE_MODULES = ("ecobench.sim.plant", "ecobench.sim.studies", "ecobench.models.powertrain", "ecobench.models.vehicle",
+                "ecobench.models.efficiency", "ecobench.models.torque_limit", "ecobench.models.lookup",
+                "ecobench.models.thermal", "ecobench.control.nmpc", "ecobench.control.prediction_model")
 
 #: beta2 grid as fractions of [beta2_min, beta2_max]: denser at low beta2 where xi falls fastest
 GRID_FRACTIONS = (0.0, 0.1, 0.25, 0.5, 1.0)
@@ -130,22 +143,88 @@ def xi_curve(params: ParameterSet, profile: str, grid: Sequence[float] | None = 
         Monotone non-increasing (repaired, and flagged, if an open-loop run broke that).
     """
     grid = tuple(float(b) for b in (grid if grid is not None else default_beta2_grid(params)))
-    soc = min(1.0, max(SOC_STEP, round(initial_soc / SOC_STEP) * SOC_STEP))
-    key = (params_hash(params), str(profile), grid, round(soc, 4), substep_s, controller_factory is None)
-    cached = _CACHE.get(key) if controller_factory is None else None
+    soc = round(min(1.0, max(SOC_STEP, round(initial_soc / SOC_STEP) * SOC_STEP)), 4)
+    if controller_factory is not None:  # a caller's controller: never cached
+        runs = [open_loop_run(params, profile, b, initial_soc=soc, substep_s=substep_s,
+                              controller_factory=controller_factory) for b in grid]
+        return XiCurve(np.array(grid), np.array([r.xi_ws_per_m for r in runs]), profile=str(profile))
+    key = (params_hash(params), str(profile), grid, soc, float(substep_s))
+    cached = _CACHE.get(key)
     if cached is not None:
         return cached
-    runs = [open_loop_run(params, profile, b, initial_soc=soc, substep_s=substep_s,
-                          controller_factory=controller_factory) for b in grid]
-    curve = XiCurve(np.array(grid), np.array([r.xi_ws_per_m for r in runs]), profile=str(profile))
-    if controller_factory is None:
-        _CACHE[key] = curve
+    path = _disk_path(key)
+    xi = _read_disk(path, grid)
+    if xi is None:
+        xi = [open_loop_run(params, profile, b, initial_soc=soc, substep_s=substep_s).xi_ws_per_m for b in grid]
+        _write_disk(path, key, xi)
+    curve = XiCurve(np.array(grid), np.array(xi), profile=str(profile))
+    _CACHE[key] = curve
     return curve
 
 
 def clear_cache() -> None:
-    """Forget every cached xi curve."""
+    """Forget every xi curve cached in memory (the disk cache is left alone)."""
     _CACHE.clear()
+
+
+def cache_dir() -> Path | None:
+    """Folder of the on-disk xi cache, or ``None`` when ``ECOBENCH_XI_CACHE=0``."""
+    if os.environ.get("ECOBENCH_XI_CACHE", "1").strip().lower() in ("0", "no", "false", "off"):
+        return None
+    root = os.environ.get("ECOBENCH_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "ecobench")
+    return Path(root) / "xi"
+
+
+_FINGERPRINT: list[str] = []
+
+
+def code_fingerprint() -> str:
+    """Hash of the sources and versions that decide an open-loop xi (computed once per process)."""
+    if not _FINGERPRINT:
+        import importlib
+
+        import casadi
+
+        from ecobench import __version__
+
+        h = hashlib.sha256(f"{__version__}|{np.__version__}|{casadi.__version__}".encode())
+        for name in CODE_MODULES:
+            h.update(Path(importlib.import_module(name).__file__).read_bytes())
+        _FINGERPRINT.append(h.hexdigest())
+    return _FINGERPRINT[0]
+
+
+def _disk_path(key: tuple) -> Path | None:
+    folder = cache_dir()
+    if folder is None:
+        return None
+    digest = hashlib.sha256(repr((key, code_fingerprint())).encode()).hexdigest()[:32]
+    return folder / f"{digest}.json"
+
+
+def _read_disk(path: Path | None, grid: tuple) -> list[float] | None:
+    if path is None or not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        xi = [float(x) for x in data["xi_ws_per_m"]]
+        if tuple(float(b) for b in data["beta2"]) != grid or len(xi) != len(grid):
+            return None
+        return xi
+    except (OSError, ValueError, KeyError, TypeError):
+        return None   # a damaged cache file is recomputed (and rewritten)
+
+
+def _write_disk(path: Path | None, key: tuple, xi: list[float]) -> None:
+    if path is None:
+        return
+    from ecobench.data.files import atomic_write_text
+
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(path, json.dumps({"key": repr(key), "beta2": list(key[2]), "xi_ws_per_m": [float(x) for x in xi]}))
+    except OSError:
+        pass      # a read-only home: the cache is an optimisation, never a failure
 
 
 def beta2_sweep(params: ParameterSet, profile: str, grid: Sequence[float], *, initial_soc: float = 0.6,

@@ -49,8 +49,8 @@ from ecobench.sim.studies import controller_section, default_beta2_grid, load_pr
 DEFAULT_TOLERANCE_PCT = 1.5
 #: margin (fraction of the limit, plus 1 Nm) before a cycle's torque demand is called infeasible
 FEASIBILITY_MARGIN = 0.02
-#: columns that depend on wall-clock time, left out of the trace so equal seeds give equal traces
-TIMING_KEY = "timing"
+#: summary keys (inside ``"nmpc"``) that measure the machine, not the trip
+TIMING_KEYS = ("solve_time_median_s", "solve_time_p99_s", "solve_time_max_s")
 
 
 @dataclass
@@ -74,6 +74,7 @@ class TripConfig:
     beta2_grid: tuple[float, ...] | None = None   # xi-curve grid (default: studies.default_beta2_grid)
     run_to_empty: bool = False           # keep driving after a surplus is certain
     estimate_autonomy: bool = True       # with a fixed beta2, still compute xi(beta2) for the expected autonomy
+    start_offset_s: float = 0.0          # where in the driven cycle the trip starts (phase of the style windows)
 
 
 @dataclass
@@ -123,6 +124,8 @@ def check_config(config: TripConfig) -> None:
         raise InputError(f"tolerance {config.tolerance_pct:g} %: must be > 0")
     if config.road_category is not None and config.road_category not in ("urban", "rural"):
         raise InputError(f"road category '{config.road_category}': expected 'urban' or 'rural'")
+    if not (math.isfinite(config.start_offset_s) and config.start_offset_s >= 0):
+        raise InputError(f"start offset {config.start_offset_s:g} s: must be >= 0")
     if config.max_time_s is not None and config.max_time_s <= 0:
         raise InputError(f"max time {config.max_time_s:g} s: must be > 0")
 
@@ -246,7 +249,9 @@ class _TripLoop:
             controller.energy_budget_ws = self.plant.usable_energy_ws
         self.required_m = config.distance_km * 1000.0
         self.ref = reference_period(setup.driven, self.ts)
-        self.driven_road = list(setup.driven.road_at(np.arange(len(self.ref)) * self.ts + setup.driven.time_s[0]))
+        shift = int(round(config.start_offset_s / self.ts)) % len(self.ref)
+        self.ref = np.roll(self.ref, -shift)
+        self.driven_road = list(np.roll(setup.driven.road_at(np.arange(len(self.ref)) * self.ts + setup.driven.time_s[0]), -shift))
         self.est_road = list(setup.estimated.road_at(np.arange(len(self.ref)) * self.ts + setup.estimated.time_s[0]))
         vh = params.vehicle
         self.torque_noise, self.speed_noise = trip_noises(vh.torque_max_nm, vh.speed_max_mps, config.seed, config.noise)
@@ -409,7 +414,7 @@ def _summarise(run: _TripLoop, trace: pd.DataFrame, solve_times, failures, fallb
     losses = {k: e[k] for k in ("motor", "inverter", "battery")}
     xi_est0 = trace["xi_estimate_ws_per_m"].iloc[0] if len(trace) else float("nan")
     expected_start = plant.usable_energy_ws / xi_est0 if xi_est0 > 0 else float("nan")
-    times = np.asarray(solve_times) * 1e3
+    times = np.asarray(solve_times, dtype=float)
     notes = list(run.setup.notes)
     if outcome_stop == "surplus":
         notes.append("stopped once the required distance was passed with energy left; autonomy extrapolated "
@@ -442,12 +447,23 @@ def _summarise(run: _TripLoop, trace: pd.DataFrame, solve_times, failures, fallb
         "style_counts": dict(Counter(e.style for e in run.style.estimates)),
         "road_fallback": bool(run.style.road_fallback),
         "xi_curves": run.curves_used,
-        "nmpc": {"steps": len(solve_times), "failures": int(failures), "fallbacks": int(fallbacks)},
-        TIMING_KEY: {"solve_time_median_ms": float(np.median(times)) if times.size else 0.0,
-                     "solve_time_p99_ms": float(np.percentile(times, 99)) if times.size else 0.0,
-                     "solve_time_max_ms": float(times.max()) if times.size else 0.0},
+        "nmpc": {"steps": len(solve_times), "failures": int(failures), "fallbacks": int(fallbacks),
+                 **{k: float(v) for k, v in _solve_stats(times).items()}},
         "notes": notes,
     }
+
+
+def _solve_stats(times: np.ndarray) -> dict:
+    if not times.size:
+        return dict.fromkeys(TIMING_KEYS, 0.0)
+    return dict(zip(TIMING_KEYS, (np.median(times), np.percentile(times, 99), times.max())))
+
+
+def without_timing(summary: dict) -> dict:
+    """A summary without the wall-clock figures (equal for equal inputs and seed)."""
+    out = dict(summary)
+    out["nmpc"] = {k: v for k, v in summary["nmpc"].items() if k not in TIMING_KEYS}
+    return out
 
 
 def _energy_table(drawn: float, traction: float, losses: dict, plant: Plant) -> dict:

@@ -1,0 +1,65 @@
+"""Figure of a closed-loop trip (thesis Figures 4.19-4.22).
+
+Four panels over the trip time: speed against the driven reference; beta2 with the measured and
+estimated energy coefficient xi; SoC with the expected autonomy and the required distance;
+battery power.
+"""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def plot_trip(result):
+    """The figure of a :class:`ecobench.sim.trip.TripResult` (matplotlib Figure, not shown)."""
+    tr = result.trace
+    info = result.info
+    hours = tr["time_s"].to_numpy() / 3600.0
+    fig, axes = plt.subplots(4, 1, figsize=(10, 10), sharex=True)
+    ax = axes[0]
+    ax.plot(hours, tr["speed_ref_mps"] * 3.6, color="tab:grey", lw=0.6, label="reference (driven cycle)")
+    ax.plot(hours, tr["speed_mps"] * 3.6, color="tab:blue", lw=0.6, label="vehicle")
+    ax.set_ylabel("speed [km/h]")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(f"{info['driven_cycle']} from SoC {info['initial_soc']:.0%}: {info['obtained_km']:.2f} km obtained, "
+                 f"{info['required_km']:.2f} km required ({info['distance_error_pct']:+.2f} %, {info['outcome']})", fontsize=10)
+
+    ax = axes[1]
+    ax.step(hours, tr["beta2"], where="post", color="tab:purple", label="beta2")
+    ax.set_ylabel("beta2")
+    ax2 = ax.twinx()
+    ax2.plot(hours, tr["xi_ws_per_m"], color="tab:green", lw=1.0, label="xi measured")
+    ax2.plot(hours, tr["xi_estimate_ws_per_m"], color="tab:olive", lw=1.0, ls="--", label="xi(beta2) estimate")
+    ax2.set_ylabel("xi [Ws/m]")
+    _legend(ax, ax2)
+
+    ax = axes[2]
+    ax.plot(hours, tr["soc"] * 100, color="tab:red", label="SoC")
+    ax.set_ylabel("SoC [%]")
+    ax2 = ax.twinx()
+    ax2.plot(hours, tr["expected_autonomy_m"] / 1000, color="tab:brown", lw=1.0, label="expected autonomy")
+    ax2.axhline(info["required_km"], color="k", ls=":", lw=0.8, label="required distance")
+    ax2.set_ylabel("distance [km]")
+    _legend(ax, ax2)
+
+    ax = axes[3]
+    ax.plot(hours, tr["battery_power_w"] / 1000, color="tab:orange", lw=0.5)
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_ylabel("battery power [kW]")
+    ax.set_xlabel("time [h]")
+    for a in axes:
+        a.grid(alpha=0.3)
+    if len(hours):
+        axes[-1].set_xlim(0, max(float(np.max(hours)), 1e-3))
+    fig.tight_layout()
+    return fig
+
+
+def _legend(ax, ax2) -> None:
+    lines = ax.get_legend_handles_labels()
+    lines2 = ax2.get_legend_handles_labels()
+    ax.legend(lines[0] + lines2[0], lines[1] + lines2[1], loc="upper right", fontsize=8)
