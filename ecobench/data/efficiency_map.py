@@ -600,7 +600,9 @@ def read_mat(
         raise InputError(f"{p}: file not found")
     try:
         data = loadmat(str(p))
-    except (ValueError, OSError, TypeError, NotImplementedError) as exc:
+    except NotImplementedError:
+        raise InputError(f"{p}: MATLAB v7.3 (HDF5) files are not read; save it with -v7 in MATLAB/Octave") from None
+    except Exception as exc:  # scipy's parser raises many types (IndexError, MatReadError...) on junk
         raise InputError(f"{p}: not a readable MATLAB .mat file ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") from None
     found = sorted(k for k in data if not k.startswith("__"))
     missing = [n for n in names if n not in data]
