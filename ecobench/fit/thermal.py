@@ -176,10 +176,12 @@ def check_rises_with_power(log: ThermalLog, node: str) -> None:
     # stretch over which the power has not dropped (running maximum minus 2 % of the peak)
     dropped = p < np.maximum.accumulate(p) - 0.02 * pmax
     end = int(np.argmax(dropped)) if dropped.any() else p.size
-    at_rest = abs(float(np.mean(temp[:width])) - amb[0]) < thr
+    first_on = int(np.argmax(p > 0.01 * pmax))
+    start_c = float(np.mean(temp[:first_on])) if first_on > 0 else float(temp[0])
+    at_rest = abs(start_c - amb[0]) < thr
     fixed = np.ptp(amb[:end]) < 0.5 if end > 0 else False
     if not (at_rest and fixed and end > width + 1):
-        _check_rate_follows_power(log, column, smooth, width)
+        _check_kinks_follow_power(log, column, temp, width)
         return
     end = min(end - width + 1, smooth.size)  # windows that end before the power drops
     on = p[:end] > 0.01 * pmax
@@ -194,20 +196,33 @@ def check_rises_with_power(log: ThermalLog, node: str) -> None:
         )
 
 
-def _check_rate_follows_power(log: ThermalLog, column: str, smooth: np.ndarray, width: int) -> None:
-    """Weaker check for a log that does not start at rest: the warming rate must rise with power."""
-    if np.ptp(log.ambient_c) >= 0.5 or smooth.size < 3:
+def _check_kinks_follow_power(log: ThermalLog, column: str, temp: np.ndarray, width: int) -> None:
+    """Weaker check for a log that does not start at rest: power steps must bend the curve their way.
+
+    At a power step up, the warming rate of every node of a passive network increases (and
+    decreases at a step down). The second difference of three windows of ``width`` samples
+    around each step, signed by the step, is summed over the steps; a sum more than 5 standard
+    errors below zero means the column cools when heated.
+    """
+    if np.ptp(log.ambient_c) >= 0.5:
         return
-    rate = np.diff(smooth) / np.diff(log.time_s[:smooth.size])
-    # the window starting at sample i averages samples i..i+w-1: align the power with its middle
-    power = log.power_w[width // 2:width // 2 + rate.size]
-    if np.ptp(power) <= 0 or np.ptp(rate) <= 0:
+    p = log.power_w
+    steps = np.flatnonzero(np.abs(np.diff(p)) > 0.05 * p.max()) + 1
+    sigma = max(noise_estimate_k(temp), 1e-3)
+    total, variance = 0.0, 0.0
+    for k in steps:
+        w = min(width, k // 2, p.size - k)  # shorter windows near the ends of the log
+        if w < 2:
+            continue
+        total += np.sign(p[k] - p[k - 1]) * (temp[k:k + w].mean() - 2 * temp[k - w:k].mean() + temp[k - 2 * w:k - w].mean())
+        variance += 6.0 * sigma**2 / w
+    if variance == 0.0:
         return
-    corr = float(np.corrcoef(power, rate)[0, 1])
-    if corr < -0.05:
+    score = total / math.sqrt(variance)
+    if score < -5.0:
         raise InputError(
-            f"{log.path}: column '{column}' warms less when the power is higher (correlation of its rate with power "
-            f"{corr:.2f}) while ambient is fixed; a heated temperature must rise with power: wrong column?"
+            f"{log.path}: column '{column}' bends down at the power steps up (and up at the steps down) while ambient is "
+            f"fixed; a heated temperature must rise with power: wrong column?"
         )
 
 
