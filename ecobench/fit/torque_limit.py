@@ -43,6 +43,8 @@ NEGATIVE_TORQUE_TOLERANCE_NM = 0.5
 SAFETY_SPEED_FRACTION = 0.3
 MIN_POINTS_PER_LINE = 2
 MAX_AUTO_LINES = 6
+#: below this many steady points the result carries a warning
+FEW_POINTS = 8
 CRITERIA = ("bic", "aic")
 
 
@@ -253,9 +255,10 @@ def find_steady_segments(
     A sample is steady when neither speed nor torque drifts, between the halves of a window of
     ``window_s`` centred on it, by more than ``z`` standard errors of that difference (noise from
     :func:`robust_noise`) plus 0.1 % of the signal's range. Runs of steady samples shorter than
-    ``min_duration_s`` are dropped; a run is split at a gap in time (over 5 sample periods); the
-    first ``trim_fraction`` of each run is left out (the tail of the speed transient); adjacent
-    runs at the same level are merged.
+    ``min_duration_s`` are dropped; a run is split at a gap in time (over 5 sample periods) and
+    where its mean speed or torque changes by more than ``z + 1`` standard errors (a load step
+    too small for the window test, binary segmentation); the first ``trim_fraction`` of each run
+    is left out (the tail of the speed transient); adjacent runs at the same level are merged.
 
     Returns
     -------
@@ -265,42 +268,87 @@ def find_steady_segments(
     t, v, T = log.time_s, log.speed_mps, log.torque_nm
     dt = float(np.median(np.diff(t)))
     h = max(3, int(round(window_s / 2 / dt)))
-    sig_v, sig_T = robust_noise(v), robust_noise(T)
-    tol_v = z * sig_v * math.sqrt(2 / h) + 1e-3 * float(np.ptp(v))
-    tol_T = z * sig_T * math.sqrt(2 / h) + 1e-3 * float(np.ptp(T))
-    steady = (np.abs(_window_drift(v, h)) <= tol_v) & (np.abs(_window_drift(T, h)) <= tol_T)
+    drift_v, drift_T = _window_drift(v, h), _window_drift(T, h)
+    s_v = _drift_noise(drift_v, robust_noise(v) * math.sqrt(2 / h), z)
+    s_T = _drift_noise(drift_T, robust_noise(T) * math.sqrt(2 / h), z)
+    abs_v, abs_T = 1e-3 * float(np.ptp(v)), 1e-3 * float(np.ptp(T))
+    tol_v, tol_T = z * s_v + abs_v, z * s_T + abs_T
+    steady = (np.abs(drift_v) <= tol_v) & (np.abs(drift_T) <= tol_T)
     gaps = np.flatnonzero(np.diff(t) > 5 * dt) + 1
     steady[gaps] = False  # a run never spans a gap in the record
+    # per-sample deviation equivalent to the drift spread (white or coloured noise alike)
+    series = ((v, max(s_v * math.sqrt(h / 2), abs_v)), (T, max(s_T * math.sqrt(h / 2), abs_T)))
     runs, dropped = [], 0
     for a, b in _runs(steady):
-        if t[b - 1] - t[a] < min_duration_s:
-            dropped += 1
-            continue
-        runs.append((a + int(trim_fraction * (b - a)), b))
-    runs = _merge_runs(runs, v, T, z, sig_v, sig_T, tol_v, tol_T)
+        for a2, b2 in _split_run(a, b, series, h, z + 1.0):
+            if t[b2 - 1] - t[a2] < min_duration_s:
+                dropped += 1
+                continue
+            runs.append((a2 + int(trim_fraction * (b2 - a2)), b2))
+    runs = _merge_runs(runs, v, T, z, h, s_v, s_T, abs_v, abs_T)
     mask = np.zeros(v.size, dtype=bool)
     for a, b in runs:
         mask[a:b] = True
     points = _reduce(runs, t, v, T, log.where)
     stats = {"n_samples": int(v.size), "n_steady_samples": int(mask.sum()), "n_transient_samples": int(v.size - mask.sum()),
              "n_segments": len(runs), "n_segments_dropped_short": dropped, "window_samples": 2 * h}
-    return SteadyDetection(points, runs, mask, sig_v, sig_T, dropped, stats)
+    return SteadyDetection(points, runs, mask, s_v * math.sqrt(h / 2), s_T * math.sqrt(h / 2), dropped, stats)
 
 
-def _merge_runs(runs, v, T, z, sig_v, sig_T, tol_v, tol_T) -> list[tuple[int, int]]:
-    """Join consecutive runs whose mean speed and torque agree (a noise flicker split one load)."""
+def _split_run(a: int, b: int, series, min_len: int, threshold: float) -> list[tuple[int, int]]:
+    """Split [a, b) recursively where a two-sample t statistic of speed or torque is largest."""
+    n = b - a
+    if n < 2 * min_len:
+        return [(a, b)]
+    k = np.arange(min_len, n - min_len + 1)
+    best_t, best_k = 0.0, 0
+    for x, sd in series:
+        c = np.concatenate([[0.0], np.cumsum(x[a:b] - x[a])])
+        stat = np.abs(c[k] / k - (c[n] - c[k]) / (n - k)) / (sd * np.sqrt(1 / k + 1 / (n - k)))
+        i = int(np.argmax(stat))
+        if stat[i] > best_t:
+            best_t, best_k = float(stat[i]), int(k[i])
+    if best_t <= threshold:
+        return [(a, b)]
+    return _split_run(a, a + best_k, series, min_len, threshold) + _split_run(a + best_k, b, series, min_len, threshold)
+
+
+def _merge_runs(runs, v, T, z, h, s_v, s_T, abs_v, abs_T) -> list[tuple[int, int]]:
+    """Join consecutive runs whose mean speed and torque agree (a noise flicker split one load).
+
+    ``s_v``, ``s_T`` are the spreads of the difference of two ``h``-sample means; the difference
+    of two run means of ``n1``, ``n2`` samples spreads ``s * sqrt(h / 2 * (1/n1 + 1/n2))``.
+    """
     out: list[tuple[int, int]] = []
     for a, b in runs:
         if out:
             pa, pb = out[-1]
-            scale = math.sqrt(1 / (pb - pa) + 1 / (b - a))
-            same_v = abs(v[a:b].mean() - v[pa:pb].mean()) <= z * sig_v * scale + tol_v
-            same_T = abs(T[a:b].mean() - T[pa:pb].mean()) <= z * sig_T * scale + tol_T
+            scale = math.sqrt(h / 2 * (1 / (pb - pa) + 1 / (b - a)))
+            same_v = abs(v[a:b].mean() - v[pa:pb].mean()) <= z * s_v * scale + abs_v
+            same_T = abs(T[a:b].mean() - T[pa:pb].mean()) <= z * s_T * scale + abs_T
             if same_v and same_T:
                 out[-1] = (pa, b)  # the samples in between were only flagged by noise
                 continue
         out.append((a, b))
     return out
+
+
+def _drift_noise(drift: np.ndarray, white: float, z: float) -> float:
+    """Standard deviation of the window drift statistic when the signal is steady.
+
+    ``white`` is what white sensor noise would give. Filtered (coloured) sensor noise makes
+    window means wander more than that, so the drift's own spread is measured too: the MAD
+    about its median (a steady ramp has a constant drift, hence no spread), then again over the
+    samples within ``z`` of it, so that transients weigh less. The larger figure is used.
+    """
+    finite = drift[np.isfinite(drift)]
+    if finite.size == 0:
+        return white
+    centred = np.abs(finite - np.median(finite))
+    start = 1.4826 * float(np.median(centred))  # median |x| = 0.6745 sd for a normal x
+    calm = finite[centred <= z * max(start, white)]
+    measured = 1.4826 * float(np.median(np.abs(calm - np.median(calm)))) if calm.size else start
+    return max(white, measured)
 
 
 def _reduce(runs, t, v, T, where: str) -> SteadyPoints:
@@ -749,6 +797,8 @@ def fit_torque_limit_log(
     warning = safety_warning(speeds, reference)
     if warning:
         result.warnings.append(warning)
+    if points.size < FEW_POINTS:
+        result.warnings.append(f"only {points.size} steady points: the envelope is poorly determined (use more load steps)")
     result.quality["safety_speed_floor_mps"] = SAFETY_SPEED_FRACTION * reference
     result.extra["input"] = "log" if detection is not None else "steady points"
     result.extra["segments"] = [[int(a), int(b)] for a, b in detection.segments] if detection is not None else None

@@ -60,7 +60,9 @@ def envelope_nm(speed_mps: ArrayLike, slopes: ArrayLike, intercepts: ArrayLike, 
     b = np.asarray(intercepts, dtype=float)
     if m.size == 0:
         return np.full(v.shape, float(torque_max_nm))
-    upper = np.max(m[:, None] * v.reshape(1, -1) + b[:, None], axis=0).reshape(v.shape)
+    upper = np.array(m[0] * v + b[0], dtype=float)
+    for mi, bi in zip(m[1:], b[1:]):
+        np.maximum(upper, mi * v + bi, out=upper)  # one line at a time: no K x N temporary
     return np.clip(upper, 0.0, torque_max_nm)
 
 

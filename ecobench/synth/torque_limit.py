@@ -49,6 +49,7 @@ def rotor_blocking_log(
     spin_up_s: float = 8.0,
     speed_noise_mps: float = 0.03,
     torque_noise_nm: float = 0.4,
+    sensor_tau_s: float = 0.0,
     brake_current: bool = False,
     torque_per_amp: float = 2.5,
     friction_nm: float = 0.8,
@@ -72,6 +73,9 @@ def rotor_blocking_log(
     speed_noise_mps, torque_noise_nm
         Sensor noise (standard deviations). With ``brake_current`` the torque noise is applied
         to the current reading (divided by ``torque_per_amp``).
+    sensor_tau_s
+        When > 0 the noise is coloured: white noise through a first-order filter of this time
+        constant (a filtered tachometer or current sensor), rescaled to the same deviations.
     brake_current, torque_per_amp, friction_nm
         Log the brake current instead of the torque, with this brake model.
     """
@@ -88,15 +92,29 @@ def rotor_blocking_log(
     taus = np.concatenate([np.full(n_spin, tau_s), np.repeat(tau_s * rng.uniform(0.8, 1.2, n_steps), n_step)])
     load, speed = _simulate(setpoint, taus, dt, load_tau_s, slopes, intercepts, torque_max_nm, spin_up=n_spin)
     time = np.round(np.arange(setpoint.size) * dt, 6)
-    speed_meas = np.round(np.maximum(speed + rng.normal(0.0, speed_noise_mps, speed.size), 0.0), 3)
+    speed_meas = np.round(np.maximum(speed + _noise(rng, speed.size, speed_noise_mps, sensor_tau_s, dt), 0.0), 3)
     frame = {"time_s": time, "speed_mps": speed_meas}
     if brake_current:
         current = (load - friction_nm) / torque_per_amp
-        current = current + rng.normal(0.0, torque_noise_nm / torque_per_amp, current.size)
+        current = current + _noise(rng, current.size, torque_noise_nm / torque_per_amp, sensor_tau_s, dt)
         frame["brake_current_a"] = np.round(np.maximum(current, 0.0), 3)
     else:
-        frame["torque_nm"] = np.round(np.maximum(load + rng.normal(0.0, torque_noise_nm, load.size), 0.0), 2)
+        frame["torque_nm"] = np.round(np.maximum(load + _noise(rng, load.size, torque_noise_nm, sensor_tau_s, dt), 0.0), 2)
     return pd.DataFrame(frame)
+
+
+def _noise(rng: np.random.Generator, n: int, sd: float, tau_s: float, dt: float) -> np.ndarray:
+    """Gaussian noise of deviation ``sd``, white or through a first-order filter (``tau_s``)."""
+    white = rng.normal(0.0, 1.0, n)
+    if tau_s <= 0:
+        return sd * white
+    a = np.exp(-dt / tau_s)
+    out = np.empty(n)
+    acc = white[0]
+    for k in range(n):
+        acc = a * acc + np.sqrt(1 - a * a) * white[k]  # unit stationary variance
+        out[k] = acc
+    return sd * out
 
 
 def _simulate(setpoint, taus, dt, load_tau_s, slopes, intercepts, torque_max_nm, *, spin_up: int):

@@ -56,6 +56,10 @@ REALISTIC = [
     {},  # default: 0.03 m/s, 0.4 Nm noise, tau 1.2 s, 15 s steps
     {"speed_noise_mps": 0.06, "torque_noise_nm": 1.0, "tau_s": 2.0, "step_duration_s": 12.0, "n_steps": 18},
     {"brake_current": True, "torque_noise_nm": 0.8, "sample_rate_hz": 20.0},
+    # filtered sensors: coloured noise, window means wander more than white noise predicts
+    {"sensor_tau_s": 0.5, "speed_noise_mps": 0.05, "torque_noise_nm": 0.8},
+    # heavy noise, slow transients and short steps (load steps of ~2 sigma of the torque noise)
+    {"speed_noise_mps": 0.08, "torque_noise_nm": 1.5, "tau_s": 2.5, "step_duration_s": 10.0},
 ]
 
 
