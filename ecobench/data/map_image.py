@@ -374,8 +374,8 @@ def _orientation(box: Box) -> str:
 # detection
 
 
-def _line_masks(gray: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Long thin dark horizontal and vertical lines."""
+def _line_masks(gray: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Long thin dark horizontal and vertical lines, and where a dark pixel stands out on both sides."""
     h, w = gray.shape
     dark = (gray < 110).astype(np.uint8)
     # thin: a line pixel has light pixels within 3 px across the line (a filled dark area does not)
@@ -385,7 +385,13 @@ def _line_masks(gray: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     thin_v = dark & (1 - thick_h)
     hl = cv2.morphologyEx(thin_h, cv2.MORPH_OPEN, np.ones((1, max(20, w // 8)), np.uint8))
     vl = cv2.morphologyEx(thin_v, cv2.MORPH_OPEN, np.ones((max(20, h // 8), 1), np.uint8))
-    return hl, vl
+    # a drawn line is darker than what lies on both sides of it; the edge of a dark filled area
+    # is as dark as the area it bounds
+    g = gray.astype(np.int16)
+    pv = np.pad(g, ((3, 3), (0, 0)), mode="edge")
+    ph = np.pad(g, ((0, 0), (3, 3)), mode="edge")
+    stands_out = ((pv[:-6] > g + 20) & (pv[6:] > g + 20)) | ((ph[:, :-6] > g + 20) & (ph[:, 6:] > g + 20))
+    return hl, vl, stands_out
 
 
 def detect_plot_box(gray: np.ndarray) -> Box | None:
@@ -394,7 +400,7 @@ def detect_plot_box(gray: np.ndarray) -> Box | None:
     Returns the pixel positions of the frame lines ``(x0, y0, x1, y1)``.
     """
     h, w = gray.shape
-    hl, vl = _line_masks(gray)
+    hl, vl, stands_out = _line_masks(gray)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(hl | vl, connectivity=8)
     best, best_area = None, 0
     for k in range(1, n):
@@ -405,6 +411,8 @@ def detect_plot_box(gray: np.ndarray) -> Box | None:
         rows = (hl[by:by + bh, bx:bx + bw].astype(bool) & comp).sum(axis=1)
         cols = (vl[by:by + bh, bx:bx + bw].astype(bool) & comp).sum(axis=0)
         if rows.max() < 0.6 * bw or cols.max() < 0.6 * bh:
+            continue
+        if stands_out[by:by + bh, bx:bx + bw][comp].mean() < 0.3:
             continue
         best, best_area = (bx, by, bw, bh, rows, cols), bw * bh
     if best is None:

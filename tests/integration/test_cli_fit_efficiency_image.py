@@ -1,0 +1,155 @@
+"""``ecobench fit-efficiency PICTURE``: samples, overlay, [efficiency], JSON = library, bad pictures exit 2."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+
+from ecobench.data.efficiency_map import map_from_samples
+from ecobench.data.files import file_sha256
+from ecobench.data.map_image import ImageOptions, extract_map_samples, read_image
+from ecobench.fit.efficiency import fit_efficiency, fit_efficiency_map
+from ecobench.params.io import load_params, save_params
+from ecobench.params.presets import load_preset
+from ecobench.synth.map_image import MapImageSpec, render_map_image
+
+RANGES = ("--speed-range", "0", "800", "--torque-range", "0", "190", "--colorbar-range", "40", "96")
+OPTIONS = ImageOptions(speed_range=(0, 800), torque_range=(0, 190), colorbar_range=(40, 96))
+
+
+@pytest.fixture(scope="module")
+def picture(tmp_path_factory):
+    spec = MapImageSpec(cmap="jet", style="banded", fmt="jpg")
+    return render_map_image(tmp_path_factory.mktemp("pic") / "datasheet.jpg", spec, seed=11)
+
+
+@pytest.fixture(scope="module")
+def small_picture(tmp_path_factory):
+    return render_map_image(tmp_path_factory.mktemp("small") / "map.png", MapImageSpec(width_px=480, height_px=384), seed=2)
+
+
+def test_fit_from_picture_writes_everything(cli, tmp_path, picture):
+    params = tmp_path / "bench.params.toml"
+    save_params(load_preset("test-bench"), params)
+    samples, overlay = tmp_path / "samples.csv", tmp_path / "overlay.png"
+    code, out, err = cli("fit-efficiency", picture.path, *RANGES, "--params", params,
+                         "--samples-out", samples, "--overlay", overlay)
+    assert code == 0, err
+    section = load_params(params).efficiency
+    assert section.provenance.input_sha256 == file_sha256(picture.path)
+    assert load_params(params).vehicle is not None  # other tables kept
+    # the paraboloid from the picture against the one from the data the picture was drawn from
+    table = picture.known.table(np.linspace(0, 800, 81), np.linspace(0, 190, 77))
+    table = table.assign(efficiency_pct=picture.clipped_truth(table["speed_rpm"], table["torque_nm"]))
+    ref = fit_efficiency(table).values
+    assert section.b0_pct == pytest.approx(ref["b0_pct"], abs=1.0)
+    assert section.speed_center_rpm == pytest.approx(ref["speed_center_rpm"], abs=0.02 * 800)
+    assert section.torque_center_nm == pytest.approx(ref["torque_center_nm"], abs=0.02 * 190)
+    frame = pd.read_csv(samples)
+    expected = extract_map_samples(picture.path, OPTIONS).samples
+    assert list(frame.columns) == ["speed_rpm", "torque_nm", "efficiency_pct"]
+    assert len(frame) == len(expected)
+    assert np.allclose(frame.to_numpy(), expected.to_numpy(), rtol=1e-5)
+    img = cv2.imdecode(np.fromfile(overlay, np.uint8), cv2.IMREAD_COLOR)
+    assert img.shape == read_image(picture.path).shape
+
+
+def test_json_equals_the_library_summaries(cli, picture):
+    doc = cli.json("fit-efficiency", picture.path, *RANGES)
+    extraction = extract_map_samples(picture.path, OPTIONS)
+    assert doc["image"] == json.loads(json.dumps(extraction.summary()))
+    fitted = fit_efficiency_map(map_from_samples(extraction.samples, source=str(picture.path)))
+    for name, value in fitted.values.items():
+        assert doc["values"][name] == pytest.approx(value, rel=1e-9)
+    island = doc["image"]["island_center"]
+    assert abs(island["speed_rpm"] - picture.known.speed_center_rpm) < 0.05 * 800
+
+
+def test_reference_pixels_and_rad_s_axis(cli, tmp_path):
+    spec = MapImageSpec(cmap="viridis", speed_unit="rad_s", speed_range=(0.0, 80.0), width_px=640, height_px=480)
+    truth = render_map_image(tmp_path / "rad.png", spec, seed=4)
+    x0, y0, x1, y1 = (round(v) for v in truth.plot_box)
+    doc = cli.json("fit-efficiency", truth.path, "--speed-unit", "rad_s",
+                   "--speed-ref", str(x0), "0", str(x1), "80", "--torque-ref", str(y1), "0", str(y0), "190",
+                   "--colorbar-range", "40", "96")
+    assert doc["image"]["speed_range_rpm"][1] == pytest.approx(80 * 60 / (2 * np.pi), rel=0.01)
+    assert doc["values"]["speed_center_rpm"] == pytest.approx(truth.known.speed_center_rpm, abs=0.05 * 764)
+
+
+def test_overrides_used_when_given(cli, picture):
+    ext = extract_map_samples(picture.path, OPTIONS)
+    box = [str(v) for v in ext.plot_box]
+    cbox = [str(v) for v in ext.colorbar_box]
+    doc = cli.json("fit-efficiency", picture.path, *RANGES, "--plot-box", *box, "--colorbar-box", *cbox)
+    assert doc["image"]["detection"]["plot_box"] == "override"
+    assert doc["image"]["samples"] == len(ext.samples)
+
+
+# ---------------------------------------------------------------------------------------------
+# bad pictures and options: exit 2, one line, outputs untouched
+
+
+def _bad(cli, tmp_path, path, *args, words=()):
+    samples, overlay = tmp_path / "samples.csv", tmp_path / "overlay.png"
+    samples.write_text("keep me\n")
+    overlay.write_bytes(b"keep me too")
+    before = file_sha256(samples), file_sha256(overlay)
+    code, out, err = cli("fit-efficiency", path, *args, "--samples-out", samples, "--overlay", overlay)
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1
+    for w in words:
+        assert w in err
+    assert (file_sha256(samples), file_sha256(overlay)) == before
+    return err
+
+
+def test_not_an_image(cli, tmp_path):
+    fake = tmp_path / "map.png"
+    fake.write_text("this is not a picture\n")
+    _bad(cli, tmp_path, fake, *RANGES, words=("not an image",))
+
+
+def test_tiny_image(cli, tmp_path):
+    tiny = tmp_path / "tiny.png"
+    cv2.imwrite(str(tiny), np.full((50, 70, 3), 255, np.uint8))
+    _bad(cli, tmp_path, tiny, *RANGES, words=("too small",))
+
+
+@pytest.mark.parametrize("args,words", [
+    (("--speed-range", "800", "0", "--torque-range", "0", "190", "--colorbar-range", "40", "96"), ("reversed",)),
+    (("--speed-range", "0", "800", "--torque-range", "50", "50", "--colorbar-range", "40", "96"), ("zero-width",)),
+    (("--speed-range", "0", "800", "--torque-range", "0", "190", "--colorbar-range", "40", "140"), ("outside 0-100",)),
+    (("--speed-range", "0", "800", "--torque-range", "0", "190", "--colorbar-range", "-10", "96"), ("outside 0-100",)),
+    (("--speed-range", "0", "800", "--torque-range", "0", "190"), ("--colorbar-range",)),
+])
+def test_bad_ranges(cli, tmp_path, small_picture, args, words):
+    _bad(cli, tmp_path, small_picture.path, *args, words=words)
+
+
+def test_no_frame(cli, tmp_path):
+    img = np.full((300, 400, 3), 255, np.uint8)
+    img[40:260, 40:320] = cv2.applyColorMap(np.tile(np.linspace(0, 255, 280).astype(np.uint8), (220, 1)), cv2.COLORMAP_VIRIDIS)
+    path = tmp_path / "noframe.png"
+    cv2.imwrite(str(path), img)
+    _bad(cli, tmp_path, path, *RANGES, words=("--plot-box",))
+
+
+def test_no_colour_bar(cli, tmp_path, small_picture):
+    img = read_image(small_picture.path)
+    img[:, int(small_picture.colorbar_box[0]) - 4:] = 255
+    path = tmp_path / "nobar.png"
+    cv2.imwrite(str(path), img)
+    _bad(cli, tmp_path, path, *RANGES, words=("--colorbar-box",))
+
+
+def test_greyscale_plot_with_colour_bar(cli, tmp_path, small_picture):
+    img = read_image(small_picture.path)
+    x0, y0, x1, y1 = (int(v) for v in small_picture.plot_box)
+    img[y0:y1, x0:x1] = cv2.cvtColor(cv2.cvtColor(img[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR)
+    path = tmp_path / "grey.png"
+    cv2.imwrite(str(path), img)
+    _bad(cli, tmp_path, path, *RANGES, words=("greyscale",))
