@@ -1,0 +1,528 @@
+"""Trip-completion probability by Monte Carlo trials (issue 10, thesis §5.3.3).
+
+One trial is one closed-loop trip (:func:`ecobench.sim.trip.run_trip`) whose uncertain inputs are
+drawn from the trial's own seed (:func:`ecobench.sim.sweep.seed_sequence`), so a trial's outcome
+depends only on the run seed and its index, whatever the worker count or backend:
+
+* the disturbance seed of the trip (actuator and speed-sensor noise);
+* the cycle the rider actually drives, from a stated set with weights (:class:`TrialSpec`);
+* the phase of the style estimator's windows (where in the cycle the trip starts);
+* the initial / ambient temperature (uniform in a range);
+* the fitted parameters, from the uncertainty the fits stored in the parameter set (see
+  :func:`perturb_params`): a multivariate normal truncated to the schema's physical ranges.
+
+>>> from ecobench.sim.trials import wilson_interval
+>>> [round(x, 3) for x in wilson_interval(98, 100)]
+[0.93, 0.994]
+
+The summary puts the completion probability with its Wilson 95% interval beside the thesis's 98%
+(style well estimated) and 78.4% (estimate wrong, before the road-category fallback).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import json
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from pydantic import ValidationError
+
+from ecobench.errors import InputError
+from ecobench.params.schema import ParameterSet
+from ecobench.sim.sweep import ResultsJournal, check_seed, iter_seeded, resolve_workers, wilson_interval
+
+__all__ = ["TrialSpec", "TrialsResult", "run_trip_trials", "perturb_params", "draw_trial", "trip_row",
+           "wilson_interval", "THESIS_COMPLETION"]
+
+#: the thesis's headline probabilities (§5.3.3): trip completed with < 1.5% distance error
+THESIS_COMPLETION = {"style_estimated_correctly": 0.98, "style_estimate_wrong_no_fallback": 0.784}
+#: columns that measure the machine, not the trip; excluded when comparing runs for identity
+TIMING_COLUMNS = ("wall_s", "solve_time_median_s", "solve_time_p99_s", "solve_time_max_s")
+#: correlated groups: section -> (value keys in the order of its ``correlation`` matrix)
+CORRELATED = {"efficiency": ("b0_pct", "b1_per_rpm2", "b2_per_nm2", "speed_center_rpm", "torque_center_nm")}
+#: redraws of a section before its nominal values are kept (a draw outside the physical range)
+MAX_REDRAWS = 200
+#: TripConfig field names that may carry the estimator-window phase (the first one present is used)
+PHASE_FIELDS = ("start_offset_s", "cycle_offset_s", "window_offset_s")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrialSpec:
+    """What varies between trials.
+
+    Parameters
+    ----------
+    driven_cycles
+        Cycle name -> weight for the cycle the rider actually drives; ``None``: always the
+        config's (``driven_cycle`` or ``cycle``). Weights are normalised.
+    ambient_c_range
+        Uniform range of the initial / ambient temperature; ``None``: the config's ``ambient_c``
+        (or 25 C) +- 5 C.
+    phase_max_s
+        Upper bound of the uniform start phase (s) of the estimator windows in the cycle.
+    uncertain_sections
+        Parameter sections drawn from their stored uncertainty; others are held fixed.
+    tolerance_pct
+        Distance error counted as completed: obtained >= required * (1 - tolerance).
+    """
+
+    driven_cycles: dict[str, float] | None = None
+    ambient_c_range: tuple[float, float] | None = None
+    phase_max_s: float = 100.0
+    uncertain_sections: tuple[str, ...] = ("efficiency", "torque_limit", "thermal")
+    tolerance_pct: float = 1.5
+
+    def __post_init__(self) -> None:
+        if self.driven_cycles is not None:
+            weights = np.array(list(self.driven_cycles.values()), dtype=float)
+            if not self.driven_cycles or not np.isfinite(weights).all() or (weights < 0).any() or weights.sum() <= 0:
+                raise InputError(f"driven cycle weights must be >= 0 with a positive sum, got {self.driven_cycles}")
+        if self.ambient_c_range is not None:
+            lo, hi = self.ambient_c_range
+            if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
+                raise InputError(f"ambient temperature range must be finite with low <= high, got {self.ambient_c_range}")
+        if not (np.isfinite(self.phase_max_s) and self.phase_max_s >= 0):
+            raise InputError(f"phase_max_s must be >= 0, got {self.phase_max_s}")
+        if not (np.isfinite(self.tolerance_pct) and self.tolerance_pct >= 0):
+            raise InputError(f"tolerance must be >= 0 %, got {self.tolerance_pct}")
+
+
+def parse_weighted(text: str) -> dict[str, float]:
+    """``"wltc-class-1:0.8,wltc-class-2:0.2"`` -> ``{"wltc-class-1": 0.8, "wltc-class-2": 0.2}``.
+
+    A name without ``:weight`` gets weight 1. Cycle names themselves may contain ``:`` (a part),
+    so only a last ``:`` followed by a number is read as the weight.
+    """
+    out: dict[str, float] = {}
+    for item in (s.strip() for s in str(text).split(",")):
+        if not item:
+            continue
+        name, _, weight = item.rpartition(":")
+        try:
+            out[name or weight] = float(weight) if name else 1.0
+        except ValueError:
+            out[item] = 1.0
+    if not out:
+        raise InputError(f"no cycles in '{text}' (expected name:weight,name:weight)")
+    TrialSpec(driven_cycles=out)
+    return out
+
+
+# ------------------------------------------------------------------ parameter uncertainty
+
+
+def _covariance(stderr: np.ndarray, correlation: Any) -> np.ndarray:
+    """D R D, with R repaired to the nearest positive semi-definite matrix if needed."""
+    n = stderr.size
+    r = np.eye(n) if correlation is None else np.asarray(correlation, dtype=float)
+    if r.shape != (n, n) or not np.isfinite(r).all():
+        r = np.eye(n)
+    r = 0.5 * (r + r.T)
+    w, v = np.linalg.eigh(r)
+    r = (v * np.clip(w, 0.0, None)) @ v.T
+    return r * np.outer(stderr, stderr)
+
+
+def _scalar_uncertainties(section: dict) -> list[tuple[str, str]]:
+    """(value key, stderr key) pairs: ``x_stderr_unit`` or ``x_unit_stderr`` next to ``x_unit``."""
+    pairs = []
+    for key, value in section.items():
+        if "_stderr" not in key or not isinstance(value, (int, float)) or isinstance(value, bool):
+            continue
+        base = key.replace("_stderr", "", 1)
+        if isinstance(section.get(base), (int, float)) and not isinstance(section.get(base), bool):
+            pairs.append((base, key))
+    return pairs
+
+
+def _draw_section(name: str, section: dict, rng: np.random.Generator) -> tuple[dict, dict]:
+    """One draw of a section's uncertain values (nominal dict in, perturbed dict + drawn values out)."""
+    out = json.loads(json.dumps(section))
+    drawn: dict[str, float] = {}
+    group = [k for k in CORRELATED.get(name, ()) if section.get(f"{k}_stderr")]
+    if group:
+        order = list(CORRELATED[name])
+        idx = [order.index(k) for k in group]
+        corr = section.get("correlation")
+        corr = None if corr is None else np.asarray(corr, dtype=float)[np.ix_(idx, idx)]
+        sd = np.array([section[f"{k}_stderr"] for k in group], dtype=float)
+        z = rng.multivariate_normal(np.zeros(len(group)), _covariance(sd, corr), method="eigh")
+        for k, dz in zip(group, z):
+            out[k] = section[k] + float(dz)
+            drawn[k] = out[k]
+    for base, key in _scalar_uncertainties(section):
+        if base in group or not section[key]:
+            continue
+        out[base] = section[base] + float(rng.normal(0.0, section[key]))
+        drawn[base] = out[base]
+    _draw_lists(section, out, drawn, rng)
+    return out, drawn
+
+
+def _draw_lists(section: dict, out: dict, drawn: dict, rng: np.random.Generator) -> None:
+    """Per-item standard errors stored beside a list (``lines`` / ``line_stderr``, ``stages`` / ``stage_stderr``)."""
+    for items_key, err_key in (("lines", "line_stderr"), ("stages", "stage_stderr")):
+        errors = section.get(err_key) or []
+        for i, (item, err) in enumerate(zip(section.get(items_key) or [], errors)):
+            for k, s in (err or {}).items():
+                if k in item and s and math.isfinite(s):
+                    out[items_key][i][k] = item[k] + float(rng.normal(0.0, s))
+                    drawn[f"{items_key}{i + 1}.{k}"] = out[items_key][i][k]
+
+
+def _valid(model_cls: type, data: dict) -> Any | None:
+    try:
+        return model_cls.model_validate(data)
+    except ValidationError:
+        return None
+
+
+def perturb_params(params: ParameterSet, rng: np.random.Generator,
+                   sections: tuple[str, ...] = ("efficiency", "torque_limit", "thermal")) -> tuple[ParameterSet, dict]:
+    """A draw of the parameter set from the uncertainty its fits stored.
+
+    Correlated groups (``[efficiency]``: the ``*_stderr`` keys with ``correlation``) are drawn
+    from a multivariate normal; other ``*_stderr`` keys and per-item lists (``line_stderr``,
+    ``stage_stderr``) independently (their correlations were not stored). A draw the schema refuses
+    (outside a physical range, e.g. a negative curvature or ``b0_pct`` above 100) is redrawn: the
+    normal is truncated to the valid region. Sections without uncertainty are held fixed.
+
+    Returns
+    -------
+    (ParameterSet, dict)
+        The drawn set and ``{"section.key": value}`` of every drawn value.
+    """
+    updates: dict[str, Any] = {}
+    drawn_all: dict[str, float] = {}
+    fields = ParameterSet.model_fields
+    for name in sections:
+        value = getattr(params, name, None)
+        if not value:
+            continue
+        if name == "thermal":
+            nets = {}
+            for net_name, net in value.items():
+                model, drawn = _draw_valid(type(net), net.model_dump(mode="json"), rng, f"thermal.{net_name}")
+                nets[net_name] = model
+                drawn_all.update(drawn)
+            updates["thermal"] = nets
+            continue
+        model, drawn = _draw_valid(type(value), value.model_dump(mode="json"), rng, name)
+        updates[name] = model
+        drawn_all.update(drawn)
+    unknown = [s for s in sections if s not in fields]
+    if unknown:
+        raise InputError(f"unknown parameter section(s) {unknown}; known: {', '.join(n for n in fields if n != 'meta')}")
+    return params.model_copy(update=updates), drawn_all
+
+
+def _draw_valid(model_cls: type, nominal: dict, rng: np.random.Generator, label: str) -> tuple[Any, dict]:
+    for _ in range(MAX_REDRAWS):
+        data, drawn = _draw_section(label.split(".")[0], nominal, rng)
+        if not drawn:
+            return model_cls.model_validate(nominal), {}
+        model = _valid(model_cls, data)
+        if model is not None:
+            return model, {f"{label}.{k}": v for k, v in drawn.items()}
+    return model_cls.model_validate(nominal), {f"{label}.redraws_exhausted": 1.0}
+
+
+# ------------------------------------------------------------------ one trial
+
+
+def draw_trial(params: ParameterSet, config: Any, spec: TrialSpec, ss: np.random.SeedSequence) -> tuple[ParameterSet, Any, dict]:
+    """The drawn parameter set, trip config and a record of every draw for one trial."""
+    rng = np.random.default_rng(ss)
+    trip_seed = int(rng.integers(0, 2**31 - 1))
+    base_cycle = getattr(config, "driven_cycle", None) or getattr(config, "cycle", "")
+    cycles = spec.driven_cycles or {base_cycle: 1.0}
+    names = list(cycles)
+    weights = np.array([cycles[n] for n in names], dtype=float)
+    driven = names[int(rng.choice(len(names), p=weights / weights.sum()))]
+    if spec.ambient_c_range is not None:
+        lo, hi = spec.ambient_c_range
+    else:
+        centre = getattr(config, "ambient_c", None)
+        centre = 25.0 if centre is None else float(centre)
+        lo, hi = centre - 5.0, centre + 5.0
+    ambient = float(rng.uniform(lo, hi))
+    phase = float(rng.uniform(0.0, spec.phase_max_s))
+    params_i, drawn = perturb_params(params, rng, spec.uncertain_sections)
+    changes: dict[str, Any] = {"seed": trip_seed, "driven_cycle": driven, "ambient_c": ambient}
+    names_present = {f.name for f in dataclasses.fields(config)}
+    phase_field = next((f for f in PHASE_FIELDS if f in names_present), None)
+    if phase_field:
+        changes[phase_field] = phase
+    config_i = dataclasses.replace(config, **{k: v for k, v in changes.items() if k in names_present})
+    record = {"trip_seed": trip_seed, "driven_cycle": driven, "ambient_c": ambient,
+              "phase_s": phase if phase_field else float("nan")}
+    record.update({f"param.{k}": v for k, v in sorted(drawn.items())})
+    return params_i, config_i, record
+
+
+def _get(summary: dict, path: str, default: Any = float("nan")) -> Any:
+    node: Any = summary
+    for part in path.split("."):
+        node = node.get(part) if isinstance(node, dict) else None
+    return default if node is None else node
+
+
+def trip_row(result: Any, config: Any, tolerance_pct: float = 1.5) -> dict:
+    """The scalar outcome of one trip, from a :class:`~ecobench.sim.trip.TripResult` or its summary dict.
+
+    ``completed`` is the trip's own verdict (``|distance error| <= tolerance``, SPEC §8) when the
+    summary has it; ``reached`` (error >= -tolerance) and ``energy_left`` (error > 0) are the
+    one-sided views.
+    """
+    s = result if isinstance(result, dict) else result.summary()
+    required_km = float(_get(s, "required_km", getattr(config, "distance_km", float("nan"))))
+    obtained_km = float(_get(s, "obtained_km"))
+    error = float(_get(s, "distance_error_pct", 100.0 * (obtained_km - required_km) / required_km))
+    finite = bool(np.isfinite(error))
+    timing = _get(s, "timing", {}) or {}
+    return {
+        "required_km": required_km, "obtained_km": obtained_km, "distance_error_pct": error,
+        "completed": bool(_get(s, "completed", finite and abs(error) <= tolerance_pct)),
+        "reached": finite and error >= -tolerance_pct,
+        "energy_left": finite and error > 0.0,
+        "outcome": str(_get(s, "outcome", "")),
+        "final_soc": float(_get(s, "final_soc")),
+        "road_fallback": bool(_get(s, "road_fallback", False)),
+        "nmpc_failures": int(_get(s, "nmpc.failures", 0)),
+        "nmpc_fallbacks": int(_get(s, "nmpc.fallbacks", 0)),
+        "solve_time_median_s": float(timing.get("solve_time_median_ms", float("nan"))) / 1e3,
+        "solve_time_p99_s": float(timing.get("solve_time_p99_ms", float("nan"))) / 1e3,
+        "solve_time_max_s": float(timing.get("solve_time_max_ms", float("nan"))) / 1e3,
+    }
+
+
+def _default_trip_fn(params: ParameterSet, config: Any) -> Any:
+    from ecobench.sim.trip import run_trip   # imported late: the trip loop is heavy (CasADi)
+
+    return run_trip(params, config)
+
+
+def _trial(index: int, ss: np.random.SeedSequence, *, params: ParameterSet, config: Any, spec: TrialSpec,
+           trip_fn: Callable[[ParameterSet, Any], Any], run_seed: int, run_key: str) -> dict:
+    """One trial, run in a worker: draw, run the trip, reduce to one flat row."""
+    params_i, config_i, record = draw_trial(params, config, spec, ss)
+    t0 = time.perf_counter()
+    row: dict[str, Any] = {"trial": index, "run_seed": run_seed, "run_key": run_key, **record}
+    try:
+        outcome = trip_row(trip_fn(params_i, config_i), config_i, spec.tolerance_pct)
+        failure = ""
+    except InputError:
+        raise                      # a bad configuration fails every trial: stop the run
+    except Exception as exc:       # a numerical failure of one draw is a result, not a crash
+        outcome = trip_row({"required_km": getattr(config_i, "distance_km", float("nan"))}, config_i, spec.tolerance_pct)
+        outcome.update(completed=False, reached=False, energy_left=False, outcome="failed")
+        failure = f"{type(exc).__name__}: {exc}"[:300]
+    row.update(outcome)
+    row["failure"] = failure
+    row["wall_s"] = time.perf_counter() - t0
+    return row
+
+
+# ------------------------------------------------------------------ result
+
+
+@dataclasses.dataclass
+class TrialsResult:
+    """All trials of a run (``table``, one row per trial in index order) and their statistics."""
+
+    table: pd.DataFrame
+    seed: int
+    trials: int
+    tolerance_pct: float = 1.5
+    wall_s: float = 0.0
+    resumed: int = 0
+    backend: str = "local"
+    workers: int = 1
+    results_path: str | None = None
+    run_key: str = ""
+
+    def to_pandas(self) -> pd.DataFrame:
+        return self.table.copy()
+
+    def deterministic_table(self) -> pd.DataFrame:
+        """The table without the timing columns: identical for the same seed on any backend."""
+        return self.table.drop(columns=[c for c in TIMING_COLUMNS if c in self.table.columns])
+
+    def summary(self) -> dict:
+        t = self.table
+        n = len(t)
+        completed = int(t["completed"].sum()) if n else 0
+        lo, hi = wilson_interval(completed, n)
+        err = t["distance_error_pct"].to_numpy(dtype=float) if n else np.array([])
+        finite = err[np.isfinite(err)]
+        return {
+            "trials": n, "trials_requested": self.trials, "seed": self.seed, "run_key": self.run_key,
+            "tolerance_pct": self.tolerance_pct,
+            "completed": completed,
+            "completion_probability": completed / n if n else None,
+            "completion_wilson95": [lo, hi],
+            "reached_distance_share": float(t["reached"].mean()) if n else None,
+            "energy_left_share": float(t["energy_left"].mean()) if n else None,
+            "road_fallback_share": float(t["road_fallback"].mean()) if n else None,
+            "distance_error_pct": _distribution(finite),
+            "failed_trials": int((t["failure"].astype(str).str.len() > 0).sum()) if n else 0,
+            "solve_time_s": _solve_stats(t),
+            "thesis_completion": dict(THESIS_COMPLETION),
+            "driven_cycles": {str(k): int(v) for k, v in t["driven_cycle"].value_counts().sort_index().items()} if n else {},
+            "wall_s": self.wall_s, "resumed_trials": self.resumed,
+            "trials_per_s": (n - self.resumed) / self.wall_s if self.wall_s > 0 else None,
+            "backend": self.backend, "workers": self.workers, "results_path": self.results_path,
+        }
+
+    def report(self) -> str:
+        s = self.summary()
+        p = s["completion_probability"]
+        lo, hi = s["completion_wilson95"]
+        d = s["distance_error_pct"]
+        return "\n".join([
+            f"{s['trials']} trials (seed {self.seed}): completed {s['completed']}"
+            + (f" = {100 * p:.1f}% (Wilson 95% {100 * lo:.1f}-{100 * hi:.1f}%)" if p is not None else ""),
+            f"thesis: {100 * THESIS_COMPLETION['style_estimated_correctly']:.0f}% (style estimated correctly), "
+            f"{100 * THESIS_COMPLETION['style_estimate_wrong_no_fallback']:.1f}% (wrong, no fallback)",
+            "distance error %: " + ", ".join(f"{k} {v:.2f}" for k, v in d.items() if v is not None),
+        ])
+
+    def plot(self, path: str | Path) -> Path:
+        from ecobench.data.files import save_figure
+        from ecobench.report.trials import plot_trials
+
+        return save_figure(plot_trials(self), path)
+
+
+def _distribution(x: np.ndarray) -> dict:
+    if not x.size:
+        return {"mean": None, "p5": None, "p50": None, "p95": None, "worst": None}
+    p5, p50, p95 = np.percentile(x, [5, 50, 95])
+    return {"mean": float(x.mean()), "p5": float(p5), "p50": float(p50), "p95": float(p95),
+            "worst": float(x.min())}   # the largest shortfall (most negative error)
+
+
+def _solve_stats(t: pd.DataFrame) -> dict:
+    def finite(col: str) -> np.ndarray:
+        x = t[col].to_numpy(dtype=float) if col in t.columns else np.array([])
+        return x[np.isfinite(x)]
+    med, p99, mx = finite("solve_time_median_s"), finite("solve_time_p99_s"), finite("solve_time_max_s")
+    return {"median": float(np.median(med)) if med.size else None,
+            "p99_worst_trial": float(p99.max()) if p99.size else None,
+            "max": float(mx.max()) if mx.size else None,
+            "nmpc_failures": int(t["nmpc_failures"].sum()) if "nmpc_failures" in t.columns and len(t) else 0,
+            "nmpc_fallbacks": int(t["nmpc_fallbacks"].sum()) if "nmpc_fallbacks" in t.columns and len(t) else 0}
+
+
+# ------------------------------------------------------------------ the run
+
+
+def run_key(params: ParameterSet, config: Any, spec: TrialSpec, seed: int, trip_fn: Callable) -> str:
+    """A short hash of everything that decides the trials' outcomes (not the trial count)."""
+    blob = json.dumps({
+        "params": params.model_dump(mode="json", exclude={"meta"}),
+        "config": dataclasses.asdict(config) if dataclasses.is_dataclass(config) else repr(config),
+        "spec": dataclasses.asdict(spec), "seed": seed,
+        "trip_fn": f"{getattr(trip_fn, '__module__', '')}.{getattr(trip_fn, '__qualname__', repr(trip_fn))}",
+    }, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def run_trip_trials(params: ParameterSet, config: Any, *, trials: int, seed: int, workers: int | None = None,
+                    scheduler: Any = None, results_path: str | Path | None = None, resume: bool = False,
+                    progress: Callable[[float], None] | None = None, spec: TrialSpec | None = None,
+                    trip_fn: Callable[[ParameterSet, Any], Any] | None = None) -> TrialsResult:
+    """Run ``trials`` seeded trips and estimate the trip-completion probability.
+
+    Parameters
+    ----------
+    params, config
+        The nominal parameter set and :class:`~ecobench.sim.trip.TripConfig`.
+    trials, seed
+        Number of trials and the run seed (trial ``i`` uses ``SeedSequence(seed, spawn_key=(i,))``).
+    workers, scheduler
+        Local processes (default: all cores) or a Dask scheduler address (``tcp://host:8786``).
+    results_path
+        ``.csv`` / ``.parquet`` file the rows stream to as trials finish.
+    resume
+        Read ``results_path`` and run only the trial indices it lacks.
+    progress
+        Called with the number of trials just finished (resumed ones once, at the start).
+    spec
+        What varies between trials (:class:`TrialSpec`).
+    trip_fn
+        ``trip_fn(params, config) -> TripResult | dict``; default :func:`ecobench.sim.trip.run_trip`.
+        Must be picklable (module level) for more than one worker.
+
+    Raises
+    ------
+    InputError
+        Bad counts, seed or worker settings; an existing results file without ``resume``; a results
+        file of another run; Dask missing or unreachable.
+    """
+    if isinstance(trials, bool) or not isinstance(trials, (int, np.integer)) or trials < 1:
+        raise InputError(f"--trials must be a positive integer, got {trials!r}")
+    seed = check_seed(seed)
+    spec = spec or TrialSpec()
+    spec = dataclasses.replace(spec, tolerance_pct=float(getattr(config, "tolerance_pct", spec.tolerance_pct)))
+    trip_fn = trip_fn or _default_trip_fn
+    if scheduler is None:
+        n_workers = resolve_workers(workers)
+    elif workers is not None:
+        raise InputError("give either --workers (local processes) or --scheduler (Dask cluster), not both")
+    if resume and results_path is None:
+        raise InputError("--resume needs --results-out (the file of the run to continue)")
+    key = run_key(params, config, spec, seed, trip_fn)
+    journal = ResultsJournal(results_path, key, resume=resume) if results_path is not None else None
+    previous = journal.previous if journal is not None else pd.DataFrame()
+    done = journal.done_indices() if journal is not None else set()
+    todo = [i for i in range(int(trials)) if i not in done]
+    if progress is not None and done:
+        progress(float(len(done & set(range(int(trials))))))
+    fn = functools.partial(_trial, params=params, config=config, spec=spec, trip_fn=trip_fn, run_seed=seed, run_key=key)
+    rows: list[dict] = []
+    t0 = time.perf_counter()
+    try:
+        for _, row in iter_seeded(fn, todo, seed, workers=None if scheduler is not None else n_workers,
+                                  scheduler=scheduler):
+            rows.append(row)
+            if journal is not None:
+                journal.append(row)
+            if progress is not None:
+                progress(1.0)
+    finally:
+        if journal is not None:
+            journal.close()
+    wall = time.perf_counter() - t0
+    table = _assemble(previous, rows, int(trials))
+    if journal is not None:
+        everything = _assemble(previous, rows, None)
+        journal.finish(everything)
+    return TrialsResult(table, seed, int(trials), spec.tolerance_pct, wall, len(done & set(range(int(trials)))),
+                        "dask" if scheduler is not None else "local", 0 if scheduler is not None else n_workers,
+                        str(results_path) if results_path is not None else None, key)
+
+
+def _assemble(previous: pd.DataFrame, rows: list[dict], trials: int | None) -> pd.DataFrame:
+    new = pd.DataFrame(rows)
+    frames = [f for f in (previous, new) if len(f)]
+    if not frames:
+        return new
+    table = pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0].copy()
+    table = table.drop_duplicates("trial", keep="first").sort_values("trial", kind="stable").reset_index(drop=True)
+    if "failure" in table.columns:
+        table["failure"] = table["failure"].fillna("").astype(str)
+    for col in ("completed", "reached", "energy_left", "road_fallback"):
+        if col in table.columns:
+            table[col] = table[col].astype(bool)
+    if trials is not None:
+        table = table[table["trial"] < trials].reset_index(drop=True)
+    return table
