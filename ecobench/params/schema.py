@@ -235,6 +235,11 @@ class Pacejka(Strict):
     e: Annotated[float, Field(le=1)]
     camber_per_n: float = 0.0
     nominal_load_n: Positive | None = None
+    #: which axle's tyre this is ("front" / "rear"), written by fit-tyre pacejka
+    axle: str | None = None
+    #: B*C*D at the nominal load (N/rad) and the fit's RMS force error as a fraction of D
+    cornering_stiffness_n_per_rad: Positive | None = None
+    rms_error_fraction_of_d: NonNegative | None = None
 
 
 class Tyre(Section):
@@ -247,6 +252,15 @@ class Tyre(Section):
     pacejka: Pacejka | None = None
     pacejka_front: Pacejka | None = None
     pacejka_rear: Pacejka | None = None
+
+
+class Lateral(Section):
+    """Geometry and inertia of the lateral motorcycle model (SPEC §6, Table 3.7)."""
+
+    lf_m: Positive
+    lr_m: Positive
+    yaw_inertia_kg_m2: Positive
+    caster_rad: Annotated[float, Field(ge=0, lt=1.5707963267948966)]
 
 
 class Throttle(Section):
@@ -311,6 +325,7 @@ class ParameterSet(Strict):
     torque_limit: TorqueLimit | None = None
     thermal: dict[str, Thermal] = Field(default_factory=dict)
     tyre: Tyre | None = None
+    lateral: Lateral | None = None
     throttle: Throttle | None = None
     controller: Controller | None = None
 

@@ -13,12 +13,13 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from ecobench.errors import InputError
-from ecobench.params.presets import forest_litio, test_bench
+from ecobench.params.presets import forest_litio, lateral_study, test_bench
 from ecobench.params.schema import ParameterSet
 
 _PRESETS: dict[str, tuple[Callable[[], dict], str]] = {
     "forest-litio": (forest_litio.build, forest_litio.SUMMARY),
     "test-bench": (test_bench.build, test_bench.SUMMARY),
+    "lateral-study": (lateral_study.build, lateral_study.SUMMARY),
 }
 
 
