@@ -43,6 +43,8 @@ NEGATIVE_TORQUE_TOLERANCE_NM = 0.5
 SAFETY_SPEED_FRACTION = 0.3
 MIN_POINTS_PER_LINE = 2
 MAX_AUTO_LINES = 6
+#: steady segments slower than this fraction of the top speed are the rotor at rest, not a limit point
+STANDSTILL_FRACTION = 0.02
 #: below this many steady points the result carries a warning
 FEW_POINTS = 8
 CRITERIA = ("bic", "aic")
@@ -150,8 +152,9 @@ def load_rotor_blocking_log(
     """
     frame = read_table(path, min_rows=2)
     where = str(path)
-    time = numeric_column(frame, pick_column(frame, ["time_s"], what="time"))
-    require_increasing(time, where=where, column="time_s")
+    time_col = pick_column(frame, ["time_s", "time_ms"], what="time")
+    time = numeric_column(frame, time_col) * (1e-3 if time_col == "time_ms" else 1.0)
+    require_increasing(time, where=where, column=time_col)
     speed, _ = _speed(frame, where, wheel_radius_m)
     torque, load_col = _torque(frame, where, torque_per_amp, friction_nm)
     return RotorBlockingLog(time, speed, torque, load_col, where)
@@ -191,9 +194,9 @@ def load_steady_points(
 
 
 def load_torque_limit_input(path: str | os.PathLike, **kwargs) -> RotorBlockingLog | SteadyPoints:
-    """A time series when the file has a ``time_s`` column, otherwise steady points."""
+    """A time series when the file has a ``time_s`` (or ``time_ms``) column, otherwise steady points."""
     header = read_table(path, min_rows=1).columns
-    if "time_s" in header:
+    if "time_s" in header or "time_ms" in header:
         return load_rotor_blocking_log(path, **kwargs)
     return load_steady_points(path, **kwargs)
 
@@ -258,7 +261,8 @@ def find_steady_segments(
     ``min_duration_s`` are dropped; a run is split at a gap in time (over 5 sample periods) and
     where its mean speed or torque changes by more than ``z + 1`` standard errors (a load step
     too small for the window test, binary segmentation); the first ``trim_fraction`` of each run
-    is left out (the tail of the speed transient); adjacent runs at the same level are merged.
+    is left out (the tail of the speed transient); adjacent runs at the same level are merged;
+    segments with the rotor at rest (under 2 % of the top speed) are left out.
 
     Returns
     -------
@@ -286,12 +290,17 @@ def find_steady_segments(
                 continue
             runs.append((a2 + int(trim_fraction * (b2 - a2)), b2))
     runs = _merge_runs(runs, v, T, z, h, s_v, s_T, abs_v, abs_T)
+    # a rotor at rest (before the throttle, after the test) is steady but not on the limit curve
+    moving = [(a, b) for a, b in runs if v[a:b].mean() > STANDSTILL_FRACTION * float(v.max())]
+    standstill = len(runs) - len(moving)
+    runs = moving
     mask = np.zeros(v.size, dtype=bool)
     for a, b in runs:
         mask[a:b] = True
     points = _reduce(runs, t, v, T, log.where)
     stats = {"n_samples": int(v.size), "n_steady_samples": int(mask.sum()), "n_transient_samples": int(v.size - mask.sum()),
-             "n_segments": len(runs), "n_segments_dropped_short": dropped, "window_samples": 2 * h}
+             "n_segments": len(runs), "n_segments_dropped_short": dropped, "n_segments_standstill": standstill,
+             "window_samples": 2 * h}
     return SteadyDetection(points, runs, mask, s_v * math.sqrt(h / 2), s_T * math.sqrt(h / 2), dropped, stats)
 
 
@@ -786,11 +795,13 @@ def fit_torque_limit_log(
     reference = speed_max_mps or (v0 if math.isfinite(v0) else float(points.speed_mps.max()))
     speeds = points.speed_mps
     if detection is not None:
-        # from the first steady segment on (the spin-up from rest is not part of the test),
-        # averaged over the detection window so that sensor noise alone does not trip the rule
+        # from the first to the last steady segment (the spin-up from rest and the stop after
+        # the test are not part of it), averaged over the detection window so that sensor noise
+        # alone does not trip the rule
         h = max(1, detection.stats["window_samples"] // 2)
         running = np.convolve(data.speed_mps, np.ones(h) / h, mode="valid")
-        speeds = np.concatenate([points.speed_mps, running[detection.segments[0][0]:]])
+        first, last = detection.segments[0][0], detection.segments[-1][1]
+        speeds = np.concatenate([points.speed_mps, running[first:max(first + 1, last - h + 1)]])
         result.quality.update(detection.stats)
         result.quality["speed_noise_mps"] = detection.speed_noise_mps
         result.quality["torque_noise_nm"] = detection.torque_noise_nm

@@ -187,3 +187,16 @@ def test_loader_reads_points_or_log_and_refuses_bad_cells(tmp_path, seed):
     frame.to_csv(log_file, index=False)
     with pytest.raises(InputError, match="row 42"):
         load_torque_limit_input(log_file)
+
+
+def test_rotor_at_rest_after_the_test_is_not_a_limit_point(seed):
+    frame = rotor_blocking_log(seed, n_steps=12)
+    t_end = frame.time_s.iloc[-1]
+    rest = pd.DataFrame({"time_s": t_end + 0.1 * np.arange(1, 201), "speed_mps": 0.0, "torque_nm": 0.0})
+    log = as_log(pd.concat([frame, rest], ignore_index=True))
+    det = find_steady_segments(log)
+    assert det.stats["n_segments_standstill"] == 1
+    assert det.points.speed_mps.min() > 4.0
+    result = fit_torque_limit_log(log, torque_max_nm=98.0)
+    assert result.values["zero_torque_speed_mps"] == pytest.approx(V_ZERO, rel=0.02)
+    assert not any("30%" in w for w in result.warnings)  # the stop after the test is not a breach
