@@ -222,3 +222,19 @@ def test_unknown_layout_is_refused(tmp_path):
         load_efficiency_map(tmp_path / "x.csv")
     with pytest.raises(InputError, match="not found"):
         load_efficiency_map(tmp_path / "missing.csv")
+
+
+def test_shipped_advisor_maps_match_their_readme_and_source(shared_data):
+    import hashlib
+    import re
+    from pathlib import Path
+
+    folder = Path(__file__).resolve().parents[2] / "datasets" / "motor_maps"
+    readme = (folder / "README.md").read_text()
+    for name, source in (("advisor-pm8.csv", "MC_PM8_eff_map.csv"), ("advisor-pm15-lynx-grid.csv", "MC_PM15_LYNX_eff_map.csv")):
+        digest = hashlib.sha256((folder / name).read_bytes()).hexdigest()
+        assert digest in readme, name
+        assert re.search(rf"{source}` \(sha256 {hashlib.sha256((shared_data / 'motor_maps_advisor' / source).read_bytes()).hexdigest()}", readme)
+        shipped = load_efficiency_map(folder / name)
+        original = load_efficiency_map(shared_data / "motor_maps_advisor" / source)
+        _same(shipped, original)
