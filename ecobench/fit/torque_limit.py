@@ -475,7 +475,10 @@ def _fit_lines(v: np.ndarray, T: np.ndarray, w: np.ndarray, k: int, max_iter: in
     b = np.empty(k)
     for g, (i, j) in enumerate(groups):
         m[g], b[g], _ = _wls_line(v[i:j], T[i:j], w[i:j])
-    best = (*_max_affine_chi2(m, b, v, T, w), m.copy(), b.copy())
+    # refinement: each point belongs to the line on top there; refit each line on its points;
+    # stop when that no longer lowers chi-square or a line loses its points
+    best_chi2, _ = _max_affine_chi2(m, b, v, T, w)
+    best_m, best_b = m.copy(), b.copy()
     for _ in range(max_iter):
         _, assign = _max_affine_chi2(m, b, v, T, w)
         if np.bincount(assign, minlength=k).min() < MIN_POINTS_PER_LINE:
@@ -484,12 +487,10 @@ def _fit_lines(v: np.ndarray, T: np.ndarray, w: np.ndarray, k: int, max_iter: in
             sel = assign == g
             m[g], b[g], _ = _wls_line(v[sel], T[sel], w[sel])
         chi2, _ = _max_affine_chi2(m, b, v, T, w)
-        if chi2 >= best[0] - 1e-12 * max(best[0], 1.0):
-            if chi2 < best[0]:
-                best = (chi2, *_max_affine_chi2(m, b, v, T, w)[1:], m.copy(), b.copy())
+        if chi2 >= best_chi2 * (1 - 1e-12):
             break
-        best = (chi2, *_max_affine_chi2(m, b, v, T, w)[1:], m.copy(), b.copy())
-    chi2, _, m, b = best
+        best_chi2, best_m, best_b = chi2, m.copy(), b.copy()
+    m, b = best_m, best_b
     order = np.argsort(m, kind="stable")  # steepest first = lowest speeds first
     m, b = m[order], b[order]
     chi2, assign = _max_affine_chi2(m, b, v, T, w)
