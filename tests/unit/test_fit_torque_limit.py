@@ -200,3 +200,12 @@ def test_rotor_at_rest_after_the_test_is_not_a_limit_point(seed):
     result = fit_torque_limit_log(log, torque_max_nm=98.0)
     assert result.values["zero_torque_speed_mps"] == pytest.approx(V_ZERO, rel=0.02)
     assert not any("30%" in w for w in result.warnings)  # the stop after the test is not a breach
+
+
+def test_zero_torque_speed_standard_error_is_honest():
+    pulls = []
+    for seed in range(300, 312):
+        result = fit_torque_limit_log(as_log(rotor_blocking_log(seed)), torque_max_nm=98.0, n_lines=4)
+        pulls.append((result.values["zero_torque_speed_mps"] - V_ZERO) / result.stderr["zero_torque_speed_mps"])
+    assert np.max(np.abs(pulls)) < 4.0
+    assert 0.4 < np.std(pulls) < 2.0
