@@ -6,8 +6,10 @@ Pipeline (each step a public function):
    ``torque_nm`` or ``brake_current_a`` with the brake model ``torque = k * I + friction``) or
    already-reduced steady points (no ``time_s`` column); bad input is refused with one line.
 2. :func:`find_steady_segments` finds the stretches where the load is held and the speed has
-   settled (no drift beyond the noise between the two halves of a sliding window), drops the
-   transients and reduces each segment to one (speed, torque) point with its spread.
+   settled (no drift beyond the noise between the two halves of a sliding window; the noise of
+   that drift is measured, so filtered sensors with coloured noise work too), splits a stretch
+   where a load step too small for the window shows in its means, drops the transients and the
+   rotor at rest, and reduces each segment to one (speed, torque) point with its spread.
 3. :func:`fit_torque_limit` fits the upper envelope ``min(T_max, max(0, max_i(m_i v + b_i)))``
    with K lines (given, or chosen by AICc/BIC): an optimal contiguous partition of the points
    (dynamic programming), then max-affine refinement (each point belongs to the line that is on
@@ -208,7 +210,12 @@ def load_torque_limit_input(path: str | os.PathLike, **kwargs) -> RotorBlockingL
 
 @dataclass
 class SteadyDetection:
-    """Steady segments of a log: the reduced points and which samples they came from."""
+    """Steady segments of a log: the reduced points and which samples they came from.
+
+    ``speed_noise_mps`` and ``torque_noise_nm`` are the per-sample deviations of white noise
+    that would scatter the window means as much as measured (larger than the sensor's own
+    deviation when its noise is coloured or transients dominate the log).
+    """
 
     points: SteadyPoints
     segments: list[tuple[int, int]]  # [start, end) sample indices actually averaged

@@ -8,9 +8,15 @@ a differentiable constraint; it is written with plain arithmetic and ``exp``/``l
 namespace given (numpy or casadi).
 
 :func:`envelope_pieces` says which line is active over which speed interval (the breakpoints),
-:func:`zero_torque_speed_mps` where the envelope reaches zero, and
-:func:`power_limited_torque_nm` is the constant-power limit of eq. 4.6, the curve the thesis
-replaced by the lines because it is too optimistic at high speed.
+:func:`zero_torque_speed_mps` where the envelope reaches zero, :func:`local_line` the line to use
+as a linear constraint near a predicted speed, and :func:`power_limited_torque_nm` is the
+constant-power limit of eq. 4.6, the curve the thesis replaced by the lines because it is too
+optimistic at high speed.
+
+In an optimiser: the limit is the MAXIMUM of the lines (a convex function of speed), so
+``T <= m_i v + b_i`` for every ``i`` is wrong (that is the lower envelope, infeasible for Table
+5.2 at 5 m/s). Use :func:`smooth_torque_limit_nm` as one smooth constraint, or the line that is
+active at the predicted speed (:func:`local_line`).
 """
 
 from __future__ import annotations
@@ -273,6 +279,25 @@ def section_zero_torque_speed_mps(section) -> float:
     """:func:`zero_torque_speed_mps` of a ``[torque_limit]`` section."""
     m, b = _lines(section)
     return zero_torque_speed_mps(m, b)
+
+
+def local_line(speed_mps: float, section) -> tuple[float, float]:
+    """``(slope, intercept)`` of the envelope piece at ``speed_mps``: the active line, or a flat
+    ``(0, T_max)`` / ``(0, 0)`` on the clips. ``slope * v + intercept`` equals the limit there.
+
+    Example
+    -------
+    >>> from ecobench.params.presets import load_preset
+    >>> local_line(9.0, load_preset("test-bench").torque_limit)
+    (-2.92, 40.86)
+    """
+    m, b = _lines(section)
+    for p in envelope_pieces(m, b, section.torque_max_nm):
+        if p.start_mps <= speed_mps <= p.end_mps:
+            if p.kind == "line":
+                return float(m[p.line]), float(b[p.line])
+            return 0.0, float(section.torque_max_nm) if p.kind == "torque_max" else 0.0
+    return 0.0, float(section.torque_max_nm)  # negative speed: below the first piece
 
 
 def power_limited_torque_nm(

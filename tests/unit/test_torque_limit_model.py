@@ -17,6 +17,7 @@ from ecobench.models.torque_limit import (
     breakpoints_mps,
     envelope_nm,
     envelope_pieces,
+    local_line,
     power_limited_torque_nm,
     section_breakpoints_mps,
     section_zero_torque_speed_mps,
@@ -134,3 +135,12 @@ def test_power_limit_refuses_bad_inputs(kwargs):
         power_limited_torque_nm(100.0, **args)
     with pytest.raises(InputError, match="negative"):
         power_limited_torque_nm(-1.0, 1000.0, 0.9, 0.9, 0.9)
+
+
+def test_local_line_reproduces_the_envelope(bench):
+    for v in (0.5, 3.6, 4.0, 5.0, 7.0, 10.0, 13.0, 20.0):
+        m, b = local_line(v, bench)
+        assert m * v + b == pytest.approx(float(torque_limit_nm(v, bench)))
+    assert local_line(1.0, bench) == (0.0, 98.0) and local_line(20.0, bench) == (0.0, 0.0)
+    # the wrong reading (every line as an upper bound) is infeasible at 5 m/s
+    assert float(np.min(M * 5.0 + B)) < 0 < float(torque_limit_nm(5.0, bench))
