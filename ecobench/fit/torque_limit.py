@@ -49,6 +49,8 @@ MAX_AUTO_LINES = 6
 STANDSTILL_FRACTION = 0.02
 #: below this many steady points the result carries a warning
 FEW_POINTS = 8
+#: more reduced points than this is a raw log without its time column (the fit is O(n^2) in points)
+MAX_STEADY_POINTS = 2000
 CRITERIA = ("bic", "aic")
 
 
@@ -387,12 +389,15 @@ def check_steady_points(points: SteadyPoints) -> None:
     Raises
     ------
     InputError
-        No point at all; speed rising with load (Spearman rank correlation >= 0: wrong sign or
-        swapped columns).
+        No point at all; more than ``MAX_STEADY_POINTS`` (a raw log read as points); speed rising
+        with load (Spearman rank correlation >= 0: wrong sign or swapped columns).
     """
     if points.size == 0:
         raise InputError(f"{points.where}: no steady segment found (load held with the speed settled); "
                          "check the log, or lower --min-duration-s / raise --window-s")
+    if points.size > MAX_STEADY_POINTS:
+        raise InputError(f"{points.where}: {points.size} steady points, more than {MAX_STEADY_POINTS}; "
+                         "is this a raw log without a time_s column?")
     if points.size >= 3:
         rho = _spearman(points.speed_mps, points.torque_nm)
         if rho >= 0:

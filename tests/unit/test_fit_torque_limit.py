@@ -132,6 +132,12 @@ def test_rising_speed_and_no_segment_are_refused(seed):
     rising = as_points(frame.assign(speed_mps=20.0 - frame.speed_mps))
     with pytest.raises(InputError, match="speed rises with load"):
         check_steady_points(rising)
+    raw = rotor_blocking_log(seed)
+    n = len(raw)
+    as_raw_points = SteadyPoints(raw.speed_mps.to_numpy(), raw.torque_nm.to_numpy(), np.zeros(n), np.zeros(n), np.ones(n),
+                                 np.full(n, np.nan), np.full(n, np.nan))
+    with pytest.raises(InputError, match="without a time_s column"):
+        check_steady_points(as_raw_points)
     t = np.arange(0, 60, 0.1)
     ramp = RotorBlockingLog(t, settling_speed_mps(t, M, B, 98.0), t.copy())  # load never held
     with pytest.raises(InputError, match="no steady segment"):
