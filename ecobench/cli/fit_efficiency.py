@@ -12,27 +12,23 @@ from ecobench.cli.common import DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors
 from ecobench.errors import CheckFailed, InputError
 from ecobench.fit.result import FailedEstimate
 
-HELP = """Fit the paraboloid efficiency model eta = B0 - B1 (n - n_c)^2 - B2 (T - T_c)^2 to a
-motor efficiency map and report the thesis's error analysis (SPEC §3, thesis §4.2.1).
-
-DATA is a tidy CSV (speed_rpm or speed_rad_s, torque_nm, efficiency_pct or efficiency), a wide
-grid CSV (one axis down the first column, the other across the header; the corner cell names
-them, e.g. torque_nm\\speed_rpm, or give --rows), a MATLAB .mat file in the NREL ADVISOR
-convention, or a picture of the map (.png/.jpg, read through the colour bar or --levels).
-Blank/NaN cells are infeasible. With --params the [efficiency] table is written (others kept).
-
-Error = fitted surface - map, in percentage points: (a) over every feasible map point of the
-region, (b) along --cycle driven by the parameter set's [vehicle], (c) at the points of
---operating-points. --max-rms checks (a).
-
-Examples:
-
-  ecobench fit-efficiency fea_map.csv --params bench.params.toml --cycle wltc-class-1 --plot eff.png
-
-  ecobench fit-efficiency MC_PM8_eff_map.csv --method centroid --max-rms 8 --json
-
-  ecobench fit-efficiency datasheet.png --speed-range 0 800 --torque-range 0 185 --colorbar-range 60 96 --overlay check.png
-"""
+HELP = (
+    "Fit the paraboloid efficiency model eta = B0 - B1 (n - n_c)^2 - B2 (T - T_c)^2 to a motor efficiency map "
+    "and report the thesis's error analysis (SPEC §3, thesis §4.2.1).\n\n"
+    "DATA is a tidy CSV (speed_rpm or speed_rad_s, torque_nm, efficiency_pct or efficiency), a wide grid CSV "
+    "(one axis down the first column, the other across the header; the corner cell names them, e.g. "
+    "torque_nm\\speed_rpm, or give --rows), a MATLAB .mat file in the NREL ADVISOR convention, or a picture "
+    "of the map (.png/.jpg, read through the colour bar or --levels). Blank/NaN cells are infeasible. "
+    "With --params the \\[efficiency] table is written (other tables are kept).\n\n"
+    "Error = fitted surface - map, in percentage points: (a) over every feasible map point of the region, "
+    "(b) along --cycle driven by the parameter set's \\[vehicle], (c) at the points of --operating-points. "
+    "--max-rms checks (a).\n\n"
+    "Examples:\n\n"
+    "  ecobench fit-efficiency fea_map.csv --params bench.params.toml --cycle wltc-class-1 --plot eff.png\n\n"
+    "  ecobench fit-efficiency MC_PM8_eff_map.csv --method centroid --max-rms 8 --json\n\n"
+    "  ecobench fit-efficiency datasheet.png --speed-range 0 800 --torque-range 0 185 --colorbar-range 60 96 "
+    "--overlay check.png\n"
+)
 
 Range = tuple[float, float]
 Box = tuple[int, int, int, int]
@@ -41,7 +37,7 @@ Ref = tuple[float, float, float, float]
 
 def command(
     data: Annotated[Path, typer.Argument(help="Efficiency map: tidy CSV, grid CSV, .mat or a picture.", show_default=False)],
-    params: Annotated[Path | None, typer.Option("--params", "-p", help="Parameter set to write [efficiency] into (created if missing); its [vehicle] drives --cycle.")] = None,
+    params: Annotated[Path | None, typer.Option("--params", "-p", help="Parameter set to write \\[efficiency] into (created if missing); its \\[vehicle] drives --cycle.")] = None,
     fmt: Annotated[str, typer.Option("--format", help="auto, tidy, grid, mat or image.")] = "auto",
     rows: Annotated[str | None, typer.Option(help="Grid orientation: 'speed' or 'torque' down the first column (default: corner label).")] = None,
     speed_col: Annotated[str | None, typer.Option(help="Tidy CSV: name of the speed column.")] = None,
@@ -53,14 +49,14 @@ def command(
     drop_zero_axes: Annotated[bool | None, typer.Option("--drop-zero-axes/--keep-zero-axes", help="Drop points at zero speed or torque (default: only for ADVISOR files, whose zero rows are placeholders).")] = None,
     method: Annotated[str, typer.Option(help="nonlinear (all five parameters, lmfit) or centroid (thesis: island centre, then linear LS).")] = "nonlinear",
     region: Annotated[str, typer.Option(help="motoring (T >= 0), generating (T <= 0, fitted on |T|) or both.")] = "motoring",
-    min_efficiency: Annotated[float | None, typer.Option(help="Fit only points at or above this efficiency (%).")] = None,
+    min_efficiency: Annotated[float | None, typer.Option(help="Fit only points at or above this efficiency (percent).")] = None,
     speed_window: Annotated[Range | None, typer.Option(help="Fit only speeds in MIN MAX (rpm).")] = None,
     torque_window: Annotated[Range | None, typer.Option(help="Fit only torques in MIN MAX (Nm, |T| for generating).")] = None,
     weight: Annotated[str, typer.Option(help="none (every point alike, the thesis) or efficiency (favour the high-efficiency region).")] = "none",
     floor_pct: Annotated[float, typer.Option(help="Lower clip of the model in simulation (%), recorded in [efficiency].")] = 5.0,
     island_drop: Annotated[float, typer.Option(help="Centroid method: island = points within this many % of the top of the map.")] = 2.0,
     max_evaluations: Annotated[int | None, typer.Option(help="Most residual evaluations of the nonlinear fit.")] = None,
-    cycle: Annotated[str | None, typer.Option(help="Drive cycle (name or CSV) for error analysis (b); needs --params with [vehicle].")] = None,
+    cycle: Annotated[str | None, typer.Option(help="Drive cycle (name or CSV) for error analysis (b); needs --params with \\[vehicle].")] = None,
     route: Annotated[str | None, typer.Option(help="Route (name or CSV) giving the grade along --cycle (default: flat).")] = None,
     operating_points: Annotated[Path | None, typer.Option(help="Trace CSV (speed_rpm or speed_mps, torque_nm) for error analysis (c).")] = None,
     max_rms: Annotated[float | None, typer.Option(help="Exit 1 when the RMS error over the map (a) is above this (percentage points).")] = None,

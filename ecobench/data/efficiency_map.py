@@ -137,8 +137,14 @@ class EfficiencyMap:
             return interp(np.column_stack([t.ravel(), s.ravel()])).reshape(s.shape)
         from scipy.interpolate import LinearNDInterpolator
 
+        from scipy.spatial import QhullError
+
         m = self.feasible
-        interp = LinearNDInterpolator(np.column_stack([self.speed_rpm[m], self.torque_nm[m]]), self.efficiency_pct[m])
+        try:
+            interp = LinearNDInterpolator(np.column_stack([self.speed_rpm[m], self.torque_nm[m]]), self.efficiency_pct[m])
+        except QhullError:
+            raise InputError(f"{self.source}: the map's points do not span an area (all on one line?); "
+                             "cannot interpolate the map at operating points") from None
         return interp(s, t)
 
     def subset(self, mask: np.ndarray, note: str | None = None) -> EfficiencyMap:
@@ -287,6 +293,34 @@ def _speed_unit_from_name(name: str) -> str | None:
 # format detection
 
 
+_ALIASES = {
+    "speed": re.compile(r"^(motor[ _]?|shaft[ _]?|rotor[ _]?)?(speed|n|omega|rpm|rotational[ _]speed)(\b|_)", re.I),
+    "torque": re.compile(r"^(motor[ _]?|shaft[ _]?)?(torque|t|trq|tq)(\b|_)", re.I),
+    "efficiency": re.compile(r"^(motor[ _]?|system[ _]?)?(efficiency|eff|eta|\u03b7)(\b|_)", re.I),
+}
+
+
+def guess_columns(columns) -> dict[str, str] | None:
+    """Speed, torque and efficiency columns recognised from common spellings ("Speed [rpm]",
+    "T (Nm)", "eta %"), or ``None`` when one of the three is not recognised (or is ambiguous)."""
+    found: dict[str, str] = {}
+    for quantity, pattern in _ALIASES.items():
+        hits = [c for c in columns if pattern.match(str(c).strip())]
+        if len(hits) != 1:
+            return None
+        found[quantity] = hits[0]
+    return found if len(set(found.values())) == 3 else None
+
+
+def _efficiency_unit_from_name(name: str) -> str:
+    low = name.lower()
+    if "%" in low or "pct" in low or "percent" in low:
+        return "pct"
+    if "[-]" in low or "(-)" in low or "fraction" in low or "[1]" in low:
+        return "fraction"
+    return "auto"
+
+
 def _first_line(path: Path) -> str:
     try:
         text = path.read_text(encoding="utf-8-sig")
@@ -324,13 +358,17 @@ def detect_format(path: str | os.PathLike, columns: tuple[str | None, ...] = ())
         return "image"
     if suffix == ".mat":
         return "mat"
+    if suffix in (".xlsx", ".xls", ".ods"):
+        raise InputError(f"{p}: spreadsheet files are not read; save the sheet as CSV (comma-separated)")
     header = [c.strip() for c in next(csv.reader([_first_line(p)]))]
     names = {*TIDY_SPEED, *TIDY_TORQUE, *TIDY_EFFICIENCY, *(c for c in columns if c)}
     rest = [c for c in header[1:] if c]
     if rest and sum(_is_number(c) for c in rest) >= 0.8 * len(rest):
         return "grid"
-    if names & set(header):
+    if names & set(header) or guess_columns(header) is not None:
         return "tidy"
+    if suffix in (".xlsx", ".xls", ".ods"):
+        raise InputError(f"{p}: spreadsheet files are not read; save the sheet as CSV (comma-separated)")
     raise InputError(f"{p}: cannot tell the layout: the header has neither tidy columns "
                      f"({', '.join(TIDY_SPEED + TIDY_TORQUE + TIDY_EFFICIENCY)}) nor numeric axis values; "
                      "use --format tidy|grid|mat or name the columns (--speed-col ...)")
@@ -417,20 +455,31 @@ def read_tidy(
 ) -> EfficiencyMap:
     """Read a tidy CSV (one row per point); NaN or blank efficiency marks an infeasible point."""
     frame = read_table(path, min_rows=1)
-    s_name = pick_column(frame, [speed_col] if speed_col else list(TIDY_SPEED), what="motor speed")
-    t_name = pick_column(frame, [torque_col] if torque_col else list(TIDY_TORQUE), what="torque")
-    e_name = pick_column(frame, [efficiency_col] if efficiency_col else list(TIDY_EFFICIENCY), what="efficiency")
+    notes: list[str] = []
+    guessed = guess_columns(frame.columns)
+    standard = {"speed": TIDY_SPEED, "torque": TIDY_TORQUE, "efficiency": TIDY_EFFICIENCY}
+    explicit = {"speed": speed_col, "torque": torque_col, "efficiency": efficiency_col}
+    chosen = {}
+    for quantity, names in standard.items():
+        if explicit[quantity]:
+            chosen[quantity] = [explicit[quantity]]
+        elif not any(n in frame.columns for n in names) and guessed is not None:
+            chosen[quantity] = [guessed[quantity]]
+            notes.append(f"column '{guessed[quantity]}' read as {quantity}")
+        else:
+            chosen[quantity] = list(names)
+    s_name = pick_column(frame, chosen["speed"], what="motor speed")
+    t_name = pick_column(frame, chosen["torque"], what="torque")
+    e_name = pick_column(frame, chosen["efficiency"], what="efficiency")
     where = str(path)
     speed_raw = numeric_column(frame, s_name)
     torque = numeric_column(frame, t_name)
     eta_raw = numeric_column(frame, e_name, allow_nan=True)
-    claimed = efficiency_unit
-    if claimed == "auto" and (e_name.endswith("_pct") or "%" in e_name or "percent" in e_name.lower()):
-        claimed = "pct"
+    claimed = efficiency_unit if efficiency_unit != "auto" else _efficiency_unit_from_name(e_name)
     eta, note = efficiency_to_pct(eta_raw, claimed, where=f"{where}: column '{e_name}'", locate=lambda i: f"row {i + 2}")
     unit = speed_unit or _speed_unit_from_name(s_name)
-    speed, notes, warnings = speed_to_rpm(speed_raw, unit, where=where, what=f"column '{s_name}'")
-    return EfficiencyMap(speed, torque, eta, where, "tidy", [n for n in [note, *notes] if n], warnings)
+    speed, s_notes, warnings = speed_to_rpm(speed_raw, unit, where=where, what=f"column '{s_name}'")
+    return EfficiencyMap(speed, torque, eta, where, "tidy", [n for n in [*notes, note, *s_notes] if n], warnings)
 
 
 def _parse_corner(label: str) -> tuple[str | None, str | None]:
@@ -460,7 +509,7 @@ def _monotonic_axis(values: np.ndarray, *, where: str, what: str) -> tuple[np.nd
 
 
 def _cell(text: str, *, where: str, row: int, col: int) -> float:
-    t = text.strip()
+    t = text.strip().rstrip("%").strip()
     if t.lower() in _MISSING:
         return math.nan
     try:

@@ -238,3 +238,33 @@ def test_shipped_advisor_maps_match_their_readme_and_source(shared_data):
         shipped = load_efficiency_map(folder / name)
         original = load_efficiency_map(shared_data / "motor_maps_advisor" / source)
         _same(shipped, original)
+
+
+@pytest.mark.parametrize("header, values, unit_note", [
+    ("Speed [rpm],Torque [Nm],Efficiency [%]", (80, 85, 84, 70, 82, 83), None),
+    ("n (1/min),T in Nm,eta", (0.80, 0.85, 0.84, 0.70, 0.82, 0.83), "read as fractions"),
+])
+def test_common_column_spellings_are_recognised(tmp_path, header, values, unit_note):
+    rows = zip((100, 200, 300, 100, 300, 200), (10, 20, 30, 30, 10, 10), values)
+    (tmp_path / "a.csv").write_text(header + "\n" + "".join(f"{a},{b},{c}\n" for a, b, c in rows))
+    m = load_efficiency_map(tmp_path / "a.csv")
+    assert m.format == "tidy" and m.speed_rpm.max() == 300.0
+    assert m.efficiency_pct.max() == pytest.approx(85.0)
+    assert sum("read as" in n for n in m.notes) >= 3
+    if unit_note:
+        assert any(unit_note in n for n in m.notes)
+
+
+def test_percent_signs_in_grid_cells(tmp_path):
+    (tmp_path / "g.csv").write_text("torque_nm\\speed_rpm,100,200\n10,80%,81 %\n20,84%,85%\n")
+    assert load_efficiency_map(tmp_path / "g.csv").efficiency_pct.max() == 85.0
+
+
+def test_spreadsheets_and_flat_maps_are_refused(tmp_path):
+    (tmp_path / "m.xlsx").write_bytes(b"PK\x03\x04")
+    with pytest.raises(InputError, match="save the sheet as CSV"):
+        load_efficiency_map(tmp_path / "m.xlsx")
+    line = map_from_samples(pd.DataFrame({"speed_rpm": [100.0, 200, 300, 400], "torque_nm": [10.0, 20, 30, 40],
+                                          "efficiency_pct": [80.0, 85, 86, 84]}), source="line.csv")
+    with pytest.raises(InputError, match="do not span an area"):
+        line.interpolate(np.array([150.0]), np.array([15.0]))
