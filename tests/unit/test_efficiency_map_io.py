@@ -119,7 +119,7 @@ def test_tidy_bad_values_name_the_row(tmp_path):
     pd.DataFrame({"speed_rpm": [100, 200], "torque_nm": [10, 20], "efficiency_pct": [80, 101]}).to_csv(tmp_path / "a.csv", index=False)
     with pytest.raises(InputError, match="row 3: efficiency 101 % is above 100"):
         load_efficiency_map(tmp_path / "a.csv")
-    pd.DataFrame({"speed": [100, 200], "torque_nm": [10, 20], "efficiency_pct": [80, 90]}).to_csv(tmp_path / "b.csv", index=False)
+    pd.DataFrame({"velocity": [100, 200], "torque_nm": [10, 20], "efficiency_pct": [80, 90]}).to_csv(tmp_path / "b.csv", index=False)
     with pytest.raises(InputError, match="missing column"):
         load_efficiency_map(tmp_path / "b.csv", fmt="tidy")
 
