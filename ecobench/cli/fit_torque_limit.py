@@ -26,7 +26,7 @@ chosen by --criterion. Lines are ordered by speed (line 1 at the lowest speeds).
 breakpoints, the zero-torque speed and residuals, and warns when the rotor went below 30% of the
 maximum speed (the test's safety rule). With --power-max-w and the three mean efficiencies the
 constant-power limit of eq. 4.6 (a shaft torque) is compared and the speeds where it is
-optimistic are reported. With --params the [torque_limit] table is written (others are kept).
+optimistic are reported. With --params the torque_limit table is written (others are kept).
 
 Examples:
 
