@@ -216,3 +216,28 @@ def reference_suite(seed: int, duration_s: float = 100.0) -> dict[str, pd.DataFr
     runs = {f"reference_{int(v)}mps": reference_run(seed, speed_mps=v, duration_s=duration_s) for v in CONSTANT_SPEEDS_MPS}
     runs["reference_variable"] = reference_run(seed, speed_mps=None, duration_s=duration_s)
     return runs
+
+
+#: seed of the shipped datasets under datasets/tyre/
+DATASET_SEED = 7
+FRONT_LOADS_N = (700.0, 1000.0, 1360.0, 1700.0)
+REAR_LOADS_N = (500.0, 700.0, 940.0, 1200.0)
+
+
+def write_datasets(folder, seed: int = DATASET_SEED) -> list:
+    """Write the shipped synthetic tyre datasets (force-slip per axle, five reference runs)."""
+    from pathlib import Path
+
+    from ecobench.data.files import atomic_write_text
+
+    out = Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    tables = {
+        "force_slip_front": force_slip_data(seed, tyre=TRUE_FRONT, loads_n=FRONT_LOADS_N),
+        "force_slip_rear": force_slip_data(seed + 1, tyre=TRUE_REAR, loads_n=REAR_LOADS_N),
+        **{k: v.round(6) for k, v in reference_suite(seed).items()},
+    }
+    written = []
+    for name, frame in tables.items():
+        written.append(atomic_write_text(out / f"{name}.csv", frame.to_csv(index=False, lineterminator="\n")))
+    return written
