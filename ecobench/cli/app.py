@@ -8,6 +8,7 @@ import typer
 
 from ecobench import __version__
 from ecobench.cli import calibrate_throttle, datasets, params, recipe
+from ecobench.cli import fit_tyre
 from ecobench.cli import optimize_trip
 from ecobench.cli import fit_torque_limit
 from ecobench.cli import fit_thermal
@@ -45,6 +46,7 @@ app.command("fit-efficiency", help=fit_efficiency.HELP)(fit_efficiency.command)
 app.command("optimize-trip", help=optimize_trip.HELP)(optimize_trip.command)
 app.command("run-trip", help=run_trip.HELP)(run_trip.command)
 app.add_typer(params.app, name="params")
+app.add_typer(fit_tyre.app, name="fit-tyre")
 app.add_typer(datasets.app, name="datasets")
 app.add_typer(recipe.app, name="recipe")
 
