@@ -646,7 +646,11 @@ def _island(value: np.ndarray, blank: np.ndarray, interior: Box, speed_axis: Axi
     the torque limit or the axis range, and its centroid is not the map's centre.
     """
     ok = np.isfinite(value)
-    top = float(np.percentile(value[ok], 99.5))
+    # isolated wrong pixels (JPEG ringing beside dark lines matched to a dark palette end) must
+    # not make the top: a 5x5 median keeps regions and drops specks and thin streaks
+    low = float(np.nanmin(value))
+    smooth = cv2.medianBlur(np.where(ok, value, low).astype(np.float32), 5)
+    top = float(np.percentile(smooth[ok], 99.5))
     if palette is not None and palette.banded:
         thr = top - 0.5 * palette.band_width_pct
     elif band is not None:

@@ -239,3 +239,23 @@ def _decorate(ax, spec: MapImageSpec) -> None:
     ax.set_xlabel(f"Speed ({unit})")
     ax.set_ylabel("Torque (Nm)")
     ax.set_title(spec.title)
+
+
+#: the example pictures shipped in datasets/maps/ (file name -> seed, spec, known map or None for
+#: the seeded :func:`known_map`); regenerate with :func:`write_examples`
+EXAMPLES = {
+    "fea-map-jet-banded.jpg": (0, MapImageSpec(cmap="jet", style="banded", fmt="jpg", jpeg_quality=75), KnownMap()),
+    "datasheet-viridis-continuous.png": (42, MapImageSpec(cmap="viridis", width_px=800, height_px=640), None),
+    "screenshot-parula-rad-s.jpg": (7, MapImageSpec(cmap="parula", fmt="jpg", width_px=640, height_px=480,
+                                                    speed_unit="rad_s", speed_range=(0.0, 80.0),
+                                                    colorbar_range=(50.0, 96.0)), None),
+}
+
+
+def write_examples(folder: str | os.PathLike) -> dict[str, MapImageTruth]:
+    """Draw the :data:`EXAMPLES` pictures into ``folder`` (same bytes for the same versions of
+    matplotlib and OpenCV)."""
+    out = {}
+    for name, (seed, spec, known) in EXAMPLES.items():
+        out[name] = render_map_image(Path(folder) / name, spec, seed=seed, known=known)
+    return out

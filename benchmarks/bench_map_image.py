@@ -1,0 +1,98 @@
+"""Benchmark of efficiency-map pictures (issue 4): speed and accuracy of extraction and fit.
+
+Run: ``/work/venv/bin/python benchmarks/bench_map_image.py [--seeds N] [--repeats N]``
+
+For each picture configuration (1000x800 unless said, drawn by ``ecobench.synth.map_image``
+from seeded known maps) it prints:
+
+1. time of ``extract_map_samples`` (median and max of repeats; target < 2 s at 1000x800);
+2. median absolute error of the samples against the known map clipped to the colour-bar range
+   (target <= 1 point continuous, <= half a band banded);
+3. the paraboloid fitted from the picture against the one fitted from the underlying data
+   (target: B0 within 1 point, centres within 2 % of the axis span);
+4. the island centre against the maximum of the known map.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ecobench.data.map_image import ImageOptions, extract_map_samples
+from ecobench.fit.efficiency import fit_efficiency
+from ecobench.synth.map_image import MapImageSpec, render_map_image
+
+CONFIGS = {
+    "jet continuous PNG": MapImageSpec(cmap="jet"),
+    "viridis continuous JPEG q75": MapImageSpec(cmap="viridis", fmt="jpg"),
+    "parula-like continuous JPEG q75": MapImageSpec(cmap="parula", fmt="jpg"),
+    "greys continuous PNG": MapImageSpec(cmap="greys"),
+    "jet banded 4 % PNG": MapImageSpec(cmap="jet", style="banded"),
+    "viridis banded 4 % JPEG q75": MapImageSpec(cmap="viridis", style="banded", fmt="jpg"),
+    "greys banded 4 % JPEG q75": MapImageSpec(cmap="greys", style="banded", fmt="jpg"),
+    "parula-like banded 7 % JPEG 640x480": MapImageSpec(cmap="parula", style="banded", fmt="jpg", width_px=640,
+                                                        height_px=480, band_step_pct=7.0),
+    "jet continuous JPEG 480x384": MapImageSpec(cmap="jet", fmt="jpg", width_px=480, height_px=384),
+    "viridis horizontal bar PNG": MapImageSpec(cmap="viridis", colorbar_orientation="horizontal"),
+}
+
+
+def _truth_fit(truth):
+    table = truth.known.table(np.linspace(0, 800, 81), np.linspace(0, 190, 77))
+    table = table.assign(efficiency_pct=truth.clipped_truth(table["speed_rpm"], table["torque_nm"]))
+    return fit_efficiency(table).values
+
+
+def _truth_peak(truth):
+    n, t = np.meshgrid(np.linspace(0, 800, 401), np.linspace(0, 190, 381))
+    ok = t <= truth.known.torque_limit_nm(n)
+    eta = np.where(ok, truth.known.efficiency_pct(n, t), -np.inf)
+    i = np.unravel_index(np.argmax(eta), eta.shape)
+    return n[i], t[i]
+
+
+def run(seeds: int, repeats: int) -> None:
+    folder = Path(tempfile.mkdtemp(prefix="bench_map_image_"))
+    print(f"{'configuration':38s} {'time med/max s':>15s} {'medAE':>6s} {'p95AE':>6s} {'dB0':>5s} "
+          f"{'dNc %':>6s} {'dTc %':>6s} {'island dN/dT % span':>20s}")
+    for name, spec in CONFIGS.items():
+        times, med, p95, db0, dnc, dtc, isl = [], [], [], [], [], [], []
+        for seed in range(seeds):
+            truth = render_map_image(folder / f"m{seed}.{spec.fmt}", spec, seed=1000 + seed)
+            opts = ImageOptions(speed_range=spec.speed_range, torque_range=spec.torque_range,
+                                colorbar_range=spec.colorbar_range)
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                ext = extract_map_samples(truth.path, opts)
+                times.append(time.perf_counter() - t0)
+            s = ext.samples
+            err = np.abs(s["efficiency_pct"] - truth.clipped_truth(s["speed_rpm"], s["torque_nm"]))
+            med.append(float(np.median(err)))
+            p95.append(float(np.percentile(err, 95)))
+            ref, got = _truth_fit(truth), fit_efficiency(s).values
+            db0.append(abs(got["b0_pct"] - ref["b0_pct"]))
+            dnc.append(100 * abs(got["speed_center_rpm"] - ref["speed_center_rpm"]) / 800)
+            dtc.append(100 * abs(got["torque_center_nm"] - ref["torque_center_nm"]) / 190)
+            pn, pt = _truth_peak(truth)
+            isl.append((100 * abs(ext.island["speed_rpm"] - pn) / 800, 100 * abs(ext.island["torque_nm"] - pt) / 190))
+        size = f"{spec.width_px}x{spec.height_px}"
+        print(f"{name:38s} {statistics.median(times):6.3f}/{max(times):6.3f}  {max(med):6.2f} {max(p95):6.2f} "
+              f"{max(db0):5.2f} {max(dnc):6.2f} {max(dtc):6.2f} {max(i[0] for i in isl):9.2f}/{max(i[1] for i in isl):5.2f}"
+              f"   ({size}, worst of {seeds} seeds)")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    run(args.seeds, args.repeats)
+
+
+if __name__ == "__main__":
+    main()
