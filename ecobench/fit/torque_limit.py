@@ -49,6 +49,8 @@ MAX_AUTO_LINES = 6
 STANDSTILL_FRACTION = 0.02
 #: below this many steady points the result carries a warning
 FEW_POINTS = 8
+#: a two-wheeler hub motor on a roller bench does not settle faster than this (m/s, 180 km/h)
+IMPLAUSIBLE_SPEED_MPS = 50.0
 #: more reduced points than this is a raw log without its time column (the fit is O(n^2) in points)
 MAX_STEADY_POINTS = 2000
 CRITERIA = ("bic", "aic")
@@ -821,6 +823,9 @@ def fit_torque_limit_log(
     warning = safety_warning(speeds, reference)
     if warning:
         result.warnings.append(warning)
+    if float(points.speed_mps.max()) > IMPLAUSIBLE_SPEED_MPS:
+        result.warnings.append(f"steady speeds up to {float(points.speed_mps.max()):.4g} m/s: is the speed column in m/s "
+                               "(or are speed and load swapped)?")
     if points.size < FEW_POINTS:
         result.warnings.append(f"only {points.size} steady points: the envelope is poorly determined (use more load steps)")
     result.quality["safety_speed_floor_mps"] = SAFETY_SPEED_FRACTION * reference

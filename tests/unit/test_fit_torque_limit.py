@@ -215,3 +215,10 @@ def test_zero_torque_speed_standard_error_is_honest():
         pulls.append((result.values["zero_torque_speed_mps"] - V_ZERO) / result.stderr["zero_torque_speed_mps"])
     assert np.max(np.abs(pulls)) < 4.0
     assert 0.4 < np.std(pulls) < 2.0
+
+
+def test_swapped_speed_and_load_columns_are_flagged(seed):
+    frame = rotor_blocking_log(seed)
+    swapped = RotorBlockingLog(frame.time_s.to_numpy(), frame.torque_nm.to_numpy(), frame.speed_mps.to_numpy())
+    result = fit_torque_limit_log(swapped, torque_max_nm=98.0)
+    assert any("swapped" in w for w in result.warnings)
