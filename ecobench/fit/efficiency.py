@@ -25,6 +25,7 @@ point of the region, with the surface as fitted; (b) the operating points of a d
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from types import SimpleNamespace
 
@@ -206,7 +207,10 @@ def _nonlinear(speed, torque, eta, w, options: FitOptions):
         cols = [np.ones_like(s), -ds * ds, -dt * dt, 2.0 * v["b_s"] * ds, 2.0 * v["b_t"] * dt]
         return np.column_stack(cols) * sw[:, None]
 
-    out = lmfit.minimize(residual, params, method="least_squares", Dfun=jacobian, max_nfev=options.max_nfev)
+    with warnings.catch_warnings():
+        # lmfit takes square roots of a singular covariance's diagonal; that case is handled below
+        warnings.simplefilter("ignore", RuntimeWarning)
+        out = lmfit.minimize(residual, params, method="least_squares", Dfun=jacobian, max_nfev=options.max_nfev)
     if not out.success or getattr(out, "aborted", False):
         return FailedEstimate("efficiency", f"no convergence after {out.nfev} evaluations ({out.message})")
     v = {k: out.params[k].value for k in ("b0", "b_s", "b_t", "c_s", "c_t")}
@@ -215,13 +219,14 @@ def _nonlinear(speed, torque, eta, w, options: FitOptions):
         "speed_center_rpm": n0 + v["c_s"] * sn, "torque_center_nm": t0 + v["c_t"] * st,
     }
     cov = None
-    if out.covar is not None and np.all(np.isfinite(out.covar)):
+    if (out.covar is not None and speed.size > N_PARAMETERS and np.all(np.isfinite(out.covar))
+            and np.all(np.diag(out.covar) > 0)):
         scale = np.diag([1.0, 1.0 / sn**2, 1.0 / st**2, sn, st])
         cov = scale @ out.covar @ scale
     at_bound = [k for k in ("b0", "b_s", "b_t", "c_s", "c_t")
                 if np.isclose(out.params[k].value, out.params[k].min, atol=1e-9) or np.isclose(out.params[k].value, out.params[k].max, atol=1e-9)]
     names = dict(zip(("b0", "b_s", "b_t", "c_s", "c_t"), PARAM_NAMES))
-    return values, cov, {"nfev": int(out.nfev), "at_bound": [names[k] for k in at_bound]}
+    return values, cov, {"nfev": int(out.nfev), "at_bound": [names[k] for k in at_bound], "dof": int(speed.size - N_PARAMETERS)}
 
 
 def _island_centre(speed, torque, eta, drop_pct: float) -> tuple[float, float, int, float]:
@@ -261,7 +266,7 @@ def _centroid(speed, torque, eta, w, options: FitOptions):
         resid = (eta - design @ coef) * sw
         cov3 = float(resid @ resid) / dof * np.linalg.pinv((design * w[:, None]).T @ design)
     values = {"b0_pct": b0, "b1_per_rpm2": b1, "b2_per_nm2": b2, "speed_center_rpm": nc, "torque_center_nm": tc}
-    return values, cov3, {"island_points": n_island, "island_level_pct": level, "at_bound": []}
+    return values, cov3, {"island_points": n_island, "island_level_pct": level, "at_bound": [], "dof": int(dof)}
 
 
 def fit_efficiency(
@@ -366,22 +371,24 @@ def _result(values, cov, info, s, t, e, w, counts, options: FitOptions) -> FitRe
         quality["evaluations"] = info["nfev"]
     stderr: dict[str, float | None] = {name: None for name in PARAM_NAMES}
     correlation = None
-    warnings = []
+    caveats: list[str] = []
     if cov is not None:
         size = cov.shape[0]
         for i, name in enumerate(PARAM_NAMES[:size]):
             stderr[name] = float(np.sqrt(max(cov[i, i], 0.0)))
         correlation = correlation_from_covariance(cov) if size == N_PARAMETERS else None
+    elif info.get("dof", 1) <= 0:
+        caveats.append("standard errors unavailable: as many parameters as points (no degree of freedom left)")
     elif options.method == "nonlinear":
-        warnings.append("standard errors unavailable: the fit's covariance matrix is singular (a parameter is not determined by the data)")
+        caveats.append("standard errors unavailable: the fit's covariance matrix is singular (a parameter is not determined by the data)")
     for name in info.get("at_bound", []):
-        warnings.append(f"{name} ended at a bound of the fit (the unconstrained optimum lies beyond it)")
+        caveats.append(f"{name} ended at a bound of the fit (the unconstrained optimum lies beyond it)")
     extra = {"method": options.method, "region": options.region, "weight": options.weight,
              "floor_pct": options.floor_pct, "parameter_order": list(PARAM_NAMES)}
     if options.method == "centroid":
         extra["island"] = {"n_points": info["island_points"], "level_pct": info["island_level_pct"]}
     return FitResult(kind="efficiency", values={k2: float(v) for k2, v in values.items()}, stderr=stderr,
-                     correlation=correlation, residuals=e - model, quality=quality, extra=extra, warnings=warnings)
+                     correlation=correlation, residuals=e - model, quality=quality, extra=extra, warnings=caveats)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -284,3 +284,11 @@ def test_deterministic(seed):
     a = fit_efficiency_map(map_from_samples(loss_model_map(seed, noise_pct=1.0), source="x"))
     b = fit_efficiency_map(map_from_samples(loss_model_map(seed, noise_pct=1.0), source="x"))
     assert a.summary() == b.summary()
+
+
+def test_exactly_five_points_fit_without_standard_errors():
+    n = np.array([100.0, 200, 300, 100, 300])
+    t = np.array([10.0, 20, 30, 30, 10])
+    res = fit_efficiency(n, t, np.array([80.0, 85, 84, 70, 82]))
+    assert res and all(v is None for v in res.stderr.values())
+    assert any("no degree of freedom" in w for w in res.warnings)
