@@ -10,7 +10,7 @@ Prints (issue 3 figures):
 2. parameter recovery on exact paraboloids with noise over seeds (target: within 2 %, centres
    within 1 % of the axis span);
 3. RMS on physical loss-model maps against an independent unbounded Levenberg-Marquardt optimum
-   (target: equal within 2 %);
+   (target: equal within 2 %), and the error along two cycles driven by the Forest-Litio preset;
 4. the RMS error of both methods on the real NREL ADVISOR maps (when ../shared/data is present).
 """
 
@@ -101,6 +101,13 @@ def loss_maps(seeds: int) -> None:
     res = fit_efficiency_map(emap)
     print(f"   seed 0 default map: RMS {res.quality['rms_error_pct']:.3f} % over {res.quality['n_fitted']} points "
           "(thesis FEA map: 6.26)")
+    vehicle = load_preset("forest-litio").vehicle
+    for cycle in ("manhattan", "wmtc"):
+        stats = fit_efficiency_map(emap, cycle_points=cycle_operating_points(load_cycle(cycle), vehicle)).extra["error_analysis"]["cycle"]
+        print(f"   along {cycle:<9s} (forest-litio): mean {stats['mean_error_pct']:.2f}, RMS {stats['rms_error_pct']:.2f}, "
+              f"min {stats['min_error_pct']:.2f}, max {stats['max_error_pct']:.2f} over {stats['n_points']} points "
+              f"({stats['n_outside_map']} off the map)")
+    print("   (thesis, its FEA map along NREL class 6: mean 1.76, RMS 6.84, min -6.87, max 24.19)")
 
 
 def advisor() -> None:
