@@ -18,7 +18,7 @@ HELP = """Fit the throttle voltage <-> wheel speed line from steady-state points
 
 DATA is a CSV with columns voltage_v and speed_mps (or speed_kmh, or speed_rpm with
 --wheel-radius-m). The line is fitted robustly; the dead band (lowest voltage that moves the
-motor) and the saturation voltage are found from the data. With --params the [throttle] table
+motor) and the saturation voltage are found from the data. With --params the \\[throttle] table
 of that parameter set is written (other tables are kept).
 
 Examples:
@@ -33,7 +33,7 @@ Examples:
 
 def command(
     data: Annotated[Path | None, typer.Argument(help="CSV of steady-state points (voltage_v, speed_*).", show_default=False)] = None,
-    params: Annotated[Path | None, typer.Option("--params", "-p", help="Parameter set to write [throttle] into (created if missing); with --inverse, the one to read.")] = None,
+    params: Annotated[Path | None, typer.Option("--params", "-p", help="Parameter set to write \\[throttle] into (created if missing); with --inverse, the one to read.")] = None,
     wheel_radius_m: Annotated[float | None, typer.Option(help="Wheel radius to convert speed_rpm to m/s.")] = None,
     max_rms: Annotated[float | None, typer.Option(help="Exit 1 when the RMS speed error (m/s) is above this.")] = None,
     inverse: Annotated[float | None, typer.Option(help="Print the voltage to command for this speed (m/s) and exit.")] = None,
