@@ -23,6 +23,15 @@ the previous update is used (one noisy window does not swap the curve). At each 
 first, when the curve's xi for the beta2 in use differs from the xi measured over the last period
 by more than 10 Ws/m, the estimator's urban/rural guess is replaced by the road category of the
 route (the driven cycle's part, or ``TripConfig.road_category``).
+
+Curve calibration (``calibrate_curve``, on by default): beta2 is constant between two updates, so
+each finished period is a measurement of the real xi at its beta2. At each update the open-loop
+curve of the current profile is scaled by ``energy drawn so far / sum over the periods of
+xi_open_loop(beta2_p) * distance_p`` (cumulative, so the urban and rural phases of the cycle that
+fall into different periods average out) before the loop's 1-D search. The open-loop curve gives the shape; the measurement removes
+its bias (a wrongly estimated style, a grade, noise, temperature), which the proportional
+correction alone does not remove. The road-category check compares the *uncalibrated* curve
+with the measurement, as the thesis does.
 """
 
 from __future__ import annotations
@@ -75,6 +84,7 @@ class TripConfig:
     run_to_empty: bool = False           # keep driving after a surplus is certain
     estimate_autonomy: bool = True       # with a fixed beta2, still compute xi(beta2) for the expected autonomy
     start_offset_s: float = 0.0          # where in the driven cycle the trip starts (phase of the style windows)
+    calibrate_curve: bool = True         # scale xi(beta2) to the xi measured over the last energy-loop period
 
 
 @dataclass
@@ -107,6 +117,13 @@ class TripResult:
 # ------------------------------------------------------------------------------------------------
 # Validation
 # ------------------------------------------------------------------------------------------------
+
+def scaled_curve(curve, factor: float):
+    """``curve`` with every xi multiplied by ``factor`` (same beta2 grid and profile)."""
+    from ecobench.control.energy_loop import XiCurve
+
+    return XiCurve(curve.beta2, curve.xi_ws_per_m * factor, profile=curve.profile)
+
 
 def check_config(config: TripConfig) -> None:
     """Refuse impossible trip settings with one line naming the value."""
@@ -201,7 +218,7 @@ def _prepare(params: ParameterSet, config: TripConfig) -> _Setup:
 
 
 def run_trip(params: ParameterSet, config: TripConfig, progress: Callable[[float], None] | None = None, *,
-             controller=None) -> TripResult:
+             controller_factory: Callable | None = None) -> TripResult:
     """Run one closed-loop trial.
 
     Parameters
@@ -212,10 +229,11 @@ def run_trip(params: ParameterSet, config: TripConfig, progress: Callable[[float
         The trip (cycle, SoC, required distance, beta2 or energy loop, disturbances...).
     progress
         Called with the distance covered (km) since the previous call, every few steps.
-    controller
-        A controller object with the :class:`ecobench.control.nmpc.NmpcController` interface
-        (``make_step(state, speed_ref, beta2, grade) -> step`` with ``torque_nm``); the NMPC on
-        ``params`` when ``None``.
+    controller_factory
+        ``factory(params) -> controller`` for the trip and for the open-loop xi runs; the
+        controller has the :class:`ecobench.control.nmpc.NmpcController` interface
+        (``make_step(state, speed_ref, beta2, grade) -> step`` with ``torque_nm``). Default: the
+        NMPC on ``params`` (and xi curves cached).
 
     Returns
     -------
@@ -228,18 +246,21 @@ def run_trip(params: ParameterSet, config: TripConfig, progress: Callable[[float
         infeasible reference.
     """
     setup = _prepare(params, config)
-    if controller is None:
+    if controller_factory is None:
         from ecobench.control.nmpc import NmpcController
 
         controller = NmpcController(params)
-    return _TripLoop(params, config, setup, controller, progress).run()
+    else:
+        controller = controller_factory(params)
+    return _TripLoop(params, config, setup, controller, progress, controller_factory).run()
 
 
 class _TripLoop:
     """The state of one trip while it runs (kept apart so :func:`run_trip` reads in one screen)."""
 
-    def __init__(self, params, config: TripConfig, setup: _Setup, controller, progress) -> None:
+    def __init__(self, params, config: TripConfig, setup: _Setup, controller, progress, factory=None) -> None:
         self.params, self.config, self.setup, self.ctrl, self.progress = params, config, setup, controller, progress
+        self.factory = factory
         csec = controller_section(params)
         self.ts = float(getattr(controller, "sample_time_s", csec.sample_time_s))
         self.n = int(getattr(controller, "horizon_steps", csec.horizon_steps))
@@ -271,8 +292,11 @@ class _TripLoop:
         self.window_profiles: list[str] = []
         self.loop = None
         self.curve = None
+        self.calibrations: list[dict] = []
+        self.periods: list[tuple[float, float]] = []   # (beta2, distance) of each finished period
+        self.periods_start_ws = 0.0
         if cfg.beta2 is None:
-            self.curve = self._curve(self.profile)
+            self.curve = self.base_curve = self._curve(self.profile)
             self.loop = EnergyLoop(self.curve, period_s=csec.energy_loop_period_s, gain=csec.energy_loop_gain,
                                    beta2_min=csec.beta2_min, beta2_max=csec.beta2_max)
         elif cfg.estimate_autonomy:
@@ -283,7 +307,7 @@ class _TripLoop:
 
     def _curve(self, profile: str, grid=None):
         curve = xi_curve(self.params, profile, grid or self.grid, initial_soc=self.curve_soc,
-                         substep_s=self.config.substep_s)
+                         substep_s=self.config.substep_s, controller_factory=self.factory)
         self.curves_used[profile] = curve.summary()
         return curve
 
@@ -296,12 +320,15 @@ class _TripLoop:
                                    max(self.required_m - s.distance_m, 0.0))
 
     def _outer_update(self, s) -> None:
-        """At an energy-loop update: road fallback check, then the profile of the recent windows."""
+        """At an energy-loop update: road fallback check, profile of the recent windows, calibration."""
         t0, e0, d0 = self.last_update
-        if s.time_s > 0 and s.distance_m - d0 > 1.0 and self.loop.beta2 is not None:
+        xi_period = float("nan")
+        beta2_used = self.loop.beta2
+        if s.time_s > 0 and s.distance_m - d0 > 1.0 and beta2_used is not None:
             xi_period = (s.energy_drawn_ws - e0) / (s.distance_m - d0)
             road = self.config.road_category or self._road_now(s.time_s)
-            if not self.style.road_fallback and self.style.apply_road_fallback(self.loop.xi_estimate, xi_period, road):
+            xi_open_loop = self.base_curve.xi_at(beta2_used)
+            if not self.style.road_fallback and self.style.apply_road_fallback(xi_open_loop, xi_period, road):
                 self.window_profiles.append(self.style.profile)
         if self.window_profiles:
             counts = Counter(self.window_profiles)
@@ -310,8 +337,17 @@ class _TripLoop:
             profile = next(p for p in reversed(self.window_profiles) if counts[p] == best)
             if profile != self.profile:
                 self.profile = profile
-                self.curve = self._curve(profile)
-                self.loop.set_curve(self.curve)
+                self.base_curve = self._curve(profile)
+        if math.isfinite(xi_period):
+            self.periods.append((beta2_used, s.distance_m - d0))
+        self.curve = self.base_curve
+        if self.config.calibrate_curve and self.periods:
+            predicted = sum(self.base_curve.xi_at(b) * dist for b, dist in self.periods)
+            factor = (s.energy_drawn_ws - self.periods_start_ws) / predicted
+            self.curve = scaled_curve(self.base_curve, factor)
+            self.calibrations.append({"time_s": s.time_s, "profile": self.profile, "beta2": beta2_used,
+                                      "xi_period_ws_per_m": xi_period, "factor": factor})
+        self.loop.set_curve(self.curve)
         self.window_profiles = []
         self.last_update = (s.time_s, s.energy_drawn_ws, s.distance_m)
         self.next_update_s += self.period_s
@@ -447,6 +483,7 @@ def _summarise(run: _TripLoop, trace: pd.DataFrame, solve_times, failures, fallb
         "style_counts": dict(Counter(e.style for e in run.style.estimates)),
         "road_fallback": bool(run.style.road_fallback),
         "xi_curves": run.curves_used,
+        "xi_curve_calibration": list(run.calibrations),
         "nmpc": {"steps": len(solve_times), "failures": int(failures), "fallbacks": int(fallbacks),
                  **{k: float(v) for k, v in _solve_stats(times).items()}},
         "notes": notes,

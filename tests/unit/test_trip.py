@@ -1,0 +1,167 @@
+"""Closed-loop trip (SPEC §8): protocol, determinism, energy loop, bad input.
+
+Most tests drive with :class:`SpeedController`, a feed-forward speed follower that lives here
+only (it slows down as beta2 rises, so the energy loop has a lever); one test runs the NMPC.
+"""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from ecobench.errors import InputError
+from ecobench.fit.result import jsonable
+from ecobench.models.vehicle import wheel_torque_for_nm
+from ecobench.params.presets import load_preset
+from ecobench.sim.trip import TRACE_COLUMNS, TripConfig, check_reference_feasible, run_trip, without_timing
+
+
+class SpeedController:
+    """Test-only stand-in for the NMPC: torque to reach the (beta2-lowered) next reference speed."""
+
+    horizon_steps = 10
+    sample_time_s = 1.0
+
+    def __init__(self, params, slowdown: float = 0.06) -> None:
+        self.vh = params.vehicle
+        self.slowdown = slowdown
+
+    def make_step(self, state, speed_ref, beta2, grade_pct=0.0):
+        v = float(state[1])
+        target = float(speed_ref[0]) / (1.0 + self.slowdown * beta2)
+        grade = float(np.atleast_1d(grade_pct)[0])
+        torque = float(wheel_torque_for_nm(v, target - v, grade, self.vh))
+        torque = min(max(torque, self.vh.torque_min_nm), self.vh.torque_max_nm)
+        return SimpleNamespace(torque_nm=torque, solve_time_s=0.0, success=True, fallback=False)
+
+
+@pytest.fixture
+def pset():
+    return load_preset("forest-litio")
+
+
+def trip(pset, **kw):
+    cfg = TripConfig(**({"initial_soc": 0.05, "distance_km": 10.0} | kw))
+    return run_trip(pset, cfg, controller_factory=SpeedController)
+
+
+def test_trip_runs_until_the_energy_runs_out(pset):
+    r = trip(pset, beta2=0.0, distance_km=11.0, run_to_empty=True)
+    s = r.summary()
+    assert list(r.trace.columns) == TRACE_COLUMNS
+    assert not s["autonomy_extrapolated"]
+    assert r.trace["soc"].iloc[-1] <= pset.battery.soc_min + 1e-9
+    assert s["obtained_km"] <= r.trace["distance_m"].iloc[-1] / 1000 + 1e-9
+    assert s["obtained_km"] > r.trace["distance_m"].iloc[-2] / 1000
+    assert s["distance_error_pct"] == pytest.approx(100 * (s["obtained_km"] - 11.0) / 11.0)
+    assert s["completed"] == (abs(s["distance_error_pct"]) <= 1.5)
+    assert abs(s["energy"]["balance_error_pct"]) < 0.1
+    assert s["energy"]["regen_battery_wh"] < s["energy"]["regen_wheel_wh"]
+    json.dumps(jsonable(s), allow_nan=False)
+
+
+def test_a_trip_asking_too_much_is_short_with_the_shortfall(pset):
+    s = trip(pset, beta2=0.0, distance_km=20.0).summary()
+    assert s["outcome"] == "short" and not s["completed"]
+    assert s["shortfall_km"] == pytest.approx(20.0 - s["obtained_km"])
+    assert s["shortfall_km"] > 5
+
+
+def test_a_surplus_is_stopped_early_and_extrapolated(pset):
+    s = trip(pset, beta2=0.0, distance_km=3.0).summary()
+    assert s["outcome"] == "surplus" and s["autonomy_extrapolated"]
+    assert s["obtained_km"] > 3.0 * 1.03
+    assert any("extrapolated" in n for n in s["notes"])
+
+
+def test_the_same_seed_gives_an_identical_trace(pset):
+    a = trip(pset, beta2=1.0, seed=5).trace
+    b = trip(pset, beta2=1.0, seed=5).trace
+    pd.testing.assert_frame_equal(a, b, check_exact=True)
+    c = trip(pset, beta2=1.0, seed=6).trace
+    assert not np.array_equal(a["torque_nm"].to_numpy()[:500], c["torque_nm"].to_numpy()[:500])
+
+
+def test_noise_is_bounded_as_specified(pset):
+    r = trip(pset, beta2=0.0, seed=3)
+    tr = r.trace
+    sensor = tr["speed_measured_mps"] - tr["speed_mps"].shift(1, fill_value=0.0)
+    assert sensor.abs().max() <= 0.05 * pset.vehicle.speed_max_mps + 1e-9
+    assert sensor.abs().max() > 0.2
+
+
+@pytest.mark.slow
+def test_energy_loop_lands_the_trip_on_the_required_distance(pset):
+    """SoC 30 % (~13 energy-loop updates): the loop trades speed for energy to end within 1.5 %."""
+    lo = trip(pset, beta2=0.0, initial_soc=0.3, distance_km=40.0, run_to_empty=True).summary()["obtained_km"]
+    hi = trip(pset, beta2=5.0, initial_soc=0.3, distance_km=40.0, run_to_empty=True).summary()["obtained_km"]
+    assert hi > lo * 1.2
+    s = trip(pset, initial_soc=0.3, distance_km=lo + 0.4 * (hi - lo)).summary()
+    assert s["beta2_mode"] == "energy loop"
+    assert len(s["energy_loop_history"]) >= 10
+    assert abs(s["distance_error_pct"]) <= 1.5, s["distance_error_pct"]
+    assert 0.5 < s["beta2_mean"] < 4.5
+    curve = s["xi_curves"][s["cycle"]]
+    assert np.all(np.diff(curve["xi_ws_per_m"]) <= 0)
+    assert s["xi_curve_calibration"] and all(0.5 < c["factor"] < 2 for c in s["xi_curve_calibration"])
+
+
+def test_driven_cycle_and_style_estimates(pset):
+    s = trip(pset, driven_cycle="wltc-class-2:urban", initial_soc=0.05).summary()
+    assert s["driven_cycle"] == "wltc-class-2:urban"
+    assert sum(s["style_counts"].values()) == len(s["style_estimates"]) > 5
+    assert {e["style"] for e in s["style_estimates"]} <= {"relaxed", "normal", "dynamic"}
+
+
+def test_route_shorter_than_the_trip_is_repeated_and_said(pset, tmp_path):
+    route = tmp_path / "hill.csv"
+    route.write_text("distance_m,grade_pct\n0,0\n500,3\n1000,-3\n1500,0\n")
+    s = trip(pset, beta2=0.0, route=str(route)).summary()
+    assert any("repeated" in n for n in s["notes"])
+    assert s["route"] == "hill"
+
+
+def test_nmpc_tracks_a_feasible_cycle_with_beta2_zero(pset):
+    cfg = TripConfig(initial_soc=0.5, distance_km=50.0, beta2=0.0, noise=False, max_time_s=400.0,
+                     estimate_autonomy=False)
+    r = run_trip(pset, cfg)
+    tr = r.trace
+    rms = float(np.sqrt(np.mean((tr["speed_mps"] - tr["speed_ref_mps"]) ** 2)))
+    assert rms < 0.3, rms
+    assert r.summary()["nmpc"]["steps"] == len(tr)
+    assert without_timing(r.summary())["nmpc"].keys() == {"steps", "failures", "fallbacks"}
+
+
+# -- bad input ------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize(("change", "message"), [
+    ({"initial_soc": 0.0}, "must be in \\(0, 1\\]"),
+    ({"initial_soc": 1.5}, "must be in \\(0, 1\\]"),
+    ({"distance_km": 0.0}, "must be > 0"),
+    ({"distance_km": -3.0}, "must be > 0"),
+    ({"beta2": -1.0}, "beta2"),
+    ({"cycle": "wltc-class-9"}, "known cycles: .*wltc-class-1"),
+    ({"route": "nowhere-road"}, "known routes"),
+])
+def test_bad_settings_are_refused(pset, change, message):
+    with pytest.raises(InputError, match=message):
+        trip(pset, **change)
+
+
+def test_reference_above_the_top_speed_is_refused():
+    bench = load_preset("test-bench")
+    from ecobench.data.cycles import load_cycle
+
+    with pytest.raises(InputError, match=r"at t = \d+ s, above the vehicle's top speed"):
+        check_reference_feasible(bench, load_cycle("wltc-class-1"))
+
+
+def test_reference_above_the_torque_limit_is_refused(pset, tmp_path):
+    cycle = tmp_path / "launch.csv"
+    cycle.write_text("time_s,speed_mps\n0,0\n1,0\n2,4\n3,8\n4,8\n")
+    with pytest.raises(InputError, match=r"needs \d+\.\d Nm at t = 1 s .* torque limit allows 280\.0 Nm"):
+        trip(pset, cycle=str(cycle))
