@@ -688,82 +688,150 @@ def _island(value: np.ndarray, blank: np.ndarray, interior: Box, speed_axis: Axi
 
 
 # --------------------------------------------------------------------------------------------
-# iso-line maps (no colour bar): lines ordered by elliptic distance from the innermost line
+# iso-line maps (no colour bar): the regions between the lines, ordered from the innermost one
+
+#: half-width (px) by which lines are thickened to close the gaps left for inline labels
+LABEL_GAP_PX = 4
 
 
 def _extract_levels(name, bgr, lab, plot_box, interior, detection, speed_axis, torque_axis,
                     options) -> MapImageExtraction:
-    levels = [float(v) for v in options.levels]
+    """Samples on the iso-efficiency lines of a map drawn without colours.
+
+    The lines (dark pixels) cut the plot into regions; thickened by :data:`LABEL_GAP_PX` they
+    also close the gaps left for the labels. The innermost region (enclosed, bordering one other
+    region) holds the highest efficiencies; each region's depth from it (crossing one line per
+    step) says between which levels it lies, and a line pixel between depths d and d+1 has level
+    ``levels[-1 - d]``. The blank region above the torque limit (the one holding the frame's
+    top-right corner, bordering many regions) is left out. This assumes one efficiency maximum.
+    """
+    levels = sorted(float(v) for v in options.levels)
     ix0, iy0, ix1, iy1 = interior
     lab_in = lab[iy0:iy1, ix0:ix1]
     L, chroma = lab_in[:, :, 0], np.hypot(lab_in[:, :, 1], lab_in[:, :, 2])
-    line = ((L < 75) | (chroma > 25)).astype(np.uint8)
-    grid = _grid_mask(lab_in)
-    line[grid] = 0
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(line, connectivity=8)
+    # light dotted grid lines stay out by lightness; dark grid lines would join the regions
+    line = (L < 70) | ((chroma > 30) & (L < 85))
+    k = 2 * LABEL_GAP_PX + 1
+    barrier = cv2.dilate(line.astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats((~barrier).astype(np.uint8), connectivity=4)
     h, w = line.shape
-    # contour lines are long; label glyphs, tick marks and specks are small
-    big = [k for k in range(1, n) if max(stats[k, 2], stats[k, 3]) >= 0.08 * max(h, w)]
-    if len(big) < len(levels):
-        raise InputError(f"{name}: found {len(big)} iso-efficiency lines for {len(levels)} --levels; "
-                         "check --levels and --plot-box")
-    closed = [k for k in big if _is_closed(labels == k, stats[k])]
-    inner = min(closed or big, key=lambda k: stats[k, 2] * stats[k, 3])
-    ys, xs = np.nonzero(labels == inner)
-    pts = np.stack([xs, ys], axis=1).astype(np.float32)
-    (ecx, ecy), (ea, eb), angle = cv2.fitEllipse(pts) if len(pts) >= 5 else ((xs.mean(), ys.mean()), (1, 1), 0)
-    radius = {}
-    theta = np.deg2rad(angle)
-    for k in big:
-        yy, xx = np.nonzero(labels == k)
-        dx, dy = xx - ecx, yy - ecy
-        u = dx * np.cos(theta) + dy * np.sin(theta)
-        v = -dx * np.sin(theta) + dy * np.cos(theta)
-        radius[k] = float(np.median(np.hypot(u / max(ea / 2, 1), v / max(eb / 2, 1))))
-    groups = _group_by_gaps(sorted(big, key=radius.get), radius, len(levels))
-    value = np.full((h, w), np.nan)
-    for level, group in zip(levels[::-1], groups):
-        for k in group:
-            value[labels == k] = level
+    big = np.zeros(n, dtype=bool)
+    big[1:] = stats[1:, cv2.CC_STAT_AREA] >= max(30, 0.0005 * h * w)
+    labels = np.where(big[labels], labels, 0)
+    pairs = _adjacent_regions(labels, LABEL_GAP_PX + 3)
+    blank = _blank_region(labels, pairs)
+    if blank:
+        pairs = {p: c for p, c in pairs.items() if blank not in p}
+    island_label, depth = _region_depths(labels, stats, pairs, blank)
+    max_depth = max(depth.values()) if depth else 0
+    if island_label is None or max_depth not in (len(levels) - 1, len(levels)):
+        raise InputError(f"{name}: found {max_depth + 1 if depth else 0} nested iso-efficiency lines for "
+                         f"{len(levels)} --levels; check --levels (every drawn line, low to high) and --plot-box")
+    value = _line_values(labels, depth, line, levels)
     cls = np.where(np.isfinite(value), -1, REASONS.index("background")).astype(np.int8)
-    cls[(L < 45) & ~np.isfinite(value)] = REASONS.index("dark")
-    cls[grid] = REASONS.index("grid")
+    cls[line & ~np.isfinite(value)] = REASONS.index("dark")
+    if np.count_nonzero(cls < 0) < 50:
+        raise InputError(f"{name}: no iso-efficiency line could be given a level; check --levels and --plot-box")
     samples, stride = _sample(value, interior, speed_axis, torque_axis, options.max_samples)
+    island = _region_island(labels == island_label, labels == blank if blank else np.zeros_like(line),
+                            interior, speed_axis, torque_axis, levels[-1])
     detection = dict(detection, colorbar_box="none (iso-line levels)")
-    band = levels[-1] - levels[-2]
-    island_val = np.where(labels == inner, levels[-1], np.nan)
-    filled = _fill_closed(labels == inner)
-    island_val = np.where(filled, levels[-1], island_val)
-    island = _island(island_val, cls == REASONS.index("background") & ~filled, interior, speed_axis, torque_axis,
-                     None, band=band)
-    island["efficiency_pct"] = levels[-1]
-    island["method"] = "centroid of the region inside the innermost (highest-level) iso-line"
+    warnings = [] if max_depth == len(levels) else [
+        "no region below the lowest level was found: the lowest line may be missing or cut by the frame"]
     return MapImageExtraction(samples, name, bgr, plot_box, None, detection, speed_axis, torque_axis, cls,
-                              interior, stride, island, levels=levels)
+                              interior, stride, island, levels=levels, warnings=warnings)
 
 
-def _is_closed(mask: np.ndarray, stat) -> bool:
-    return bool(np.count_nonzero(_fill_closed(mask)) > 2 * np.count_nonzero(mask))
+def _adjacent_regions(labels: np.ndarray, radius: int) -> dict[tuple[int, int], int]:
+    """Pairs of regions separated by one line, with how many pixels see both."""
+    k = np.ones((2 * radius + 1, 2 * radius + 1), np.uint8)
+    big = np.int32(2 ** 30)
+    lab32 = labels.astype(np.int32)
+    hi = cv2.dilate(lab32.astype(np.float32), k)
+    lo = cv2.erode(np.where(lab32 > 0, lab32, big).astype(np.float32), k)
+    both = (labels == 0) & (lo < big) & (hi > lo)
+    a, b = lo[both].astype(np.int64), hi[both].astype(np.int64)
+    codes, counts = np.unique(a * (1 << 31) + b, return_counts=True)
+    return {(int(c >> 31), int(c & ((1 << 31) - 1))): int(m) for c, m in zip(codes, counts) if m >= 15}
 
 
-def _fill_closed(mask: np.ndarray) -> np.ndarray:
-    """The line with the area it encloses (empty interior if the line is open)."""
-    m = mask.astype(np.uint8)
-    contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    filled = np.zeros_like(m)
-    cv2.drawContours(filled, contours, -1, 1, thickness=cv2.FILLED)
-    # an open line's filled contour is the line itself; a closed one encloses its interior
-    return filled.astype(bool)
+def _blank_region(labels: np.ndarray, pairs: dict) -> int:
+    """The infeasible region: holds the frame's top-right corner and borders three or more regions."""
+    h, w = labels.shape
+    corner = labels[: max(3, h // 20), w - max(3, w // 20):]
+    found = corner[corner > 0]
+    if found.size == 0:
+        return 0
+    cand = int(np.bincount(found).argmax())
+    degree = sum(1 for p in pairs if cand in p)
+    return cand if degree >= 3 else 0
 
 
-def _group_by_gaps(order: list[int], radius: dict[int, float], n_groups: int) -> list[list[int]]:
-    """Split components sorted by radius into ``n_groups`` at the largest relative gaps."""
-    r = np.array([radius[k] for k in order])
-    if len(order) == n_groups:
-        return [[k] for k in order]
-    gaps = np.diff(r) / np.maximum(r[1:], 1e-9)
-    cuts = np.sort(np.argsort(gaps)[::-1][:n_groups - 1]) + 1
-    return [list(g) for g in np.split(np.array(order), cuts)]
+def _region_depths(labels, stats, pairs, blank) -> tuple[int | None, dict[int, int]]:
+    """The innermost region and each region's number of line crossings from it."""
+    h, w = labels.shape
+    neighbours: dict[int, set[int]] = {}
+    for a, b in pairs:
+        neighbours.setdefault(a, set()).add(b)
+        neighbours.setdefault(b, set()).add(a)
+    candidates = []
+    for r, nb in neighbours.items():
+        x, y, bw, bh, area = stats[r]
+        inside = x > 1 and y > 1 and x + bw < w - 1 and y + bh < h - 1
+        if r != blank and len(nb) == 1 and inside:
+            candidates.append((area, r))
+    if not candidates:
+        return None, {}
+    # the innermost region is the enclosed leaf farthest (in crossings) from everything else
+    best = None
+    for _, r in sorted(candidates, reverse=True):
+        depth = {r: 0}
+        frontier = [r]
+        while frontier:
+            nxt = []
+            for q in frontier:
+                for p in neighbours.get(q, ()):
+                    if p not in depth:
+                        depth[p] = depth[q] + 1
+                        nxt.append(p)
+            frontier = nxt
+        if best is None or max(depth.values()) > max(best[1].values()):
+            best = (r, depth)
+    return best
+
+
+def _line_values(labels, depth, line, levels) -> np.ndarray:
+    """Level of each line pixel that lies between regions of depths d and d + 1."""
+    table = np.full(labels.max() + 1, -1.0, dtype=np.float32)
+    for r, d in depth.items():
+        table[r] = d
+    dimg = table[labels]
+    k = np.ones((2 * LABEL_GAP_PX + 5, 2 * LABEL_GAP_PX + 5), np.uint8)
+    dmax = cv2.dilate(dimg, k)
+    dmin = cv2.erode(np.where(dimg >= 0, dimg, 1e6).astype(np.float32), k)
+    ok = line & (dmin < 1e6) & (dmax == dmin + 1)
+    value = np.full(labels.shape, np.nan)
+    idx = len(levels) - 1 - dmin[ok].astype(int)
+    good = idx >= 0
+    rows, cols = np.nonzero(ok)
+    value[rows[good], cols[good]] = np.asarray(levels)[idx[good]]
+    return value
+
+
+def _region_island(mask: np.ndarray, blank: np.ndarray, interior: Box, speed_axis: AxisMap,
+                   torque_axis: AxisMap, level: float) -> dict[str, Any]:
+    ys, xs = np.nonzero(mask)
+    px, py = interior[0] + xs.mean(), interior[1] + ys.mean()
+    return {
+        "speed_rpm": float(speed_axis.value(px)),
+        "torque_nm": float(torque_axis.value(py)),
+        "efficiency_pct": float(level),
+        "threshold_pct": float(level),
+        "area_px": int(xs.size),
+        "pixel": [float(px), float(py)],
+        "method": "centroid of the region inside the innermost (highest-level) iso-line",
+        "touches_edge": False,
+    }
 
 
 # --------------------------------------------------------------------------------------------
@@ -779,6 +847,8 @@ def _overlay(ext: MapImageExtraction, eta_model: Callable | None) -> bytes:
     for mask, share in ((ext.pixel_class == REASONS.index("background"), 0.15),
                         ((ext.pixel_class >= 0) & (ext.pixel_class != REASONS.index("background")), 0.6)):
         region[mask] = (1 - share) * region[mask] + share * red
+    if ext.levels is not None:  # iso-line map: the few kept pixels are the lines, show them
+        region[ext.pixel_class < 0] = (0, 170, 0)
     img[iy0:iy1, ix0:ix1] = region.astype(np.uint8)
     x0, y0, x1, y1 = ext.plot_box
     cv2.rectangle(img, (x0, y0), (x1, y1), (40, 200, 40), 2)
@@ -818,7 +888,8 @@ def _draw_model(img: np.ndarray, ext: MapImageExtraction, eta_model: Callable) -
     for level in levels:
         mask = (eta >= level).astype(np.uint8)
         contours, _ = cv2.findContours(mask, cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE, offset=(ix0, iy0))
-        cv2.drawContours(img, contours, -1, (255, 255, 255), 3, cv2.LINE_AA)
+        if ext.levels is None:
+            cv2.drawContours(img, contours, -1, (255, 255, 255), 3, cv2.LINE_AA)
         cv2.drawContours(img, contours, -1, (120, 30, 30), 1, cv2.LINE_AA)
         for c in contours:
             if len(c) > 20:

@@ -24,7 +24,7 @@ BOX_TOL_PX = 2.5
 
 CASES = {
     "jet-continuous-png": MapImageSpec(cmap="jet"),
-    "viridis-continuous-jpg": MapImageSpec(cmap="viridis", fmt="jpg"),
+    "viridis-continuous-jpg": MapImageSpec(cmap="viridis", fmt="jpg", width_px=800, height_px=640),
     "parula-continuous-png-small": MapImageSpec(cmap="parula", width_px=640, height_px=480),
     "greys-continuous-jpg": MapImageSpec(cmap="greys", fmt="jpg", width_px=800, height_px=640),
     "jet-banded-png": MapImageSpec(cmap="jet", style="banded", width_px=800, height_px=640),
@@ -188,6 +188,29 @@ def test_max_samples_sets_the_stride(pictures):
     assert few.stride_px > ext.stride_px
 
 
+@pytest.mark.parametrize("fmt,size", [("png", (800, 640)), ("jpg", (640, 480))])
+def test_iso_line_map_with_levels(tmp_path, fmt, size):
+    spec = MapImageSpec(style="lines", fmt=fmt, width_px=size[0], height_px=size[1])
+    truth = render_map_image(tmp_path / f"lines.{fmt}", spec, seed=21)
+    ext = extract_map_samples(truth.path, ImageOptions(speed_range=(0, 800), torque_range=(0, 190),
+                                                       levels=list(spec.line_levels)))
+    s = ext.samples
+    err = s["efficiency_pct"] - truth.known.efficiency_pct(s["speed_rpm"], s["torque_nm"])
+    assert len(s) > 1000 and np.median(np.abs(err)) <= 0.5
+    assert set(s["efficiency_pct"]) == set(spec.line_levels)  # every line found and levelled
+    ref = fit_efficiency(truth.known.table(np.linspace(0, 800, 81), np.linspace(0, 190, 77))).values
+    got = fit_efficiency(s).values
+    assert got["b0_pct"] == pytest.approx(ref["b0_pct"], abs=FIT_B0_TOL_PCT)
+    assert got["speed_center_rpm"] == pytest.approx(ref["speed_center_rpm"], abs=FIT_CENTRE_TOL_SPAN * 800)
+    assert got["torque_center_nm"] == pytest.approx(ref["torque_center_nm"], abs=FIT_CENTRE_TOL_SPAN * 190)
+    summary = json.loads(json.dumps(ext.summary()))
+    assert summary["colorbar_box"] is None and summary["levels_pct"] == list(spec.line_levels)
+    assert ext.overlay_png()[:4] == b"\x89PNG"
+    # too few levels for the lines drawn: refused, naming the option
+    with pytest.raises(InputError, match="--levels"):
+        extract_map_samples(truth.path, ImageOptions(speed_range=(0, 800), torque_range=(0, 190), levels=[70, 78, 84]))
+
+
 # ---------------------------------------------------------------------------------------------
 # bad input: one clear line each
 
@@ -229,6 +252,7 @@ def test_tiny_image(tmp_path):
     ("speed_unit", "kmh", "rpm, rad_s"),
     ("colorbar_range", None, "--colorbar-range"),
     ("speed_ref", (100, 0, 100, 800), "must differ"),
+    ("levels", [80, 76, 90], "increasing"),
 ])
 def test_bad_options(small_picture, field, value, words):
     assert words in _message(small_picture.path, **{field: value})
