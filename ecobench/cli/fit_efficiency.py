@@ -47,6 +47,8 @@ def command(
     efficiency_unit: Annotated[str, typer.Option(help="auto, pct or fraction.")] = "auto",
     mat_vars: Annotated[str | None, typer.Option(help="MAT variable names SPEED,TORQUE,EFFICIENCY (default mc_map_spd,mc_map_trq,mc_eff_map).")] = None,
     drop_zero_axes: Annotated[bool | None, typer.Option("--drop-zero-axes/--keep-zero-axes", help="Drop points at zero speed or torque (default: only for ADVISOR files, whose zero rows are placeholders).")] = None,
+    envelope: Annotated[Path | None, typer.Option(help="Torque-speed envelope CSV (speed_rpm|speed_rad_s, torque_max_nm|max_trq_Nm[, torque_min_nm|max_gen_trq_Nm]): points above it are infeasible.")] = None,
+    envelope_factor: Annotated[float, typer.Option(help="Multiplier of --envelope (e.g. ADVISOR's overtorque factor for peak torque).")] = 1.0,
     method: Annotated[str, typer.Option(help="nonlinear (all five parameters, lmfit) or centroid (thesis: island centre, then linear LS).")] = "nonlinear",
     region: Annotated[str, typer.Option(help="motoring (T >= 0), generating (T <= 0, fitted on |T|) or both.")] = "motoring",
     min_efficiency: Annotated[float | None, typer.Option(help="Fit only points at or above this efficiency (percent).")] = None,
@@ -76,7 +78,7 @@ def command(
     debug: DebugOpt = False,
 ) -> None:
     with cli_errors(debug):
-        from ecobench.data.efficiency_map import detect_format, load_efficiency_map, map_from_image, tidy_csv_text
+        from ecobench.data.efficiency_map import apply_envelope, detect_format, load_efficiency_map, map_from_image, tidy_csv_text
         from ecobench.fit.efficiency import FitOptions, efficiency_section, fit_efficiency_map, model_pct
         from ecobench.params.io import load_params, make_provenance
 
@@ -108,6 +110,8 @@ def command(
                                        efficiency_col=efficiency_col, speed_unit=speed_unit,
                                        efficiency_unit=efficiency_unit, mat_vars=_mat_vars(mat_vars),
                                        drop_zero_axes=drop_zero_axes)
+        if envelope is not None:
+            emap = apply_envelope(emap, envelope, envelope_factor)
         cycle_points, trace_points = _operating_points(cycle, route, operating_points, vehicle)
         result = fit_efficiency_map(emap, options, cycle_points=cycle_points, cycle_name=cycle,
                                     trace_points=trace_points,

@@ -441,6 +441,10 @@ def load_efficiency_map(
             emap = emap.subset(keep, f"dropped {int((~keep).sum())} points at zero speed or zero torque (placeholders)")
     if emap.n_feasible == 0:
         raise InputError(f"{path}: no feasible point left in the map")
+    sibling = Path(path).with_name(Path(path).name.replace("_eff_map", "_max_torque"))
+    if advisor and sibling != Path(path) and sibling.exists():
+        emap.notes.append(f"the ADVISOR map covers the whole grid; {sibling.name} beside it is the torque limit "
+                          "(pass --envelope to leave out the points above it)")
     return emap
 
 
@@ -691,6 +695,44 @@ def map_from_samples(frame: pd.DataFrame, *, source: str = "", fmt: str = "image
     pct, _ = efficiency_to_pct(eta, "pct", where=source or "samples")
     return EfficiencyMap(frame["speed_rpm"].to_numpy(dtype=float), frame["torque_nm"].to_numpy(dtype=float),
                          pct, source, fmt)
+
+
+ENVELOPE_SPEED = {"speed_rpm": 1.0, "speed_rad_s": RPM_PER_RAD_S}
+ENVELOPE_MAX = ("torque_max_nm", "max_trq_Nm", "max_torque_nm")
+ENVELOPE_MIN = ("torque_min_nm", "max_gen_trq_Nm", "min_torque_nm")
+
+
+def apply_envelope(emap: EfficiencyMap, path: str | os.PathLike, factor: float = 1.0) -> EfficiencyMap:
+    """Mark points above a torque-speed envelope as infeasible (NaN).
+
+    Parameters
+    ----------
+    path
+        CSV with ``speed_rpm`` or ``speed_rad_s`` and ``torque_max_nm`` (or ADVISOR's
+        ``max_trq_Nm``), optionally ``torque_min_nm`` (``max_gen_trq_Nm``) for the generating side;
+        linear in speed between rows, held beyond the ends.
+    factor
+        Multiplier of the envelope (ADVISOR's overtorque factor turns continuous into peak torque).
+    """
+    if not factor > 0:
+        raise InputError(f"--envelope-factor {factor:g}: must be > 0")
+    frame = read_table(path, min_rows=2)
+    s_name = pick_column(frame, list(ENVELOPE_SPEED), what="envelope speed")
+    speed = numeric_column(frame, s_name) * ENVELOPE_SPEED[s_name]
+    order = np.argsort(speed)
+    if np.any(np.diff(speed[order]) <= 0):
+        raise InputError(f"{path}: column '{s_name}' has repeated speeds")
+    t_max = numeric_column(frame, pick_column(frame, list(ENVELOPE_MAX), what="maximum torque"))[order] * factor
+    upper = np.interp(emap.speed_rpm, speed[order], t_max)
+    lower = np.full_like(upper, -np.inf)
+    min_name = next((n for n in ENVELOPE_MIN if n in frame.columns), None)
+    if min_name is not None:
+        lower = np.interp(emap.speed_rpm, speed[order], numeric_column(frame, min_name)[order] * factor)
+    outside = emap.feasible & ((emap.torque_nm > upper + 1e-9) | (emap.torque_nm < lower - 1e-9))
+    eta = np.where(outside, np.nan, emap.efficiency_pct)
+    note = f"envelope {Path(path).name} (x{factor:g}): {int(outside.sum())} points above the torque limit made infeasible"
+    return EfficiencyMap(emap.speed_rpm, emap.torque_nm, eta, emap.source, emap.format, [*emap.notes, note],
+                         list(emap.warnings))
 
 
 def map_from_image(path: str | os.PathLike, image_options) -> tuple[EfficiencyMap, object]:

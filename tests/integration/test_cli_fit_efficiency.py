@@ -210,3 +210,13 @@ def test_missing_file_and_unreadable_mat(cli, tmp_path):
     junk = tmp_path / "junk.mat"
     junk.write_bytes(b"\x00\x01junk" * 10)
     _refused(cli, tmp_path, junk, words=("MATLAB",))
+
+
+def test_envelope_option(cli, shared_data):
+    folder = shared_data / "motor_maps_advisor"
+    plain = cli.json("fit-efficiency", folder / "MC_PM15_LYNX_eff_map.csv")
+    cut = cli.json("fit-efficiency", folder / "MC_PM15_LYNX_eff_map.csv",
+                   "--envelope", folder / "MC_PM15_LYNX_max_torque.csv", "--envelope-factor", "3")
+    assert cut["quality"]["n_fitted"] == plain["quality"]["n_fitted"] - 3
+    code, _, err = cli("fit-efficiency", folder / "MC_PM15_LYNX_eff_map.csv", "--envelope", folder / "summary.csv")
+    assert code == 2 and "envelope speed" in err

@@ -268,3 +268,25 @@ def test_spreadsheets_and_flat_maps_are_refused(tmp_path):
                                           "efficiency_pct": [80.0, 85, 86, 84]}), source="line.csv")
     with pytest.raises(InputError, match="do not span an area"):
         line.interpolate(np.array([150.0]), np.array([15.0]))
+
+
+def test_envelope_marks_points_above_the_torque_limit(emap, tmp_path):
+    from ecobench.data.efficiency_map import apply_envelope
+
+    full = map_from_samples(loss_model_map(1, torque_min_nm=-185.0), source="x")
+    pd.DataFrame({"speed_rad_s": [0.0, 40.0, 90.0], "max_trq_Nm": [100.0, 100.0, 20.0],
+                  "max_gen_trq_Nm": [-50.0, -50.0, -50.0]}).to_csv(tmp_path / "env.csv", index=False)
+    cut = apply_envelope(full, tmp_path / "env.csv")
+    kept = cut.feasible
+    assert kept.sum() < full.n_feasible
+    assert (cut.torque_nm[kept] <= 100.0 + 1e-9).all() and (cut.torque_nm[kept] >= -50.0 - 1e-9).all()
+    assert "made infeasible" in cut.notes[-1]
+    doubled = apply_envelope(full, tmp_path / "env.csv", factor=2.0)
+    assert cut.n_feasible < doubled.n_feasible <= full.n_feasible
+    with pytest.raises(InputError, match="envelope-factor"):
+        apply_envelope(full, tmp_path / "env.csv", factor=0.0)
+
+
+def test_advisor_map_points_to_its_torque_limit_file(shared_data):
+    m = load_efficiency_map(shared_data / "motor_maps_advisor" / "MC_PM8_eff_map.csv")
+    assert any("MC_PM8_max_torque.csv" in n and "--envelope" in n for n in m.notes)
