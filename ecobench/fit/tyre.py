@@ -217,6 +217,7 @@ def fit_pacejka(d: ForceSlip, nominal_load_n: float | None = None) -> FitResult 
     per_load = _per_load(d, groups, v["c"], v["camber_per_n"])
     for row in per_load:
         row["cornering_stiffness_global_n_per_rad"] = float(cornering_stiffness_n_per_rad(row["fz_n"], v["b"], v["c"], v["mu"]))
+    warnings += _proportionality_warning(per_load, nominal_load_n)
     return FitResult(
         kind="tyre_pacejka",
         values=v | {"cornering_stiffness_n_per_rad": c1, "camber_stiffness_n_per_rad": float(c2), "nominal_load_n": float(nominal_load_n)},
@@ -233,6 +234,22 @@ def fit_pacejka(d: ForceSlip, nominal_load_n: float | None = None) -> FitResult 
         extra={"per_load": per_load, "correlation_order": free},
         warnings=warnings,
     )
+
+
+def _proportionality_warning(per_load: list[dict], nominal_load_n: float) -> list[str]:
+    """Warn when B*C*D is not proportional to the load (the global model assumes it is)."""
+    rows = [r for r in per_load if r["cornering_stiffness_n_per_rad"] is not None]
+    if len(rows) < 2:
+        return []
+    dev = max(abs(r["cornering_stiffness_n_per_rad"] / r["cornering_stiffness_global_n_per_rad"] - 1) for r in rows)
+    if dev <= 0.05:
+        return []
+    fz = np.array([r["fz_n"] for r in rows])
+    k = np.array([r["cornering_stiffness_n_per_rad"] for r in rows])
+    msg = f"cornering stiffness is not proportional to the load (per-load fits differ from the global model by up to {100 * dev:.0f} %)"
+    if fz.min() <= nominal_load_n <= fz.max():
+        msg += f"; interpolated per-load fits give {float(np.interp(nominal_load_n, fz, k)):.5g} N/rad at the nominal load"
+    return [msg]
 
 
 def _c1_stderr(v: dict, free: list[str], cov: np.ndarray | None, fz: float) -> float | None:
