@@ -9,6 +9,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.colors import TwoSlopeNorm  # noqa: E402
+from matplotlib.tri import Triangulation  # noqa: E402
 
 from ecobench.data.efficiency_map import EfficiencyMap  # noqa: E402
 from ecobench.fit.efficiency import model_pct, region_torque  # noqa: E402
@@ -31,8 +32,21 @@ def _filled(ax, speed, torque, values, levels, cmap, norm=None, grid=None):
         z[index] = values
         return ax.contourf(axis_s, axis_t, np.ma.masked_invalid(z), levels=levels, cmap=cmap, norm=norm, extend="both")
     if np.unique(speed).size >= 2 and np.unique(torque).size >= 2 and speed.size >= 3:
-        return ax.tricontourf(speed, torque, values, levels=levels, cmap=cmap, norm=norm, extend="both")
+        return ax.tricontourf(_triangulation(speed, torque), values, levels=levels, cmap=cmap, norm=norm, extend="both")
     return ax.scatter(speed, torque, c=values, cmap=cmap, norm=norm, s=12)
+
+
+def _triangulation(speed: np.ndarray, torque: np.ndarray) -> Triangulation:
+    """Delaunay triangles of the points without the long ones that bridge a blank (infeasible)
+    area, judged on axes scaled to their spans."""
+    tri = Triangulation(speed, torque)
+    x = (speed - speed.min()) / max(np.ptp(speed), 1e-12)
+    y = (torque - torque.min()) / max(np.ptp(torque), 1e-12)
+    t = tri.triangles
+    edges = np.stack([np.hypot(x[t[:, i]] - x[t[:, (i + 1) % 3]], y[t[:, i]] - y[t[:, (i + 1) % 3]]) for i in range(3)])
+    longest = edges.max(axis=0)
+    tri.set_mask(longest > 4.0 * np.median(longest))
+    return tri
 
 
 def _grid_index(emap: EfficiencyMap, region: str, speed: np.ndarray, torque: np.ndarray):

@@ -292,3 +292,23 @@ def test_exactly_five_points_fit_without_standard_errors():
     res = fit_efficiency(n, t, np.array([80.0, 85, 84, 70, 82]))
     assert res and all(v is None for v in res.stderr.values())
     assert any("no degree of freedom" in w for w in res.warnings)
+
+
+@pytest.mark.parametrize("scattered", [False, True])
+def test_figure_has_three_labelled_panels(seed, scattered):
+    import matplotlib.pyplot as plt
+
+    from ecobench.report.efficiency import plot_efficiency
+
+    frame = loss_model_map(seed).dropna()
+    if scattered:
+        frame = frame.assign(speed_rpm=frame.speed_rpm + np.random.default_rng(seed).uniform(-3, 3, len(frame)))
+    emap = map_from_samples(frame, source="x")
+    trace = pd.DataFrame({"speed_rpm": [200.0, 300.0], "torque_nm": [50.0, 60.0]})
+    fig = plot_efficiency(emap, fit_efficiency_map(emap, trace_points=trace), trace_points=trace)
+    panels = [ax for ax in fig.axes if ax.get_xlabel()]
+    assert len(panels) == 3
+    assert all(ax.get_xlabel() == "speed [rpm]" for ax in panels) and panels[0].get_ylabel() == "torque [Nm]"
+    labels = {ax.get_ylabel() for ax in fig.axes}
+    assert "efficiency [%]" in labels and "surface - map [percentage points]" in labels
+    plt.close(fig)
