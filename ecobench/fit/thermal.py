@@ -22,9 +22,11 @@ intervals.
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import lmfit
@@ -284,8 +286,8 @@ class _Data:
         return simulate_foster(self.time_s, self.power_w, r, tau, self.ambient_c, rise0)
 
 
-def _start(data: _Data, n: int) -> list[lmfit.Parameters]:
-    """Starting points: NNLS on a grid of time constants, clustered; and a plain log spacing."""
+def _start(data: _Data, n: int) -> Iterator[lmfit.Parameters]:
+    """Starting points (lazily): NNLS on a grid of time constants, clustered; a plain log spacing."""
     grid = np.geomspace(data.tau_min, data.tau_max, 36)
     rise0 = float(data.temperature_c[0] - data.ambient_c[0])
     t = data.time_s
@@ -293,21 +295,19 @@ def _start(data: _Data, n: int) -> list[lmfit.Parameters]:
                              + [np.exp(-(t - t[0]) / tg) for tg in grid[::6]])
     weights, _ = nnls(design, data.temperature_c - data.ambient_c)
     w = weights[:grid.size]
-    starts = []
     if w.sum() > 0:
         cum = np.cumsum(w) / w.sum()
         groups = np.minimum((cum * n - 1e-9).astype(int), n - 1)
         r = np.array([w[groups == k].sum() for k in range(n)])
         tau = np.array([np.exp(np.average(np.log(grid[groups == k]), weights=w[groups == k] + 1e-30)) if (groups == k).any() else grid[0] for k in range(n)])
         if (r > 0).all():
-            starts.append(_params_from(r, tau, rise0, data.tau_min, data.tau_max))
+            yield _params_from(r, tau, rise0, data.tau_min, data.tau_max)
     total = max(float(w.sum()), 1e-3)
     spaced = np.geomspace(data.tau_min * 2, data.tau_max / 2, n) if n > 1 else np.array([math.sqrt(data.tau_min * data.tau_max)])
-    starts.append(_params_from(np.full(n, total / n), spaced, rise0, data.tau_min, data.tau_max))
-    return starts
+    yield _params_from(np.full(n, total / n), spaced, rise0, data.tau_min, data.tau_max)
 
 
-def _minimise(data: _Data, n: int, pars: lmfit.Parameters) -> lmfit.minimizer.MinimizerResult:
+def _minimise(data: _Data, n: int, pars: lmfit.Parameters, tol: float = 1.5e-8) -> lmfit.minimizer.MinimizerResult:
     def residual(p: lmfit.Parameters) -> np.ndarray:
         r, tau, rise0 = _unpack(p.valuesdict(), n, data.tau_min)
         return data.model(r, tau, rise0) - data.temperature_c
@@ -315,15 +315,30 @@ def _minimise(data: _Data, n: int, pars: lmfit.Parameters) -> lmfit.minimizer.Mi
     # MINPACK Levenberg-Marquardt (bounds by lmfit's transforms): its QR needs no threaded BLAS,
     # which keeps a 7,000-sample fit fast on a busy machine (the trust-region solver's SVD is not).
     # The evaluation cap stops an over-ordered network (a redundant stage) from wandering.
-    return lmfit.minimize(residual, pars, method="leastsq", max_nfev=150 * (2 * n + 2))
+    return lmfit.minimize(residual, pars, method="leastsq", max_nfev=150 * (2 * n + 2), ftol=tol, xtol=tol)
 
 
-def _fit_order(data: _Data, n: int) -> lmfit.minimizer.MinimizerResult | None:
-    """Best of the starting points; the second is only tried when the first fits badly."""
+def _extended(prev, data: _Data, n: int) -> lmfit.Parameters:
+    """Start for ``n`` stages from the ``n - 1`` stage fit: a small stage in the widest gap."""
+    r, tau, rise0 = _unpack(prev.params.valuesdict(), n - 1, data.tau_min)
+    edges = np.log(np.concatenate([[data.tau_min], tau, [data.tau_max]]))
+    gap = int(np.argmax(np.diff(edges)))
+    new_tau = float(np.exp(0.5 * (edges[gap] + edges[gap + 1])))
+    return _params_from(np.append(r, 1e-3 * r.sum()), np.append(tau, new_tau), rise0, data.tau_min, data.tau_max)
+
+
+def _fit_order(data: _Data, n: int, prev=None) -> lmfit.minimizer.MinimizerResult | None:
+    """Best of the starting points; later ones are only tried when the first fits badly.
+
+    With the fit of one stage fewer (``prev``, order selection), its extension is the first start,
+    and the fit is run to a looser tolerance: only its criterion is needed unless it wins, and
+    then it is refined.
+    """
     best = None
     noise = noise_estimate_k(data.temperature_c)
-    for pars in _start(data, n):
-        out = _minimise(data, n, pars)
+    starts = itertools.chain([_extended(prev, data, n)] if prev is not None else [], _start(data, n))
+    for pars in starts:
+        out = _minimise(data, n, pars, tol=1e-6 if prev is not None else 1.5e-8)
         if best is None or out.chisqr < best.chisqr:
             best = out
         if best.success and math.sqrt(best.chisqr / best.ndata) < 1.5 * max(noise, 1e-3):
@@ -448,7 +463,7 @@ def fit_foster(
     for n in orders:
         if t.size < SAMPLES_PER_PARAMETER * (2 * n + 1) or hi < lo * MIN_RATIO ** (n - 1) * 2:
             continue
-        out = _fit_order(data, n)
+        out = _fit_order(data, n, fits.get(n - 1))
         if out is None:
             continue
         fits[n] = out
@@ -459,6 +474,8 @@ def fit_foster(
     if not fits:
         return FailedEstimate("thermal", "no stage count could be fitted", cause="fit")
     n = min(fits, key=lambda k: (getattr(fits[k], criterion), k))
+    if n - 1 in fits:  # fitted to a loose tolerance for the comparison: refine the winner
+        fits[n] = _minimise(data, n, fits[n].params)
     return _result(data, fits[n], n, table, criterion, bootstrap, seed, node)
 
 
