@@ -186,7 +186,7 @@ def _model_scaled(p: dict, s: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def _nonlinear(speed, torque, eta, w, options: FitOptions):
-    """lmfit on scaled axes; returns (values, covariance or None, lmfit result) or a FailedEstimate."""
+    """lmfit on scaled axes; returns (values, covariance or None, info dict) or a FailedEstimate."""
     n0, sn, t0, st = _scales(speed, torque)
     s, t = (speed - n0) / sn, (torque - t0) / st
     sw = np.sqrt(w)

@@ -290,3 +290,14 @@ def test_envelope_marks_points_above_the_torque_limit(emap, tmp_path):
 def test_advisor_map_points_to_its_torque_limit_file(shared_data):
     m = load_efficiency_map(shared_data / "motor_maps_advisor" / "MC_PM8_eff_map.csv")
     assert any("MC_PM8_max_torque.csv" in n and "--envelope" in n for n in m.notes)
+
+
+def test_shipped_synthetic_map_is_its_generator_output():
+    import hashlib
+    from pathlib import Path
+
+    folder = Path(__file__).resolve().parents[2] / "datasets" / "motor_maps"
+    regenerated = grid_csv_text(map_from_samples(loss_model_map(3, noise_pct=0.3), source="synthetic"), rows="torque")
+    shipped = (folder / "synthetic-hub-3kw-grid.csv").read_text()
+    assert shipped == regenerated
+    assert hashlib.sha256(shipped.encode()).hexdigest() in (folder / "README.md").read_text()
