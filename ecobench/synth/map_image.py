@@ -171,7 +171,7 @@ def render_map_image(path: str | os.PathLike, spec: MapImageSpec = MapImageSpec(
     bgr = cv2.cvtColor(rgba[:, :, :3].copy(), cv2.COLOR_RGB2BGR)
     h = bgr.shape[0]
     truth = MapImageTruth(Path(path), known, spec, _box_px(ax, h), None if cax is None else _box_px(cax, h), levels)
-    params = [cv2.IMWRITE_JPEG_QUALITY, int(spec.jpeg_quality)] if spec.fmt == "jpg" else [cv2.IMWRITE_PNG_COMPRESSION, 9]
+    params = [cv2.IMWRITE_JPEG_QUALITY, int(spec.jpeg_quality)] if spec.fmt == "jpg" else [cv2.IMWRITE_PNG_COMPRESSION, 6]
     ok, data = cv2.imencode("." + spec.fmt, bgr, params)
     if not ok:
         raise ValueError(f"could not encode the picture as {spec.fmt}")
@@ -188,8 +188,9 @@ def _draw_map(ax, cax, known: KnownMap, spec: MapImageSpec) -> list[float]:
     s0, s1 = spec.speed_range
     t0, t1 = spec.torque_range
     to_axis = RAD_S_PER_RPM if spec.speed_unit == "rad_s" else 1.0
-    n = np.linspace(s0 / to_axis, s1 / to_axis, 400)
-    t = np.linspace(t0, t1, 320)
+    # a 201 x 161 grid: Gouraud shading interpolates linearly between nodes (error < 0.01 point)
+    n = np.linspace(s0 / to_axis, s1 / to_axis, 201)
+    t = np.linspace(t0, t1, 161)
     nn, tt = np.meshgrid(n, t)
     lo, hi = spec.colorbar_range
     # values beyond the colour bar are drawn at its ends (as a datasheet with vmin/vmax would)
