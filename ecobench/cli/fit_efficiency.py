@@ -47,6 +47,7 @@ def command(
     efficiency_unit: Annotated[str, typer.Option(help="auto, pct or fraction.")] = "auto",
     mat_vars: Annotated[str | None, typer.Option(help="MAT variable names SPEED,TORQUE,EFFICIENCY (default mc_map_spd,mc_map_trq,mc_eff_map).")] = None,
     drop_zero_axes: Annotated[bool | None, typer.Option("--drop-zero-axes/--keep-zero-axes", help="Drop points at zero speed or torque (default: only for ADVISOR files, whose zero rows are placeholders).")] = None,
+    blank_value: Annotated[list[float] | None, typer.Option(help="Efficiency value that marks an infeasible cell in this file (e.g. 0 or -1); repeatable.")] = None,
     envelope: Annotated[Path | None, typer.Option(help="Torque-speed envelope CSV (speed_rpm|speed_rad_s, torque_max_nm|max_trq_Nm[, torque_min_nm|max_gen_trq_Nm]): points above it are infeasible.")] = None,
     envelope_factor: Annotated[float, typer.Option(help="Multiplier of --envelope (e.g. ADVISOR's overtorque factor for peak torque).")] = 1.0,
     method: Annotated[str, typer.Option(help="nonlinear (all five parameters, lmfit) or centroid (thesis: island centre, then linear LS).")] = "nonlinear",
@@ -109,7 +110,7 @@ def command(
             emap = load_efficiency_map(data, fmt=kind, rows=rows, speed_col=speed_col, torque_col=torque_col,
                                        efficiency_col=efficiency_col, speed_unit=speed_unit,
                                        efficiency_unit=efficiency_unit, mat_vars=_mat_vars(mat_vars),
-                                       drop_zero_axes=drop_zero_axes)
+                                       drop_zero_axes=drop_zero_axes, blank_values=tuple(blank_value or ()))
         if envelope is not None:
             emap = apply_envelope(emap, envelope, envelope_factor)
         cycle_points, trace_points = _operating_points(cycle, route, operating_points, vehicle)

@@ -181,7 +181,8 @@ def _grid_axes(speed: np.ndarray, torque: np.ndarray) -> tuple[np.ndarray | None
 # units
 
 
-def efficiency_to_pct(values: np.ndarray, unit: str, *, where: str, locate=None) -> tuple[np.ndarray, str | None]:
+def efficiency_to_pct(values: np.ndarray, unit: str, *, where: str, locate=None,
+                      blank: tuple[float, ...] = ()) -> tuple[np.ndarray, str | None]:
     """Efficiency converted to percent, refusing impossible values.
 
     Parameters
@@ -192,6 +193,8 @@ def efficiency_to_pct(values: np.ndarray, unit: str, *, where: str, locate=None)
         ``"pct"``, ``"fraction"`` or ``"auto"`` (all finite values <= 1 -> fraction, else percent).
     where
         File name for messages; ``locate(i)`` names the place of flat index ``i`` ("row 5").
+    blank
+        Values that mark an infeasible point in this file (e.g. 0 or -1), made NaN first.
 
     Returns
     -------
@@ -206,7 +209,9 @@ def efficiency_to_pct(values: np.ndarray, unit: str, *, where: str, locate=None)
     if unit not in EFFICIENCY_UNITS:
         raise InputError(f"efficiency unit '{unit}': expected one of {', '.join(EFFICIENCY_UNITS)}")
     locate = locate or (lambda i: f"point {i + 1}")
-    v = np.asarray(values, dtype=float)
+    v = np.array(values, dtype=float)
+    for marker in blank:
+        v[v == marker] = np.nan
     finite = np.isfinite(v)
     if np.isinf(v).any():
         raise InputError(f"{where}: {locate(int(np.flatnonzero(np.isinf(v))[0]))}: infinite efficiency")
@@ -390,6 +395,7 @@ def load_efficiency_map(
     efficiency_unit: str = "auto",
     mat_vars: tuple[str, str, str] | None = None,
     drop_zero_axes: bool | None = None,
+    blank_values: tuple[float, ...] = (),
 ) -> EfficiencyMap:
     """Read an efficiency map file (tidy CSV, grid CSV or ADVISOR ``.mat``).
 
@@ -408,6 +414,9 @@ def load_efficiency_map(
     drop_zero_axes
         Drop points at zero speed or zero torque (ADVISOR placeholders). Default: true for
         ADVISOR files, false otherwise.
+    blank_values
+        Efficiency values that mark infeasible points in this file (exports that write 0 or -1
+        outside the torque limit instead of leaving the cell blank).
 
     Raises
     ------
@@ -424,14 +433,15 @@ def load_efficiency_map(
     if fmt == "image":
         raise InputError(f"{path}: images are read through ecobench.data.map_image (ecobench fit-efficiency does it)")
     if fmt == "mat":
-        emap = read_mat(path, mat_vars or ADVISOR_MAT_VARS, speed_unit=speed_unit or "rad_s", efficiency_unit=efficiency_unit)
+        emap = read_mat(path, mat_vars or ADVISOR_MAT_VARS, speed_unit=speed_unit or "rad_s", efficiency_unit=efficiency_unit,
+                        blank=blank_values)
         advisor = True
     elif fmt == "grid":
-        emap = read_grid(path, rows=rows, speed_unit=speed_unit, efficiency_unit=efficiency_unit)
+        emap = read_grid(path, rows=rows, speed_unit=speed_unit, efficiency_unit=efficiency_unit, blank=blank_values)
         advisor = emap.format == "grid-advisor"
     else:
         emap = read_tidy(path, speed_col=speed_col, torque_col=torque_col, efficiency_col=efficiency_col,
-                         speed_unit=speed_unit, efficiency_unit=efficiency_unit)
+                         speed_unit=speed_unit, efficiency_unit=efficiency_unit, blank=blank_values)
         advisor = False
     if drop_zero_axes is None:
         drop_zero_axes = advisor
@@ -441,6 +451,12 @@ def load_efficiency_map(
             emap = emap.subset(keep, f"dropped {int((~keep).sum())} points at zero speed or zero torque (placeholders)")
     if emap.n_feasible == 0:
         raise InputError(f"{path}: no feasible point left in the map")
+    if blank_values:
+        emap.notes.append(f"efficiency value(s) {', '.join(f'{b:g}' for b in blank_values)} read as infeasible (blank)")
+    zeros = emap.feasible & (emap.efficiency_pct == 0) & (emap.speed_rpm != 0) & (emap.torque_nm != 0)
+    if zeros.any():
+        emap.warnings.append(f"{path}: {int(zeros.sum())} points have efficiency exactly 0 away from the axes; "
+                             "if they mark infeasible points, pass --blank-value 0")
     sibling = Path(path).with_name(Path(path).name.replace("_eff_map", "_max_torque"))
     if advisor and sibling != Path(path) and sibling.exists():
         emap.notes.append(f"the ADVISOR map covers the whole grid; {sibling.name} beside it is the torque limit "
@@ -456,8 +472,10 @@ def read_tidy(
     efficiency_col: str | None = None,
     speed_unit: str | None = None,
     efficiency_unit: str = "auto",
+    blank: tuple[float, ...] = (),
 ) -> EfficiencyMap:
-    """Read a tidy CSV (one row per point); NaN or blank efficiency marks an infeasible point."""
+    """Read a tidy CSV (one row per point); NaN or blank efficiency (or a ``blank`` value) marks
+    an infeasible point."""
     frame = read_table(path, min_rows=1)
     notes: list[str] = []
     guessed = guess_columns(frame.columns)
@@ -480,7 +498,8 @@ def read_tidy(
     torque = numeric_column(frame, t_name)
     eta_raw = numeric_column(frame, e_name, allow_nan=True)
     claimed = efficiency_unit if efficiency_unit != "auto" else _efficiency_unit_from_name(e_name)
-    eta, note = efficiency_to_pct(eta_raw, claimed, where=f"{where}: column '{e_name}'", locate=lambda i: f"row {i + 2}")
+    eta, note = efficiency_to_pct(eta_raw, claimed, where=f"{where}: column '{e_name}'", locate=lambda i: f"row {i + 2}",
+                                  blank=blank)
     unit = speed_unit or _speed_unit_from_name(s_name)
     speed, s_notes, warnings = speed_to_rpm(speed_raw, unit, where=where, what=f"column '{s_name}'")
     return EfficiencyMap(speed, torque, eta, where, "tidy", [n for n in [*notes, note, *s_notes] if n], warnings)
@@ -541,6 +560,7 @@ def read_grid(
     rows: str | None = None,
     speed_unit: str | None = None,
     efficiency_unit: str = "auto",
+    blank: tuple[float, ...] = (),
 ) -> EfficiencyMap:
     """Read a wide grid CSV: one axis down the first column, the other across the header row.
 
@@ -607,7 +627,7 @@ def read_grid(
     notes += s_notes
     warnings += s_warn
     locate = _grid_locator(rows, row_vals.size, col_vals.size, row_order, col_order)
-    eta, note = efficiency_to_pct(grid.ravel(), efficiency_unit, where=where, locate=locate)
+    eta, note = efficiency_to_pct(grid.ravel(), efficiency_unit, where=where, locate=locate, blank=blank)
     if note:
         notes.append(note)
     ss, tt = np.meshgrid(speed_axis, torque_axis)
@@ -637,6 +657,7 @@ def read_mat(
     *,
     speed_unit: str = "rad_s",
     efficiency_unit: str = "auto",
+    blank: tuple[float, ...] = (),
 ) -> EfficiencyMap:
     """Read a MATLAB ``.mat`` map in the NREL ADVISOR convention.
 
@@ -679,7 +700,8 @@ def read_mat(
     grid = grid[np.ix_(to, so)]
     speed_rpm, s_notes, warnings = speed_to_rpm(speed_sorted, speed_unit, where=str(p), what=names[0])
     eta, note = efficiency_to_pct(grid.ravel(), efficiency_unit, where=f"{p}: {names[2]}",
-                                  locate=lambda i: f"torque {torque_sorted[i // speed.size]:g} speed {speed_sorted[i % speed.size]:g}")
+                                  locate=lambda i: f"torque {torque_sorted[i // speed.size]:g} speed {speed_sorted[i % speed.size]:g}",
+                                  blank=blank)
     notes += [n for n in [*s_notes, note] if n]
     ss, tt = np.meshgrid(speed_rpm, torque_sorted)
     return EfficiencyMap(ss.ravel(), tt.ravel(), eta, str(p), "mat", notes, warnings)

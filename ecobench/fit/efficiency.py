@@ -313,6 +313,9 @@ def fit_efficiency(
     s, t, e = speed[mask], torque_fit[mask], eta[mask]
     failed = _check_support(s, t, options.region)
     if failed is not None:
+        if counts["n_in_region"] < N_PARAMETERS <= counts["n_feasible"]:
+            other = "generating" if options.region == "motoring" else "motoring"
+            failed.reason += f" ({counts['n_feasible']} feasible points in the whole map: try --region {other} or both)"
         return failed
     w = np.ones_like(e) if options.weight == "none" else np.maximum(e, 1e-3) / 100.0
     if weights is not None:

@@ -220,3 +220,20 @@ def test_envelope_option(cli, shared_data):
     assert cut["quality"]["n_fitted"] == plain["quality"]["n_fitted"] - 3
     code, _, err = cli("fit-efficiency", folder / "MC_PM15_LYNX_eff_map.csv", "--envelope", folder / "summary.csv")
     assert code == 2 and "envelope speed" in err
+
+
+def test_blank_value_option(cli, tmp_path, seed):
+    emap = map_from_samples(loss_model_map(seed), source="x")
+    path = tmp_path / "zeros.csv"
+    path.write_text(grid_csv_zero_filled(emap))
+    zeros = cli.json("fit-efficiency", path)
+    assert any("--blank-value 0" in w for w in zeros["warnings"])
+    blank = cli.json("fit-efficiency", path, "--blank-value", "0")
+    assert blank["quality"]["n_fitted"] == emap.n_feasible < zeros["quality"]["n_fitted"]
+
+
+def grid_csv_zero_filled(emap) -> str:
+    from ecobench.data.efficiency_map import grid_csv_text
+
+    lines = grid_csv_text(emap).splitlines()
+    return "\n".join([lines[0]] + [",".join(c if c else "0" for c in ln.split(",")) for ln in lines[1:]]) + "\n"

@@ -301,3 +301,15 @@ def test_shipped_synthetic_map_is_its_generator_output():
     shipped = (folder / "synthetic-hub-3kw-grid.csv").read_text()
     assert shipped == regenerated
     assert hashlib.sha256(shipped.encode()).hexdigest() in (folder / "README.md").read_text()
+
+
+def test_blank_values_mark_infeasible_cells(tmp_path):
+    (tmp_path / "g.csv").write_text("torque_nm\\speed_rpm,100,200,300\n10,80,81,82\n20,84,85,-1\n30,83,-1,-1\n")
+    with pytest.raises(InputError, match="negative"):
+        load_efficiency_map(tmp_path / "g.csv")
+    m = load_efficiency_map(tmp_path / "g.csv", blank_values=(-1.0,))
+    assert m.n_feasible == 6 and any("read as infeasible" in n for n in m.notes)
+    (tmp_path / "z.csv").write_text("torque_nm\\speed_rpm,100,200,300\n10,80,81,82\n20,84,85,0\n30,83,0,0\n")
+    assert any("--blank-value 0" in w for w in load_efficiency_map(tmp_path / "z.csv").warnings)
+    zm = load_efficiency_map(tmp_path / "z.csv", blank_values=(0.0,))
+    assert zm.n_feasible == 6 and not zm.warnings
