@@ -181,7 +181,7 @@ def check_rises_with_power(log: ThermalLog, node: str) -> None:
     first_on = int(np.argmax(p > 0.01 * pmax))
     start_c = float(np.mean(temp[:first_on])) if first_on > 0 else float(temp[0])
     at_rest = abs(start_c - amb[0]) < thr
-    fixed = np.ptp(amb[:end]) < 0.5 if end > 0 else False
+    fixed = _ambient_fixed(amb[:end], width)
     if not (at_rest and fixed and end > width + 1):
         _check_kinks_follow_power(log, column, temp, width)
         return
@@ -198,6 +198,13 @@ def check_rises_with_power(log: ThermalLog, node: str) -> None:
         )
 
 
+def _ambient_fixed(ambient_c: np.ndarray, width: int) -> bool:
+    """Ambient steady within 0.5 K once its sensor noise is averaged out."""
+    if ambient_c.size < width:
+        return False
+    return float(np.ptp(np.convolve(ambient_c, np.ones(width) / width, mode="valid"))) < 0.5
+
+
 def _check_kinks_follow_power(log: ThermalLog, column: str, temp: np.ndarray, width: int) -> None:
     """Weaker check for a log that does not start at rest: power steps must bend the curve their way.
 
@@ -206,7 +213,7 @@ def _check_kinks_follow_power(log: ThermalLog, column: str, temp: np.ndarray, wi
     around each step, signed by the step, is summed over the steps; a sum more than 5 standard
     errors below zero means the column cools when heated.
     """
-    if np.ptp(log.ambient_c) >= 0.5:
+    if not _ambient_fixed(log.ambient_c, width):
         return
     p = log.power_w
     steps = np.flatnonzero(np.abs(np.diff(p)) > 0.05 * p.max()) + 1

@@ -192,6 +192,23 @@ def test_refuses_a_falling_temperature_that_starts_at_ambient(tmp_path, seed):
         load_thermal_log(_write(tmp_path, frame))
 
 
+def test_wrong_column_found_with_a_noisy_ambient_sensor(tmp_path, seed):
+    frame = _small(seed)
+    frame["ambient_c"] = 25.0 + np.random.default_rng(seed).normal(0.0, 0.1, len(frame))
+    frame["temperature_c"] = 25.0 - (frame.temperature_c - 25.0)
+    with pytest.raises(InputError, match="wrong column"):
+        load_thermal_log(_write(tmp_path, frame))
+
+
+def test_wrong_column_found_when_the_log_starts_hot(tmp_path, seed):
+    frame = training_log(INVERTER_TRUTH, seed=seed, n_samples=5000).iloc[1500:]
+    frame["temperature_c"] = 110.0 - frame.temperature_c
+    with pytest.raises(InputError, match="bends down at the power steps up"):
+        load_thermal_log(_write(tmp_path, frame))
+    frame["temperature_c"] = 110.0 - frame.temperature_c  # the right column, starting hot, is accepted
+    assert load_thermal_log(_write(tmp_path, frame)).time_s.size == len(frame)
+
+
 def test_accepts_a_log_that_cools_after_the_power_drops(tmp_path, seed):
     log = load_thermal_log(_write(tmp_path, validation_log(INVERTER_TRUTH, seed=seed, n_samples=2000)))
     assert log.temperatures["junction"].size == 2000
