@@ -521,5 +521,8 @@ def efficiency_section(result: FitResult) -> dict:
         if analysis["cycle"].get("source"):
             section["cycle_name"] = analysis["cycle"]["source"]
     if result.correlation is not None:
-        section["correlation"] = [[float(x) for x in row] for row in np.asarray(result.correlation)]
+        corr = np.asarray(result.correlation, dtype=float)
+        corr = 0.5 * (corr + corr.T)
+        np.fill_diagonal(corr, 1.0)
+        section["correlation"] = [[round(float(x), 6) for x in row] for row in corr]
     return section
