@@ -239,14 +239,10 @@ def _check_kinks_follow_power(log: ThermalLog, column: str, temp: np.ndarray, wi
 # Parametrisation
 # --------------------------------------------------------------------------------------------
 
-def _bounds(n: int, tau_min: float, tau_max: float) -> tuple[float, float, float]:
-    return math.log(tau_min), math.log(tau_max), math.log(MIN_RATIO)
-
-
 def _params_from(r: np.ndarray, tau: np.ndarray, rise0: float, tau_min: float, tau_max: float) -> lmfit.Parameters:
     """lmfit parameters for stages (R, tau) sorted by tau, clipped into the feasible box."""
     n = r.size
-    lo, hi, g = _bounds(n, tau_min, tau_max)
+    lo, hi, g = math.log(tau_min), math.log(tau_max), math.log(MIN_RATIO)
     lt = np.log(np.sort(tau))
     pars = lmfit.Parameters()
     top = float(np.clip(lt[-1], lo + (n - 1) * g, hi))
@@ -515,7 +511,8 @@ def _result(data: _Data, out, n: int, table: list, criterion: str, bootstrap: in
         warnings.append(f"solver: {out.message}")
     warnings += _edge_warnings(r, tau, data)
     try:
-        cauer = foster_to_cauer(r, tau / r)
+        pos = r > 0
+        cauer = foster_to_cauer(r[pos], tau[pos] / r[pos])
     except (InputError, FloatingPointError, ZeroDivisionError):
         cauer = None
         warnings.append("no Cauer ladder: the expansion broke down for these time constants")
@@ -673,10 +670,14 @@ def _attach_checks(res: FitResult, log: ThermalLog, name: str, validation: Therm
 
 def thermal_section(result: FitResult, *, ambient_c: float, limit_c: float | None = None) -> dict:
     """The ``[thermal.NAME]`` table for a fitted result (provenance added by the caller)."""
-    stages = [{"resistance_k_per_w": s["resistance_k_per_w"], "capacitance_j_per_k": s["capacitance_j_per_k"]} for s in result.extra["stages"]]
-    n = len(stages)
+    # a stage the fit drove to (nearly) zero resistance carries no heat (< 1e-6 of the total): it
+    # is left out of the table
+    floor = 1e-6 * result.values["total_resistance_k_per_w"]
+    kept = [k for k, s in enumerate(result.extra["stages"], start=1) if s["resistance_k_per_w"] > floor and s["capacitance_j_per_k"]]
+    stages = [{"resistance_k_per_w": result.extra["stages"][k - 1]["resistance_k_per_w"],
+               "capacitance_j_per_k": result.extra["stages"][k - 1]["capacitance_j_per_k"]} for k in kept]
     stderr = []
-    for k in range(1, n + 1):
+    for k in kept:
         entry = {key: result.stderr.get(name) for key, name in
                  (("resistance_k_per_w", f"r{k}_k_per_w"), ("capacitance_j_per_k", f"c{k}_j_per_k"), ("tau_s", f"tau{k}_s"))}
         stderr.append({kk: float(v) for kk, v in entry.items() if v is not None and math.isfinite(v)})

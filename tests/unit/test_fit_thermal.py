@@ -235,3 +235,13 @@ def test_refuses_missing_ambient_and_bad_options(tmp_path, seed):
         _fit(frame, stages="many")
     with pytest.raises(InputError, match="criterion"):
         _fit(frame, criterion="r2")
+
+
+def test_over_ordered_fit_warns_and_the_table_stays_valid(seed):
+    truth = {"resistances_k_per_w": [0.5], "taus_s": [200.0], "dt_s": 2.0, "n_samples": 2000, "power_w": 30.0}
+    res = _fit(training_log(truth, seed=seed, noise_k=0.0), stages=4)
+    assert res.values["total_resistance_k_per_w"] == pytest.approx(0.5, rel=1e-3)
+    section = thermal_section(res, ambient_c=25.0)
+    stages = with_section(ParameterSet(), "thermal.x", section).thermal["x"].stages
+    assert 1 <= len(stages) <= 4
+    assert sum(s.resistance_k_per_w for s in stages) == pytest.approx(0.5, rel=1e-3)
