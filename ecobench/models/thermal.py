@@ -549,4 +549,16 @@ def motor_structure(
     )
 
 
+def cauer_network(ladder: Sequence[Mapping[str, float]]) -> NodeNetwork:
+    """The Cauer ladder as a :class:`NodeNetwork` (nodes ``node1`` = input .. ``nodeN``).
+
+    Simulating it gives the ladder's node temperatures; ``node1`` matches the Foster network the
+    ladder came from.
+    """
+    names = [f"node{k}" for k in range(1, len(ladder) + 1)]
+    links = [ThermalLink(a, b, resistance_k_per_w=stage["resistance_k_per_w"])
+             for a, b, stage in zip(names, [*names[1:], "ambient"], ladder)]
+    return node_network({n: (1.0, stage["capacitance_j_per_k"]) for n, stage in zip(names, ladder)}, links, {"node1": 1.0})
+
+
 STRUCTURES = {"battery": battery_structure, "inverter": inverter_structure, "motor": motor_structure}

@@ -13,6 +13,7 @@ from ecobench.models.thermal import (
     ThermalLink,
     ThermalNetwork,
     cauer_impedance_s,
+    cauer_network,
     constant_power_response,
     foster_impedance,
     foster_impedance_s,
@@ -108,6 +109,18 @@ def test_cauer_has_same_impedance():
     s = 1j * np.geomspace(1e-6, 10.0, 50)
     np.testing.assert_allclose(cauer_impedance_s(ladder, s), foster_impedance_s(R, TAU, s), rtol=1e-8, atol=1e-12)
     assert all(v["capacitance_j_per_k"] > 0 and v["resistance_k_per_w"] > 0 for v in ladder)
+
+
+def test_cauer_ladder_nodes_simulate_like_the_foster_network(seed):
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, 6000.0, 1.5)
+    p = np.repeat(rng.uniform(0, 50, t.size // 100 + 1), 100)[:t.size]
+    net = cauer_network(foster_to_cauer(R, TAU / R))
+    temps = net.simulate(t, p, ambient_c=25.0)
+    np.testing.assert_allclose(temps["node1"], simulate_foster(t, p, R, TAU, 25.0), atol=1e-8)
+    # heat flows from the input node outwards: node temperatures ordered at steady state
+    rise = net.steady_rise_k(10.0)
+    assert rise["node1"] > rise["node2"] > rise["node3"] > 0
 
 
 def test_one_stage_cauer_is_itself():
