@@ -213,11 +213,9 @@ def _render(console, result, summary) -> None:
     analysis = result.extra["error_analysis"]
     table_rows = []
     for key, stats in analysis.items():
-        if stats["n_points"]:
-            table_rows.append((key, f"n={stats['n_points']}  mean {stats['mean_error_pct']:.3g}  RMS {stats['rms_error_pct']:.3g}  "
-                                    f"min {stats['min_error_pct']:.3g}  max {stats['max_error_pct']:.3g}"))
-        else:
-            table_rows.append((key, "no point on the map"))
+        table_rows.append((key, _stats_line(stats)))
+        if "braking" in stats:
+            table_rows.append((f"{key} (braking, |T|)", _stats_line(stats["braking"])))
     console.print(kv_table("Error (surface - map, percentage points)", table_rows))
     for note in result.extra["map"]["notes"]:
         console.print(f"note: {note}", markup=False, highlight=False)
@@ -226,3 +224,10 @@ def _render(console, result, summary) -> None:
     for key in ("params_file", "plot_file", "samples_file", "overlay_file"):
         if key in summary:
             console.print(f"wrote {summary[key]}", markup=False)
+
+
+def _stats_line(stats: dict) -> str:
+    if not stats["n_points"]:
+        return "no point on the map"
+    return (f"n={stats['n_points']}  mean {stats['mean_error_pct']:.3g}  RMS {stats['rms_error_pct']:.3g}  "
+            f"min {stats['min_error_pct']:.3g}  max {stats['max_error_pct']:.3g}")

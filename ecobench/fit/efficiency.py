@@ -418,29 +418,35 @@ def map_errors(result: FitResult, emap: EfficiencyMap) -> dict:
     return error_stats(surface, emap.efficiency_pct[m])
 
 
-def operating_point_errors(result: FitResult, emap: EfficiencyMap, points: pd.DataFrame) -> dict:
-    """Error analysis (b)/(c): clipped model against the map interpolated at operating points.
-
-    Points outside the fitted region (by the sign of torque) and points where the map has no
-    value (outside its feasible area) are counted and left out. Braking points read the map at
-    ``|T|`` when the map has no generating region (SPEC §2).
-    """
-    speed = np.asarray(points["speed_rpm"], dtype=float)
-    torque = np.asarray(points["torque_nm"], dtype=float)
-    region = result.extra["region"]
-    if region == "motoring":
-        use = torque > 0
-    elif region == "generating":
-        use = torque < 0
-    else:
-        use = torque != 0
+def _on_map_errors(result: FitResult, emap: EfficiencyMap, speed: np.ndarray, torque: np.ndarray,
+                   use: np.ndarray) -> dict:
     lookup_t = torque if emap.has_generating else np.abs(torque)
     data = np.full(speed.shape, np.nan)
     if use.any():
         data[use] = emap.interpolate(speed[use], lookup_t[use])
     on_map = use & np.isfinite(data)
     stats = error_stats(model_pct(result, speed[on_map], torque[on_map]), data[on_map])
-    stats.update({"n_total": int(speed.size), "n_in_region": int(use.sum()), "n_outside_map": int((use & ~on_map).sum())})
+    stats.update({"n_in_region": int(use.sum()), "n_outside_map": int((use & ~on_map).sum())})
+    return stats
+
+
+def operating_point_errors(result: FitResult, emap: EfficiencyMap, points: pd.DataFrame) -> dict:
+    """Error analysis (b)/(c): clipped model against the map interpolated at operating points.
+
+    The figures are over the points of the fitted region (by the sign of torque); points where
+    the map has no value (outside its feasible area) are counted and left out. With the
+    motoring region, ``braking`` gives the same figures over the braking points, where the
+    simulator also uses the paraboloid (at ``|T|``): they are compared with the map's generating
+    region when it has one, else with the motoring map at ``|T|`` (SPEC §2).
+    """
+    speed = np.asarray(points["speed_rpm"], dtype=float)
+    torque = np.asarray(points["torque_nm"], dtype=float)
+    region = result.extra["region"]
+    use = {"motoring": torque > 0, "generating": torque < 0}.get(region, torque != 0)
+    stats = _on_map_errors(result, emap, speed, torque, use)
+    stats["n_total"] = int(speed.size)
+    if region == "motoring" and (torque < 0).any():
+        stats["braking"] = _on_map_errors(result, emap, speed, torque, torque < 0)
     return stats
 
 

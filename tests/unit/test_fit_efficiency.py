@@ -312,3 +312,16 @@ def test_figure_has_three_labelled_panels(seed, scattered):
     labels = {ax.get_ylabel() for ax in fig.axes}
     assert "efficiency [%]" in labels and "surface - map [percentage points]" in labels
     plt.close(fig)
+
+
+def test_braking_points_are_reported_apart(seed):
+    emap = map_from_samples(loss_model_map(seed, torque_min_nm=-185.0), source="x")
+    trace = pd.DataFrame({"speed_rpm": [200.0, 300.0, 250.0, 350.0], "torque_nm": [50.0, 60.0, -40.0, -20.0]})
+    stats = fit_efficiency_map(emap, trace_points=trace).extra["error_analysis"]["operating_points"]
+    assert stats["n_points"] == 2 and stats["braking"]["n_points"] == 2
+    res = fit_efficiency_map(emap)
+    # braking compares the |T| model with the generating map
+    gen_map = emap.interpolate(np.array([250.0]), np.array([-40.0]))[0]
+    expected = model_pct(res, np.array([250.0, 350.0]), np.array([-40.0, -20.0]))
+    data = np.array([gen_map, emap.interpolate(np.array([350.0]), np.array([-20.0]))[0]])
+    assert stats["braking"]["rms_error_pct"] == pytest.approx(float(np.sqrt(np.mean((expected - data) ** 2))))
