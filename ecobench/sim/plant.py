@@ -30,6 +30,7 @@ The hot path is scalar Python (``math``), no numpy allocation per substep.
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from dataclasses import dataclass, field
 
 from ecobench.errors import InputError
@@ -142,6 +143,7 @@ class Plant:
         self.substep_s = float(substep_s)
         self._init_road(route, grade_pct)
         self._init_limits(params)
+        self._init_constants()
         self._t_batt = _Temperature(params, "battery", self.battery.temperature_c, ambient_c)
         self._t_inv = _Temperature(params, "inverter", self.inv.temperature_c, ambient_c)
         self.capacity_ah = self.battery.capacity_ah * lookup.battery_capacity_factor(self.battery, self._t_batt.value_c)
@@ -214,33 +216,59 @@ class Plant:
         upper = max(m * speed_mps + b for m, b in self._lines)
         return min(self.torque_max_nm, max(0.0, upper))
 
-    def _road_force(self, v: float, sin_t: float, cos_t: float) -> float:
-        vh = self.vehicle
-        v_rel = v + vh.wind_speed_mps * math.cos(vh.wind_angle_rad)
-        aero = 0.5 * vh.air_density_kg_m3 * vh.drag_coefficient * vh.frontal_area_m2 * v_rel * abs(v_rel)
-        weight = vh.mass_kg * vh.gravity_mps2
-        return aero + (vh.rolling_mu0 + vh.rolling_mu1_s2_per_m2 * v * v) * weight * cos_t + weight * sin_t
+    def _init_constants(self) -> None:
+        """Numbers the substep uses, read once from the tables (the hot path is plain floats)."""
+        vh, eff = self.vehicle, self.eff
+        self._k_aero = 0.5 * vh.air_density_kg_m3 * vh.drag_coefficient * vh.frontal_area_m2
+        self._v_wind = vh.wind_speed_mps * math.cos(vh.wind_angle_rad)
+        self._weight = vh.mass_kg * vh.gravity_mps2
+        self._mu = (vh.rolling_mu0, vh.rolling_mu1_s2_per_m2)
+        self._rw, self._mass = vh.wheel_radius_m, vh.mass_kg
+        self._rpm_per_mps = 1.0 / (vh.wheel_radius_m * RAD_S_PER_RPM)
+        self._eff = (eff.b0_pct, eff.b1_per_rpm2, eff.b2_per_nm2, eff.speed_center_rpm, eff.torque_center_nm, eff.floor_pct)
+        self._ocv = (list(self.battery.ocv_table.soc), list(self.battery.ocv_table.volts))
+        self._grade_cache = (None, 0.0, 1.0)
+
+    def _road_force(self, v: float, grade: float) -> float:
+        """Aero + rolling + grade force (N): :func:`ecobench.models.vehicle.road_load_force_n` in floats."""
+        g, sin_t, cos_t = self._grade_cache
+        if grade != g:
+            sin_t, cos_t = grade_sin_cos(grade)
+            self._grade_cache = (grade, sin_t, cos_t)
+        v_rel = v + self._v_wind
+        mu0, mu1 = self._mu
+        return self._k_aero * v_rel * abs(v_rel) + (mu0 + mu1 * v * v) * self._weight * cos_t + self._weight * sin_t
+
+    def _efficiency(self, speed_rpm: float, torque: float) -> float:
+        """:func:`ecobench.models.powertrain.motor_efficiency` with the constants unpacked."""
+        b0, b1, b2, nc, tc, floor = self._eff
+        dn = speed_rpm - nc
+        dt = (torque if torque >= 0.0 else -torque) - tc
+        eta = b0 - b1 * dn * dn - b2 * dt * dt
+        return (floor if eta < floor else (b0 if eta > b0 else eta)) * 0.01
 
     def _chain(self, torque: float, v: float, grade: float, soc: float):
         """One substep of dynamics + losses for a held torque; returns the quantities to book."""
-        vh, h = self.vehicle, self.substep_s
-        sin_t, cos_t = grade_sin_cos(grade)
-        force = self._road_force(v, sin_t, cos_t)
+        h, rw = self.substep_s, self._rw
+        force = self._road_force(v, grade)
         if v >= self.speed_max_mps and torque > 0.0:  # no traction beyond the top speed
-            torque = min(torque, max(force, 0.0) * vh.wheel_radius_m)
-        v_new = v + (torque / vh.wheel_radius_m - force) / vh.mass_kg * h
-        v_new = min(max(v_new, 0.0), max(self.speed_max_mps, v))
+            torque = min(torque, max(force, 0.0) * rw)
+        v_new = v + (torque / rw - force) / self._mass * h
+        if v_new < 0.0:
+            v_new = 0.0
+        elif v_new > self.speed_max_mps and v_new > v:
+            v_new = max(self.speed_max_mps, v)
         dd = 0.5 * (v + v_new) * h
-        p_mech = torque * dd / (vh.wheel_radius_m * h)
+        p_mech = torque * dd / (rw * h)
         if p_mech == 0.0:
             p_motor = 0.0
         else:
-            n_rpm = dd / h / vh.wheel_radius_m / RAD_S_PER_RPM
-            p_motor = pt.motor_electrical_power_w(p_mech, pt.motor_efficiency(n_rpm, torque, self.eff))
+            eta = self._efficiency(dd / h * self._rpm_per_mps, torque)
+            p_motor = p_mech / eta if p_mech > 0.0 else p_mech * eta
         i_bridge = p_motor / self._u_term if p_motor != 0.0 else 0.0
         p_inv = pt.inverter_loss_w(i_bridge, self._rds, self.inv)
         p_term = p_motor + p_inv
-        ocv = pt.ocv_v(soc, self.battery)
+        ocv = pt.interp_scalar(soc, *self._ocv)
         i, limited = pt.battery_current_a(p_term, ocv - self._u1, self._r0)
         limited = limited or abs(i) > self.current_max_a
         return torque, v_new, dd, p_mech, p_motor, p_inv, p_term, ocv, i, limited
@@ -316,5 +344,28 @@ class Plant:
         return self.state
 
     def remaining_energy_ws(self) -> float:
-        """Usable chemical energy left (Ws): from the present SoC down to ``soc_min``."""
-        return pt.ocv_energy_ws(self.state.soc, self.soc_min, self.battery, self.capacity_ah)
+        """Usable chemical energy left (Ws): from the present SoC down to ``soc_min``.
+
+        Same value as :func:`ecobench.models.powertrain.ocv_energy_ws`, from the integral of the
+        OCV table precomputed at its knots (called twice per control step by the trip loop).
+        """
+        soc = self.state.soc
+        if soc <= self.soc_min:
+            return 0.0
+        return (self._ocv_integral(soc) - self._ocv_integral(self.soc_min)) * 3600.0 * self.capacity_ah
+
+    def _ocv_integral(self, soc: float) -> float:
+        """integral_0^soc OCV ds (V), exact for the piecewise-linear table (ends held)."""
+        xs, ys = self._ocv
+        if not hasattr(self, "_ocv_cum"):
+            cum = [xs[0] * ys[0]]
+            for j in range(1, len(xs)):
+                cum.append(cum[-1] + 0.5 * (ys[j] + ys[j - 1]) * (xs[j] - xs[j - 1]))
+            self._ocv_cum = cum
+        if soc <= xs[0]:
+            return soc * ys[0]
+        if soc >= xs[-1]:
+            return self._ocv_cum[-1] + (soc - xs[-1]) * ys[-1]
+        j = bisect_right(xs, soc)
+        v = pt.interp_scalar(soc, xs, ys)
+        return self._ocv_cum[j - 1] + 0.5 * (ys[j - 1] + v) * (soc - xs[j - 1])

@@ -39,8 +39,8 @@ CODE_MODULES = ("ecobench.sim.plant", "ecobench.sim.studies", "ecobench.models.p
 
 #: beta2 grid as fractions of [beta2_min, beta2_max]: denser at low beta2 where xi falls fastest
 GRID_FRACTIONS = (0.0, 0.1, 0.25, 0.5, 1.0)
-#: SoC granularity of the cache key (the open-loop xi hardly moves within 5 % of SoC)
-SOC_STEP = 0.05
+#: SoC granularity of the cache key (battery losses, hence xi, move ~1 % per 10 % of SoC)
+SOC_STEP = 0.1
 
 _CACHE: dict[tuple, XiCurve] = {}
 

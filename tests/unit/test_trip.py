@@ -165,3 +165,39 @@ def test_reference_above_the_torque_limit_is_refused(pset, tmp_path):
     cycle.write_text("time_s,speed_mps\n0,0\n1,0\n2,4\n3,8\n4,8\n")
     with pytest.raises(InputError, match=r"needs \d+\.\d Nm at t = 1 s .* torque limit allows 280\.0 Nm"):
         trip(pset, cycle=str(cycle))
+
+
+# -- Table 4.10 grid (NMPC, energy loop, noise): slow ------------------------------------------
+
+#: SoC levels of the grid, scaled down from the thesis's 100/50/20 % by 5 so the nine NMPC trips
+#: (and their xi curves) run in ~2-3 minutes on a shared 2-core machine; the protocol is the same
+TABLE_4_10_SOC = (0.20, 0.10, 0.04)
+TABLE_4_10_BETA2 = (5.0, 2.0, 0.0)
+
+
+@pytest.mark.slow
+def test_table_4_10_grid(pset):
+    """Required distance = the estimator's autonomy for each beta2 region; every trip asking for less
+    than 90 % of the autonomy at the largest beta2 ends within 1.5 %; asking for more is reported short."""
+    from ecobench.sim.plant import Plant
+    from ecobench.sim.studies import xi_curve
+
+    rows = []
+    for i, soc in enumerate(TABLE_4_10_SOC):
+        usable = Plant(pset, initial_soc=soc).usable_energy_ws
+        curve = xi_curve(pset, "wltc-class-1", initial_soc=0.5 * soc)
+        best_km = usable / curve.xi_at(pset.controller.beta2_max) / 1000
+        for j, b in enumerate(TABLE_4_10_BETA2):
+            required_km = usable / curve.xi_at(b) / 1000
+            s = run_trip(pset, TripConfig(initial_soc=soc, distance_km=required_km, seed=10 * i + j)).summary()
+            rows.append((soc, b, required_km, best_km, s["obtained_km"], s["distance_error_pct"], s["outcome"]))
+        if i == 0:   # a trip asking for 15 % more than the best the controller can do
+            s = run_trip(pset, TripConfig(initial_soc=soc, distance_km=1.15 * best_km, seed=99)).summary()
+            assert not s["completed"] and s["outcome"] == "short"
+            assert s["shortfall_km"] == pytest.approx(1.15 * best_km - s["obtained_km"])
+            assert s["shortfall_km"] > 0.05 * best_km
+    table = "\n".join(f"SoC {r[0]:.0%} beta2 {r[1]:g}: required {r[2]:.2f} km (best {r[3]:.2f}), obtained {r[4]:.2f} km, "
+                      f"{r[5]:+.2f} % {r[6]}" for r in rows)
+    for r in rows:
+        if r[2] < 0.9 * r[3]:
+            assert abs(r[5]) <= 1.5, table
