@@ -313,3 +313,28 @@ def test_blank_values_mark_infeasible_cells(tmp_path):
     assert any("--blank-value 0" in w for w in load_efficiency_map(tmp_path / "z.csv").warnings)
     zm = load_efficiency_map(tmp_path / "z.csv", blank_values=(0.0,))
     assert zm.n_feasible == 6 and not zm.warnings
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    n_speed=st.integers(min_value=2, max_value=6),
+    n_torque=st.integers(min_value=2, max_value=6),
+    rows=st.sampled_from(["speed", "torque"]),
+    unit=st.sampled_from(["rpm", "rad_s"]),
+    data=st.data(),
+)
+def test_grid_write_read_round_trip(tmp_path_factory, n_speed, n_torque, rows, unit, data):
+    speed = np.cumsum(data.draw(st.lists(st.integers(1, 500), min_size=n_speed, max_size=n_speed))).astype(float) * 10
+    torque = np.cumsum(data.draw(st.lists(st.integers(1, 50), min_size=n_torque, max_size=n_torque))).astype(float) - 60
+    cells = data.draw(st.lists(st.one_of(st.none(), st.floats(min_value=1.5, max_value=99.0)),
+                               min_size=n_speed * n_torque, max_size=n_speed * n_torque))
+    eta = np.array([np.nan if c is None else round(c, 3) for c in cells])
+    eta[0] = 50.0  # at least one feasible cell, and percent
+    ss, tt = np.meshgrid(speed, torque)
+    original = map_from_samples(pd.DataFrame({"speed_rpm": ss.ravel(), "torque_nm": tt.ravel(), "efficiency_pct": eta}))
+    path = tmp_path_factory.mktemp("rt") / "g.csv"
+    path.write_text(grid_csv_text(original, rows=rows, speed_unit=unit))
+    back = load_efficiency_map(path)
+    np.testing.assert_allclose(back.speed_axis_rpm, original.speed_axis_rpm, rtol=1e-5)
+    np.testing.assert_allclose(back.torque_axis_nm, original.torque_axis_nm, rtol=1e-6)
+    np.testing.assert_allclose(back.grid_pct(), original.grid_pct(), rtol=1e-6)
