@@ -299,7 +299,7 @@ def _speed_unit_from_name(name: str) -> str | None:
 
 
 _ALIASES = {
-    "speed": re.compile(r"^(motor[ _]?|shaft[ _]?|rotor[ _]?)?(speed|n|omega|rpm|rotational[ _]speed)(\b|_)", re.I),
+    "speed": re.compile(r"^(motor[ _]?|shaft[ _]?|rotor[ _]?)?(speed|spd|n|omega|rpm|rotational[ _]speed)(\b|_)", re.I),
     "torque": re.compile(r"^(motor[ _]?|shaft[ _]?)?(torque|t|trq|tq)(\b|_)", re.I),
     "efficiency": re.compile(r"^(motor[ _]?|system[ _]?)?(efficiency|eff|eta|\u03b7)(\b|_)", re.I),
 }
@@ -508,7 +508,7 @@ def read_tidy(
 def _parse_corner(label: str) -> tuple[str | None, str | None]:
     """Which axis runs down the rows (the first quantity named), and the speed unit named."""
     low = label.strip().lower()
-    speed = re.search(r"speed|rpm|rad|omega|\u03c9|\bn\b", low)
+    speed = re.search(r"speed|\bspd|rpm|rad|omega|\u03c9|\bn\b", low)
     torque = re.search(r"torque|\btrq|n\.?m\b|n\*m|\bt\b", low)
     rows = None
     if speed and (not torque or speed.start() < torque.start()):
