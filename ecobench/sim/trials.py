@@ -287,7 +287,14 @@ def trip_row(result: Any, config: Any, tolerance_pct: float = 1.5) -> dict:
     obtained_km = float(_get(s, "obtained_km"))
     error = float(_get(s, "distance_error_pct", 100.0 * (obtained_km - required_km) / required_km))
     finite = bool(np.isfinite(error))
+    nmpc = _get(s, "nmpc", {}) or {}
     timing = _get(s, "timing", {}) or {}
+
+    def seconds(key: str) -> float:
+        # nmpc.solve_time_*_s (current TripResult) or timing.solve_time_*_ms (older summaries)
+        if key in nmpc:
+            return float(nmpc[key])
+        return float(timing.get(key[:-2] + "_ms", float("nan"))) / 1e3
     return {
         "required_km": required_km, "obtained_km": obtained_km, "distance_error_pct": error,
         "completed": bool(_get(s, "completed", finite and abs(error) <= tolerance_pct)),
@@ -298,9 +305,9 @@ def trip_row(result: Any, config: Any, tolerance_pct: float = 1.5) -> dict:
         "road_fallback": bool(_get(s, "road_fallback", False)),
         "nmpc_failures": int(_get(s, "nmpc.failures", 0)),
         "nmpc_fallbacks": int(_get(s, "nmpc.fallbacks", 0)),
-        "solve_time_median_s": float(timing.get("solve_time_median_ms", float("nan"))) / 1e3,
-        "solve_time_p99_s": float(timing.get("solve_time_p99_ms", float("nan"))) / 1e3,
-        "solve_time_max_s": float(timing.get("solve_time_max_ms", float("nan"))) / 1e3,
+        "solve_time_median_s": seconds("solve_time_median_s"),
+        "solve_time_p99_s": seconds("solve_time_p99_s"),
+        "solve_time_max_s": seconds("solve_time_max_s"),
     }
 
 

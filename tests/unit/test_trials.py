@@ -58,8 +58,9 @@ def fake_trip(params, config: FakeConfig) -> dict:
              + 0.001 * config.start_offset_s)
     return {"required_km": config.distance_km, "obtained_km": config.distance_km * (1 + error / 100),
             "distance_error_pct": error, "completed": abs(error) <= config.tolerance_pct, "final_soc": 0.0,
-            "outcome": "completed", "nmpc": {"failures": int(error < -3), "fallbacks": 0},
-            "timing": {"solve_time_median_ms": 0.4, "solve_time_p99_ms": 2.0, "solve_time_max_ms": float(rng.uniform(3, 9))}}
+            "outcome": "completed",
+            "nmpc": {"failures": int(error < -3), "fallbacks": 0, "solve_time_median_s": 0.4e-3,
+                     "solve_time_p99_s": 2e-3, "solve_time_max_s": float(rng.uniform(3e-3, 9e-3))}}
 
 
 def broken_trip(params, config: FakeConfig) -> dict:
@@ -345,9 +346,11 @@ def test_summary_statistics_and_json(params):
 
 def test_trip_row_from_summary_shape():
     row = trip_row({"required_km": 20.0, "obtained_km": 19.5, "distance_error_pct": -2.5, "completed": False,
-                    "nmpc": {"failures": 2, "fallbacks": 3}, "timing": {"solve_time_median_ms": 0.5}}, FakeConfig())
+                    "nmpc": {"failures": 2, "fallbacks": 3, "solve_time_median_s": 5e-4}}, FakeConfig())
     assert row["reached"] is False and row["energy_left"] is False and row["nmpc_failures"] == 2
     assert row["solve_time_median_s"] == pytest.approx(5e-4) and math.isnan(row["solve_time_max_s"])
+    legacy = trip_row({"required_km": 1.0, "obtained_km": 1.0, "timing": {"solve_time_max_ms": 2.0}}, FakeConfig())
+    assert legacy["solve_time_max_s"] == pytest.approx(2e-3)
     derived = trip_row({"required_km": 10.0, "obtained_km": 10.1}, FakeConfig())
     assert derived["distance_error_pct"] == pytest.approx(1.0) and derived["completed"] and derived["energy_left"]
 
@@ -367,3 +370,21 @@ def test_histogram_plot(params, tmp_path):
     res = run(params, trials=30)
     path = res.plot(tmp_path / "trials.png")
     assert path.stat().st_size > 5000
+
+
+@pytest.mark.slow
+def test_bound_to_the_real_run_trip(tmp_path):
+    """Two real closed-loop trips on a short cycle through the default trip function."""
+    from ecobench.sim.trip import TripConfig
+
+    t = np.arange(0.0, 201.0)
+    pd.DataFrame({"time_s": t, "speed_mps": 8.0 * np.sin(np.pi * t / 200.0) ** 2}).to_csv(tmp_path / "c.csv", index=False)
+    config = TripConfig(cycle=str(tmp_path / "c.csv"), distance_km=2.0, initial_soc=0.02)
+    res = run_trip_trials(load_preset("forest-litio"), config, trials=2, seed=1, workers=1,
+                          results_path=tmp_path / "r.csv")
+    t = res.table
+    assert len(t) == 2 and (t["failure"] == "").all(), t["failure"].tolist()
+    assert t["trip_seed"].nunique() == 2 and t["distance_error_pct"].nunique() == 2
+    assert np.isfinite(t["obtained_km"]).all() and (t["solve_time_median_s"] > 0).all()
+    assert t["ambient_c"].between(20.0, 30.0).all()
+    assert set(t["outcome"]) <= {"completed", "short", "surplus"}
