@@ -139,6 +139,22 @@ def _mf_residual(p: lmfit.Parameters, d: ForceSlip, fz_scale: np.ndarray) -> np.
     return (model - d.fy_n) / fz_scale
 
 
+#: (C, E) starting points: the magic formula has separate basins (e.g. C ~ 2, E ~ 1 mimics a
+#: stiff C ~ 1.4 curve), so the fit starts from each and keeps the lowest chi-square
+STARTS = ((1.3, 0.0), (1.6, 0.5), (1.1, -1.0), (1.9, 0.9))
+
+
+def _best_of_starts(d: ForceSlip, camber_free: bool):
+    start = _start_values(d)
+    best = None
+    for c0, e0 in STARTS:
+        s = start | {"c": c0, "e": e0, "b": start["b"] * start["c"] / c0}
+        out = lmfit.minimize(_mf_residual, _mf_params(s, camber_free), args=(d, d.fz_n), method="least_squares")
+        if out.success and (best is None or out.chisqr < best.chisqr):
+            best = out
+    return best
+
+
 def _per_load(d: ForceSlip, groups: np.ndarray, c: float, camber: float) -> list[dict]:
     """B, D, E refitted per load (C and camber held), with B*C*D per load."""
     rows = []
@@ -195,10 +211,9 @@ def fit_pacejka(d: ForceSlip, nominal_load_n: float | None = None) -> FitResult 
         warnings.append("no camber in the data: camber_per_n fixed at 0 (the camber coefficient C2 is not identified)")
     if np.max(np.abs(d.alpha_rad)) < 0.05:
         warnings.append(f"slip only up to {np.max(np.abs(d.alpha_rad)):.3g} rad: the peak (mu) and E are poorly identified")
-    params = _mf_params(_start_values(d), camber_free)
-    out = lmfit.minimize(_mf_residual, params, args=(d, d.fz_n), method="least_squares")
-    if not out.success:
-        return FailedEstimate("tyre_pacejka", f"no convergence: {out.message}")
+    out = _best_of_starts(d, camber_free)
+    if out is None:
+        return FailedEstimate("tyre_pacejka", "no convergence from any starting point")
     v = {k: float(out.params[k].value) for k in ("b", "c", "mu", "e", "camber_per_n")}
     groups = load_groups(d.fz_n)
     if nominal_load_n is None:

@@ -58,7 +58,7 @@ def force_slip_data(
     loads_n: tuple[float, ...] = (600.0, 1000.0, 1400.0, 1800.0),
     cambers_rad: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3),
     slip_max_rad: float = 0.25,
-    points_per_sweep: int = 41,
+    points_per_sweep: int = 161,
     noise_fraction_of_d: float = 0.02,
 ) -> pd.DataFrame:
     """Force-slip points ``slip_angle_rad, camber_rad, fz_n, fy_n`` with seeded noise.
