@@ -61,6 +61,7 @@ def command(
     max_evaluations: Annotated[int | None, typer.Option(help="Most residual evaluations of the nonlinear fit.")] = None,
     cycle: Annotated[str | None, typer.Option(help="Drive cycle (name or CSV) for error analysis (b); needs --params with \\[vehicle].")] = None,
     route: Annotated[str | None, typer.Option(help="Route (name or CSV) giving the grade along --cycle (default: flat).")] = None,
+    gear_ratio: Annotated[float, typer.Option(help="Motor turns per wheel turn for --cycle and road-speed traces (1: hub motor).")] = 1.0,
     operating_points: Annotated[Path | None, typer.Option(help="Trace CSV (speed_rpm or speed_mps, torque_nm) for error analysis (c).")] = None,
     max_rms: Annotated[float | None, typer.Option(help="Exit 1 when the RMS error over the map (a) is above this (percentage points).")] = None,
     plot: PlotOpt = None,
@@ -113,7 +114,7 @@ def command(
                                        drop_zero_axes=drop_zero_axes, blank_values=tuple(blank_value or ()))
         if envelope is not None:
             emap = apply_envelope(emap, envelope, envelope_factor)
-        cycle_points, trace_points = _operating_points(cycle, route, operating_points, vehicle)
+        cycle_points, trace_points = _operating_points(cycle, route, operating_points, vehicle, gear_ratio)
         result = fit_efficiency_map(emap, options, cycle_points=cycle_points, cycle_name=cycle,
                                     trace_points=trace_points,
                                     trace_name=str(operating_points) if operating_points is not None else None)
@@ -163,17 +164,18 @@ def _mat_vars(text: str | None) -> tuple[str, str, str] | None:
     return names  # type: ignore[return-value]
 
 
-def _operating_points(cycle, route, trace, vehicle):
+def _operating_points(cycle, route, trace, vehicle, gear_ratio: float):
     cycle_points = trace_points = None
     if cycle is not None:
         from ecobench.data.cycles import load_cycle, load_route
         from ecobench.models.operating_points import cycle_operating_points
 
-        cycle_points = cycle_operating_points(load_cycle(cycle), vehicle, load_route(route) if route else None)
+        cycle_points = cycle_operating_points(load_cycle(cycle), vehicle, load_route(route) if route else None,
+                                              gear_ratio=gear_ratio)
     if trace is not None:
         from ecobench.data.efficiency_map import load_operating_points
 
-        trace_points = load_operating_points(trace, vehicle.wheel_radius_m if vehicle is not None else None)
+        trace_points = load_operating_points(trace, vehicle.wheel_radius_m if vehicle is not None else None, gear_ratio)
     return cycle_points, trace_points
 
 

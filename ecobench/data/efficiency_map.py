@@ -816,13 +816,18 @@ TRACE_SPEED_LINEAR = {"speed_mps": 1.0, "speed_kmh": 1 / 3.6}
 TRACE_TORQUE = ("torque_nm", "motor_torque_nm", "wheel_torque_nm", "torque_wheel_nm")
 
 
-def load_operating_points(path: str | os.PathLike, wheel_radius_m: float | None = None) -> pd.DataFrame:
+def load_operating_points(path: str | os.PathLike, wheel_radius_m: float | None = None,
+                          gear_ratio: float = 1.0) -> pd.DataFrame:
     """Operating points (``speed_rpm``, ``torque_nm``) from a trace CSV, e.g. a trip's output.
 
-    Speed from ``speed_rpm``/``motor_speed_rpm``/``speed_rad_s``, or from a road speed
-    (``speed_mps``/``speed_kmh``) through ``wheel_radius_m`` (hub motor: motor = wheel speed).
-    Torque from ``torque_nm`` (or ``motor_torque_nm``, ``wheel_torque_nm``).
+    Speed from ``speed_rpm``/``motor_speed_rpm``/``speed_rad_s`` (motor quantities, taken as
+    they are), or from a road speed (``speed_mps``/``speed_kmh``) through ``wheel_radius_m`` and
+    ``gear_ratio`` (1: hub motor, motor = wheel); then the torque column is the wheel torque and
+    is divided by ``gear_ratio``. Torque from ``torque_nm`` (or ``motor_torque_nm``,
+    ``wheel_torque_nm``).
     """
+    if not gear_ratio > 0:
+        raise InputError(f"--gear-ratio {gear_ratio:g}: must be > 0")
     frame = read_table(path, min_rows=1)
     t_name = pick_column(frame, list(TRACE_TORQUE), what="torque")
     torque = numeric_column(frame, t_name)
@@ -836,5 +841,6 @@ def load_operating_points(path: str | os.PathLike, wheel_radius_m: float | None 
         if wheel_radius_m is None:
             raise InputError(f"{path}: column '{name}' is a road speed; converting it to motor rpm needs a "
                              "[vehicle] table with wheel_radius_m (--params)")
-        speed_rpm = numeric_column(frame, name) * TRACE_SPEED_LINEAR[name] / wheel_radius_m * RPM_PER_RAD_S
+        speed_rpm = numeric_column(frame, name) * TRACE_SPEED_LINEAR[name] / wheel_radius_m * RPM_PER_RAD_S * gear_ratio
+        torque = torque / gear_ratio
     return pd.DataFrame({"speed_rpm": speed_rpm, "torque_nm": torque})

@@ -7,7 +7,8 @@ The wheel torque that makes the vehicle follow a speed trace is
     F_roll  = (mu0 + mu1 v^2) m g cos(theta)
     F_grade = m g sin(theta)
 
-and, for a hub motor, the motor speed is the wheel speed ``v / Rw``. This is the inverse
+and, for a hub motor, the motor speed is the wheel speed ``v / Rw`` (a gear ratio multiplies the
+speed and divides the torque). This is the inverse
 (quasi-static) use of the model, which is all the efficiency error analysis (thesis §4.2.1)
 needs; the forward plant for a trip lives elsewhere.
 """
@@ -18,6 +19,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike
 
+from ecobench.errors import InputError
 from ecobench.models.efficiency import wheel_speed_to_rpm
 
 #: below this speed (m/s) with no acceleration the vehicle is standing: the brakes hold it
@@ -54,7 +56,7 @@ def wheel_torque_nm(speed_mps: ArrayLike, accel_mps2: ArrayLike, vehicle, grade_
     return np.where((v <= STANDSTILL_MPS) & (a <= 0), 0.0, torque)
 
 
-def cycle_operating_points(cycle, vehicle, route=None, dt_s: float = 1.0) -> pd.DataFrame:
+def cycle_operating_points(cycle, vehicle, route=None, dt_s: float = 1.0, gear_ratio: float = 1.0) -> pd.DataFrame:
     """Operating points of a drive cycle driven by ``vehicle``.
 
     Parameters
@@ -65,15 +67,21 @@ def cycle_operating_points(cycle, vehicle, route=None, dt_s: float = 1.0) -> pd.
         ``[vehicle]`` section: mass, drag, rolling resistance, wheel radius, torque limits.
     route
         Optional :class:`ecobench.data.cycles.Route` (grade by distance); flat road otherwise.
+    gear_ratio
+        Motor turns per wheel turn (1 for a hub motor, the thesis's case); motor torque is the
+        wheel torque divided by it (gear losses neglected).
 
     Returns
     -------
     pandas.DataFrame
-        ``time_s, speed_mps, accel_mps2, grade_pct, torque_demand_nm, torque_nm, speed_rpm,
-        clipped``: ``torque_nm`` is the demand clipped to ``[torque_min_nm, torque_max_nm]``
-        (beyond the minimum the friction brake takes over; beyond the maximum the cycle cannot
-        be followed, ``clipped`` says where).
+        ``time_s, speed_mps, accel_mps2, grade_pct, torque_demand_nm, wheel_torque_nm,
+        torque_nm, speed_rpm, clipped``: ``wheel_torque_nm`` is the demand clipped to
+        ``[torque_min_nm, torque_max_nm]`` (beyond the minimum the friction brake takes over;
+        beyond the maximum the cycle cannot be followed, ``clipped`` says where); ``torque_nm``
+        and ``speed_rpm`` are at the motor.
     """
+    if not gear_ratio > 0:
+        raise InputError(f"--gear-ratio {gear_ratio:g}: must be > 0")
     c = cycle.resample(dt_s)
     t, v = c.time_s, np.maximum(c.speed_mps, 0.0)
     accel = np.gradient(v, t) if t.size > 1 else np.zeros_like(v)
@@ -86,7 +94,7 @@ def cycle_operating_points(cycle, vehicle, route=None, dt_s: float = 1.0) -> pd.
     torque = np.clip(demand, vehicle.torque_min_nm, vehicle.torque_max_nm)
     return pd.DataFrame({
         "time_s": t, "speed_mps": v, "accel_mps2": accel, "grade_pct": grade,
-        "torque_demand_nm": demand, "torque_nm": torque,
-        "speed_rpm": wheel_speed_to_rpm(v, vehicle.wheel_radius_m),
+        "torque_demand_nm": demand, "wheel_torque_nm": torque, "torque_nm": torque / gear_ratio,
+        "speed_rpm": wheel_speed_to_rpm(v, vehicle.wheel_radius_m) * gear_ratio,
         "clipped": np.abs(torque - demand) > 1e-9,
     })

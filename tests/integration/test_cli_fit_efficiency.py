@@ -237,3 +237,11 @@ def grid_csv_zero_filled(emap) -> str:
 
     lines = grid_csv_text(emap).splitlines()
     return "\n".join([lines[0]] + [",".join(c if c else "0" for c in ln.split(",")) for ln in lines[1:]]) + "\n"
+
+
+def test_gear_ratio_brings_a_car_motor_map_onto_the_cycle(cli, shared_data, params):
+    path = shared_data / "motor_maps_advisor" / "MC_PM8_eff_map.csv"
+    hub = cli.json("fit-efficiency", path, "--params", params, "--cycle", "wmtc")
+    geared = cli.json("fit-efficiency", path, "--params", params, "--cycle", "wmtc", "--gear-ratio", "8")
+    assert hub["error_analysis"]["cycle"]["n_points"] == 0 and any("no cycle point" in w for w in hub["warnings"])
+    assert geared["error_analysis"]["cycle"]["n_points"] > 500

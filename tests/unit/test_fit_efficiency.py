@@ -325,3 +325,18 @@ def test_braking_points_are_reported_apart(seed):
     expected = model_pct(res, np.array([250.0, 350.0]), np.array([-40.0, -20.0]))
     data = np.array([gen_map, emap.interpolate(np.array([350.0]), np.array([-20.0]))[0]])
     assert stats["braking"]["rms_error_pct"] == pytest.approx(float(np.sqrt(np.mean((expected - data) ** 2))))
+
+
+def test_gear_ratio_scales_motor_speed_and_torque():
+    from ecobench.data.cycles import load_cycle
+
+    veh = load_preset("forest-litio").vehicle
+    hub = cycle_operating_points(load_cycle("ece-15"), veh)
+    geared = cycle_operating_points(load_cycle("ece-15"), veh, gear_ratio=8.0)
+    np.testing.assert_allclose(geared.speed_rpm, 8.0 * hub.speed_rpm)
+    np.testing.assert_allclose(geared.torque_nm, hub.torque_nm / 8.0)
+    np.testing.assert_allclose(geared.wheel_torque_nm, hub.torque_nm)
+    # mechanical power is the same at the wheel and at the motor
+    np.testing.assert_allclose(geared.torque_nm * geared.speed_rpm, hub.torque_nm * hub.speed_rpm)
+    with pytest.raises(InputError, match="gear-ratio"):
+        cycle_operating_points(load_cycle("ece-15"), veh, gear_ratio=0.0)
