@@ -50,7 +50,7 @@ def bench_sweep(repeats: int) -> None:
     print(f"Table 3.9 grid: {tyres.size()} simulations x {run.time_s[-1] - run.time_s[0]:.0f} s ({run.time_s.size} samples, max step 25 ms)")
     print(f"  vectorised simulation + errors: wall median {statistics.median(wall):.2f} s (max {max(wall):.2f}), cpu median {statistics.median(cpu):.2f} s")
     res, wall, cpu = _timed(lambda: sensitivity_sweep(veh, run, A_PRIORI), repeats)
-    print(f"  whole sensitivity_sweep (sweep + 3 evaluation runs): wall median {statistics.median(wall):.2f} s, cpu median {statistics.median(cpu):.2f} s")
+    print(f"  whole sensitivity_sweep (sweep + one 4-set evaluation run): wall median {statistics.median(wall):.2f} s, cpu median {statistics.median(cpu):.2f} s")
 
 
 def bench_pacejka(seeds: int) -> None:

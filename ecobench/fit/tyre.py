@@ -563,22 +563,24 @@ def sensitivity_sweep(
     if not values:
         return FailedEstimate("tyre_sensitivity", "no coefficient to sweep", cause="data")
     a_priori = {c: float(a_priori[c]) for c in COEFFICIENTS}
-    ref_eval, _ = _evaluate_sets(vehicle, run, [a_priori], weights, max_step_s)
-    best = (ref_eval[0]["combined_error_pct"], dict(a_priori))
-    n_sims, n_div, history = 0, 0, []
+    best, n_sims, n_div, history, first = dict(a_priori), 0, 0, [], None
     for _ in range(passes):
-        centre = best[1]
-        table, curves, candidates, n, diverged = _one_pass(vehicle, run, centre, values, weights, max_step_s)
+        table, curves, candidates, n, diverged = _one_pass(vehicle, run, best, values, weights, max_step_s)
         n_sims, n_div = n_sims + n, n_div + int(diverged.sum())
-        combo = centre | {row["coefficient"]: row["value"] for row in table}
-        combo_eval, _ = _evaluate_sets(vehicle, run, [combo], weights, max_step_s)
-        candidates.append((combo_eval[0]["combined_error_pct"], combo))
-        best = min([best, *candidates], key=lambda c: c[0])
-        history.append({"combination": combo, "combination_combined_error_pct": combo_eval[0]["combined_error_pct"], "best": dict(best[1]), "best_combined_error_pct": best[0]})
-    if not np.isfinite(best[0]):
+        combo = best | {row["coefficient"]: row["value"] for row in table}
+        single = min(candidates, key=lambda c: c[0])[1]
+        # one small vectorised run scores a priori, the combination, the best single change, the best so far
+        sets = [a_priori, combo, single, best]
+        evals, running = _evaluate_sets(vehicle, run, sets, weights, max_step_s)
+        i_best = int(np.argmin([e["combined_error_pct"] for e in evals]))
+        best = dict(sets[i_best])
+        first = first or (evals, running)
+        history.append({"combination": combo, "combination_combined_error_pct": evals[1]["combined_error_pct"],
+                        "best": dict(best), "best_combined_error_pct": evals[i_best]["combined_error_pct"]})
+        tun, run_tuned = evals[i_best], running[:, i_best]
+    if not np.isfinite(tun["combined_error_pct"]):
         return FailedEstimate("tyre_sensitivity", "every simulated value diverged; check the reference run and the vehicle")
-    one_at_a_time = history[0]["combination"]
-    (apr, oat, tun), running = _evaluate_sets(vehicle, run, [a_priori, one_at_a_time, best[1]], weights, max_step_s)
+    (apr, oat, *_), run_first = first
     for row in table:
         row["a_priori"] = a_priori[row["coefficient"]]
     reduction = {f"{k}_error_reduction_pct": _reduction(apr[f"{k}_error_pct"], tun[f"{k}_error_pct"]) for k in SIGNALS}
@@ -586,7 +588,7 @@ def sensitivity_sweep(
     warnings = _sweep_warnings(run, table, n_sims, n_div, apr, oat)
     return SensitivityResult(
         kind="tyre_sensitivity",
-        values=dict(best[1]),
+        values=dict(best),
         stderr={c: None for c in COEFFICIENTS},
         residuals=np.empty(0),
         quality={**reduction, "yaw_horizon_a_priori_s": apr["yaw_horizon_s"], "yaw_horizon_tuned_s": tun["yaw_horizon_s"],
@@ -596,7 +598,7 @@ def sensitivity_sweep(
                "error_definition": "mean over samples of 100|model-ref|/max(|ref|, 0.1 max|ref|); combined = weighted mean of vx, vy, yaw",
                "horizon_definition": f"time from the start until the running mean yaw error first exceeds {HORIZON_ERROR_PCT:g} %"},
         warnings=warnings,
-        curves=curves | {"running_yaw_error_pct": {"time_s": run.time_s[1:] - run.time_s[0], "a_priori": running[:, 0], "one_at_a_time": running[:, 1], "tuned": running[:, 2]}},
+        curves=curves | {"running_yaw_error_pct": {"time_s": run.time_s[1:] - run.time_s[0], "a_priori": run_first[:, 0], "one_at_a_time": run_first[:, 1], "tuned": run_tuned}},
     )
 
 
