@@ -401,7 +401,9 @@ def detect_plot_box(gray: np.ndarray) -> Box | None:
     """
     h, w = gray.shape
     hl, vl, stands_out = _line_masks(gray)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(hl | vl, connectivity=8)
+    # joined across small breaks (JPEG, anti-aliased corners) so the four sides make one piece
+    joined = cv2.dilate(hl | vl, np.ones((5, 5), np.uint8))
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(joined, connectivity=8)
     best, best_area = None, 0
     for k in range(1, n):
         bx, by, bw, bh, _ = stats[k]
@@ -412,22 +414,34 @@ def detect_plot_box(gray: np.ndarray) -> Box | None:
         cols = (vl[by:by + bh, bx:bx + bw].astype(bool) & comp).sum(axis=0)
         if rows.max() < 0.6 * bw or cols.max() < 0.6 * bh:
             continue
-        if stands_out[by:by + bh, bx:bx + bw][comp].mean() < 0.3:
+        on_line = comp & (hl | vl)[by:by + bh, bx:bx + bw].astype(bool)
+        if stands_out[by:by + bh, bx:bx + bw][on_line].mean() < 0.3:
             continue
         best, best_area = (bx, by, bw, bh, rows, cols), bw * bh
     if best is None:
         return None
     bx, by, bw, bh, rows, cols = best
-    return (bx + _edge_line(cols[:6], 0.5 * bh, 0), by + _edge_line(rows[:6], 0.5 * bw, 0),
-            bx + _edge_line(cols[-6:], 0.5 * bh, bw - 6), by + _edge_line(rows[-6:], 0.5 * bw, bh - 6))
+    return (bx + _edge_line(cols, 0.3 * bh, first=True), by + _edge_line(rows, 0.3 * bw, first=True),
+            bx + _edge_line(cols, 0.3 * bh, first=False), by + _edge_line(rows, 0.3 * bw, first=False))
 
 
-def _edge_line(coverage: np.ndarray, needed: float, offset: int) -> int:
-    """Centre of the line rows/columns near one edge of the frame's bounding box."""
-    idx = np.flatnonzero(coverage >= needed)
-    if idx.size == 0:  # missing side (an L-shaped frame): the bounding box edge is the best guess
-        return offset if offset == 0 else offset + len(coverage) - 1
-    return int(round(offset + idx.mean()))
+def _edge_line(coverage: np.ndarray, needed: float, first: bool, window: int = 16) -> int:
+    """Centre of the frame line nearest one end of its bounding box (rows or columns).
+
+    The bounding box may reach past the frame line where a tick mark continues a side of the
+    frame, so the line is looked for within ``window`` pixels of the end.
+    """
+    n = len(coverage)
+    span = np.arange(min(window, n)) if first else np.arange(n - 1, max(n - 1 - window, -1), -1)
+    hits = [i for i in span if coverage[i] >= needed]
+    if not hits:  # missing side (an L-shaped frame): the bounding box edge is the best guess
+        return 0 if first else n - 1
+    group = [hits[0]]
+    for i in hits[1:]:
+        if abs(i - group[-1]) != 1:
+            break
+        group.append(i)
+    return int(round(float(np.mean(group))))
 
 
 def detect_colorbar(lab: np.ndarray, plot_box: Box) -> Box | None:
@@ -513,7 +527,26 @@ def colorbar_palette(lab: np.ndarray, box: Box, value_range: tuple[float, float]
     long_runs = runs[runs >= max(6, n // 40)]
     banded = bool(long_runs.sum() > 0.6 * n)
     band_width = float(np.median(long_runs) * (hi - lo) / n) if banded else None
-    return Palette(prof.astype(np.float32), values, banded, band_width)
+    keep = _palette_keep(prof)
+    return Palette(prof[keep].astype(np.float32), values[keep], banded, band_width)
+
+
+def _palette_keep(prof: np.ndarray) -> np.ndarray:
+    """Entries that are bar colours: not the outline or background caught at the bar's ends, and
+    never white or black (those are the background and the lines, whatever the bar says)."""
+    n = len(prof)
+    chroma = np.hypot(prof[:, 1], prof[:, 2])
+    keep = ~(((prof[:, 0] > 92) | (prof[:, 0] < 12)) & (chroma < 6))
+    for ends, inward in ((range(min(3, n)), 4), (range(n - 1, max(n - 4, -1), -1), -4)):
+        for j in ends:
+            ref = min(max(j + inward, 0), n - 1)
+            if np.linalg.norm(prof[j] - prof[ref]) > 10.0:
+                keep[j] = False
+            else:
+                break
+    if keep.sum() < 2:
+        keep[:] = True
+    return keep
 
 
 # --------------------------------------------------------------------------------------------

@@ -215,7 +215,8 @@ def _draw_map(ax, cax, known: KnownMap, spec: MapImageSpec) -> list[float]:
     if spec.grid:
         ax.grid(True, color="0.55", linestyle="--", linewidth=0.6, alpha=0.8)
     _decorate(ax, spec)
-    bar = ax.figure.colorbar(mappable, cax=cax, orientation=spec.colorbar_orientation)
+    # proportional: the bar is linear in efficiency even where a band is narrower than the others
+    bar = ax.figure.colorbar(mappable, cax=cax, orientation=spec.colorbar_orientation, spacing="proportional")
     bar.set_label("Efficiency (%)")
     return levels
 
