@@ -21,6 +21,7 @@ from numpy.typing import ArrayLike
 
 from ecobench.errors import InputError
 from ecobench.models.efficiency import wheel_speed_to_rpm
+from ecobench.models.vehicle import aero_force_n, grade_force_n, grade_sin_cos, rolling_force_n
 
 #: below this speed (m/s) with no acceleration the vehicle is standing: the brakes hold it
 STANDSTILL_MPS = 1e-3
@@ -39,13 +40,9 @@ def resistance_force_n(speed_mps: ArrayLike, vehicle, grade_pct: ArrayLike = 0.0
     30.85
     """
     v = np.asarray(speed_mps, dtype=float)
-    theta = np.arctan(np.asarray(grade_pct, dtype=float) / 100.0)
-    v_rel = v + vehicle.wind_speed_mps * np.cos(vehicle.wind_angle_rad)
-    f_aero = 0.5 * vehicle.air_density_kg_m3 * vehicle.drag_coefficient * vehicle.frontal_area_m2 * v_rel * np.abs(v_rel)
-    weight = vehicle.mass_kg * vehicle.gravity_mps2
-    f_roll = (vehicle.rolling_mu0 + vehicle.rolling_mu1_s2_per_m2 * v**2) * weight * np.cos(theta)
-    f_roll = np.where(v > STANDSTILL_MPS, f_roll, 0.0)  # no rolling loss while standing
-    return f_aero + f_roll + weight * np.sin(theta)
+    sin_t, cos_t = grade_sin_cos(np.asarray(grade_pct, dtype=float))
+    rolling = np.where(v > STANDSTILL_MPS, rolling_force_n(v, cos_t, vehicle), 0.0)  # no rolling loss while standing
+    return aero_force_n(v, vehicle) + rolling + grade_force_n(sin_t, vehicle)
 
 
 def wheel_torque_nm(speed_mps: ArrayLike, accel_mps2: ArrayLike, vehicle, grade_pct: ArrayLike = 0.0) -> np.ndarray:

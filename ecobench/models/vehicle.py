@@ -53,13 +53,26 @@ def road_load_force_n(speed_mps: ArrayLike, grade_pct: ArrayLike, vehicle):
     >>> round(road_load_force_n(10.0, 0.0, load_preset("forest-litio").vehicle), 3)
     30.85
     """
-    vh = vehicle
     sin_t, cos_t = grade_sin_cos(grade_pct)
+    return aero_force_n(speed_mps, vehicle) + rolling_force_n(speed_mps, cos_t, vehicle) + grade_force_n(sin_t, vehicle)
+
+
+def aero_force_n(speed_mps: ArrayLike, vehicle):
+    """Aerodynamic drag (N) on the air-relative speed; a head wind adds to it."""
+    vh = vehicle
     v_rel = speed_mps + vh.wind_speed_mps * _cos(vh.wind_angle_rad)
-    aero = 0.5 * vh.air_density_kg_m3 * vh.drag_coefficient * vh.frontal_area_m2 * v_rel * abs(v_rel)
-    weight = vh.mass_kg * vh.gravity_mps2
-    roll = (vh.rolling_mu0 + vh.rolling_mu1_s2_per_m2 * speed_mps * speed_mps) * weight * cos_t
-    return aero + roll + weight * sin_t
+    return 0.5 * vh.air_density_kg_m3 * vh.drag_coefficient * vh.frontal_area_m2 * v_rel * abs(v_rel)
+
+
+def rolling_force_n(speed_mps: ArrayLike, cos_theta: ArrayLike, vehicle):
+    """Rolling resistance (N), ``(mu0 + mu1 v^2) m g cos(theta)``."""
+    vh = vehicle
+    return (vh.rolling_mu0 + vh.rolling_mu1_s2_per_m2 * speed_mps * speed_mps) * vh.mass_kg * vh.gravity_mps2 * cos_theta
+
+
+def grade_force_n(sin_theta: ArrayLike, vehicle):
+    """Grade force (N), ``m g sin(theta)``; negative downhill."""
+    return vehicle.mass_kg * vehicle.gravity_mps2 * sin_theta
 
 
 def acceleration_mps2(speed_mps: ArrayLike, wheel_torque_nm: ArrayLike, grade_pct: ArrayLike, vehicle):
