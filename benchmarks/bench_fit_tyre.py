@@ -21,7 +21,7 @@ from ecobench.fit.tyre import COEFFICIENTS, TABLE_3_9, ForceSlip, fit_pacejka, g
 from ecobench.models.lateral import LateralVehicle, LinearTyres
 from ecobench.models.tyre import magic_formula_fy
 from ecobench.params.presets import load_preset
-from ecobench.params.presets.lateral_study import A_PRIORI
+from ecobench.params.presets.lateral_study import A_PRIORI, TABLE_3_10
 from ecobench.synth.tyre import FRONT_LOADS_N, REAR_LOADS_N, TRUE_FRONT, TRUE_REAR, force_slip_data
 
 DATA = Path(__file__).resolve().parents[1] / "datasets" / "tyre"
@@ -77,13 +77,15 @@ def bench_pacejka(seeds: int) -> None:
 def bench_outcomes() -> None:
     veh = LateralVehicle.from_params(load_preset("lateral-study"))
     print("sweep outcome (Table 3.9 grid, weights 1/1/1, 1 pass):")
-    print("  reference | yaw err a priori -> tuned [%] | reduction | horizon a priori -> tuned [s] | tuned cf1 cr1 cf2 cr2 | 4 minimisers together: yaw err")
+    print("  reference | yaw err a priori -> tuned [%] | reduction | horizon a priori -> tuned [s] | tuned cf1 cr1 cf2 cr2 | 4 minimisers together: yaw err | true linearisation (Table 3.10): yaw err")
     for name in ("reference_5mps", "reference_10mps", "reference_15mps", "reference_20mps", "reference_variable"):
-        res = sensitivity_sweep(veh, load_reference(DATA / f"{name}.csv"), A_PRIORI)
+        run = load_reference(DATA / f"{name}.csv")
+        res = sensitivity_sweep(veh, run, A_PRIORI)
         a, t, o = res.extra["a_priori"], res.extra["tuned"], res.extra["one_at_a_time"]
+        truth = simulate_errors(veh, run, LinearTyres(*(np.array([TABLE_3_10[c]]) for c in COEFFICIENTS)))[0]["yaw"][0]
         v = res.values
         print(f"  {name} | {a['yaw_error_pct']:.2f} -> {t['yaw_error_pct']:.2f} | {res.quality['yaw_error_reduction_pct']:.1f} % | "
-              f"{a['yaw_horizon_s']:.1f} -> {t['yaw_horizon_s']:.1f} | {v['cf1']:g} {v['cr1']:g} {v['cf2']:g} {v['cr2']:g} | {o['yaw_error_pct']:.2f}")
+              f"{a['yaw_horizon_s']:.1f} -> {t['yaw_horizon_s']:.1f} | {v['cf1']:g} {v['cr1']:g} {v['cf2']:g} {v['cr2']:g} | {o['yaw_error_pct']:.2f} | {truth:.2f}")
         print("    table:", ", ".join(f"{r['coefficient']} it {r['iteration']} = {r['value']:g}" for r in res.extra["table"]))
 
 
