@@ -29,6 +29,7 @@ import pandas as pd
 
 from ecobench.control.energy_loop import XiCurve
 from ecobench.data.cycles import Cycle, load_cycle
+from ecobench.errors import InputError
 from ecobench.params.schema import Controller, ParameterSet
 from ecobench.sim.plant import Plant
 
@@ -39,6 +40,8 @@ CODE_MODULES = ("ecobench.sim.plant", "ecobench.sim.studies", "ecobench.models.p
 
 #: beta2 grid as fractions of [beta2_min, beta2_max]: denser at low beta2 where xi falls fastest
 GRID_FRACTIONS = (0.0, 0.1, 0.25, 0.5, 1.0)
+#: share of a profile's distance an open-loop run must cover for its xi to count
+MIN_COVERAGE = 0.8
 #: SoC granularity of the cache key (battery losses, hence xi, move ~1 % per 10 % of SoC)
 SOC_STEP = 0.1
 
@@ -145,21 +148,42 @@ def xi_curve(params: ParameterSet, profile: str, grid: Sequence[float] | None = 
     grid = tuple(float(b) for b in (grid if grid is not None else default_beta2_grid(params)))
     soc = round(min(1.0, max(SOC_STEP, round(initial_soc / SOC_STEP) * SOC_STEP)), 4)
     if controller_factory is not None:  # a caller's controller: never cached
-        runs = [open_loop_run(params, profile, b, initial_soc=soc, substep_s=substep_s,
+        cycle = load_profile(profile)
+        runs = [open_loop_run(params, cycle, b, initial_soc=soc, substep_s=substep_s,
                               controller_factory=controller_factory) for b in grid]
-        return XiCurve(np.array(grid), np.array([r.xi_ws_per_m for r in runs]), profile=str(profile))
+        return _curve_from_points(grid, [(r.xi_ws_per_m, r.distance_m / cycle.distance_m) for r in runs], str(profile))
     key = (params_hash(params), str(profile), grid, soc, float(substep_s))
     cached = _CACHE.get(key)
     if cached is not None:
         return cached
     path = _disk_path(key)
-    xi = _read_disk(path, grid)
-    if xi is None:
-        xi = [open_loop_run(params, profile, b, initial_soc=soc, substep_s=substep_s).xi_ws_per_m for b in grid]
-        _write_disk(path, key, xi)
-    curve = XiCurve(np.array(grid), np.array(xi), profile=str(profile))
+    points = _read_disk(path, grid)
+    if points is None:
+        cycle = load_profile(profile)
+        runs = [open_loop_run(params, cycle, b, initial_soc=soc, substep_s=substep_s) for b in grid]
+        points = [(r.xi_ws_per_m, r.distance_m / cycle.distance_m) for r in runs]
+        _write_disk(path, key, points)
+    curve = _curve_from_points(grid, points, str(profile))
     _CACHE[key] = curve
     return curve
+
+
+def _curve_from_points(grid: tuple, points: list[tuple[float, float]], profile: str) -> XiCurve:
+    """The curve over the beta2 values up to the first run that did not follow the profile.
+
+    A run that covers less than :data:`MIN_COVERAGE` of the profile's distance (the controller
+    trades almost all tracking for efficiency) has no meaningful xi; the curve stops before it,
+    so the energy loop never picks such a beta2 (its search is clipped to the grid).
+    """
+    keep = 0
+    for xi, coverage in points:
+        if not (np.isfinite(xi) and xi > 0 and coverage >= MIN_COVERAGE):
+            break
+        keep += 1
+    if keep == 0:
+        raise InputError(f"the controller does not follow the profile '{profile}' in open loop even at beta2 = "
+                         f"{grid[0]:g} (covers {points[0][1]:.0%} of its distance); no xi(beta2) curve")
+    return XiCurve(np.array(grid[:keep]), np.array([p[0] for p in points[:keep]]), profile=profile)
 
 
 def clear_cache() -> None:
@@ -202,27 +226,30 @@ def _disk_path(key: tuple) -> Path | None:
     return folder / f"{digest}.json"
 
 
-def _read_disk(path: Path | None, grid: tuple) -> list[float] | None:
+def _read_disk(path: Path | None, grid: tuple) -> list[tuple[float, float]] | None:
     if path is None or not path.is_file():
         return None
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
-        xi = [float(x) for x in data["xi_ws_per_m"]]
-        if tuple(float(b) for b in data["beta2"]) != grid or len(xi) != len(grid):
+        xi = [float("inf") if x is None else float(x) for x in data["xi_ws_per_m"]]
+        coverage = [float(c) for c in data["coverage"]]
+        if tuple(float(b) for b in data["beta2"]) != grid or len(xi) != len(grid) or len(coverage) != len(grid):
             return None
-        return xi
+        return list(zip(xi, coverage))
     except (OSError, ValueError, KeyError, TypeError):
         return None   # a damaged cache file is recomputed (and rewritten)
 
 
-def _write_disk(path: Path | None, key: tuple, xi: list[float]) -> None:
+def _write_disk(path: Path | None, key: tuple, points: list[tuple[float, float]]) -> None:
     if path is None:
         return
     from ecobench.data.files import atomic_write_text
 
+    xi = [float(x) if np.isfinite(x) else None for x, _ in points]
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(path, json.dumps({"key": repr(key), "beta2": list(key[2]), "xi_ws_per_m": [float(x) for x in xi]}))
+        atomic_write_text(path, json.dumps({"key": repr(key), "beta2": list(key[2]), "xi_ws_per_m": xi,
+                                            "coverage": [float(c) for _, c in points]}))
     except OSError:
         pass      # a read-only home: the cache is an optimisation, never a failure
 

@@ -300,15 +300,26 @@ class _TripLoop:
             self.loop = EnergyLoop(self.curve, period_s=csec.energy_loop_period_s, gain=csec.energy_loop_gain,
                                    beta2_min=csec.beta2_min, beta2_max=csec.beta2_max)
         elif cfg.estimate_autonomy:
-            self.curve = self._curve(self.profile, grid=(float(cfg.beta2),))
+            self.curve = self._curve(self.profile, grid=(float(cfg.beta2),), required=False)
         self.period_s = csec.energy_loop_period_s
         self.next_update_s = 0.0
         self.last_update = (0.0, 0.0, 0.0)  # time, energy, distance at the previous update
 
-    def _curve(self, profile: str, grid=None):
-        curve = xi_curve(self.params, profile, grid or self.grid, initial_soc=self.curve_soc,
-                         substep_s=self.config.substep_s, controller_factory=self.factory)
+    def _curve(self, profile: str, grid=None, required: bool = True):
+        """xi(beta2) of a profile; ``None`` (and a note) when it cannot be had and is not ``required``."""
+        grid = tuple(grid or self.grid)
+        try:
+            curve = xi_curve(self.params, profile, grid, initial_soc=self.curve_soc,
+                             substep_s=self.config.substep_s, controller_factory=self.factory)
+        except InputError as exc:
+            if required:
+                raise
+            self.setup.notes.append(f"no xi estimate for '{profile}': {exc}")
+            return None
         self.curves_used[profile] = curve.summary()
+        if len(curve.beta2) < len(grid):
+            self.setup.notes.append(f"xi(beta2) of '{profile}' stops at beta2 = {curve.beta2[-1]:g}: in open loop the "
+                                    "controller does not follow the profile at larger beta2, so the energy loop stays below it")
         return curve
 
     def _beta2(self, s) -> float:
@@ -336,8 +347,9 @@ class _TripLoop:
             # most frequent; ties go to the most recent of the tied profiles
             profile = next(p for p in reversed(self.window_profiles) if counts[p] == best)
             if profile != self.profile:
-                self.profile = profile
-                self.base_curve = self._curve(profile)
+                curve = self._curve(profile, required=False)
+                if curve is not None:
+                    self.profile, self.base_curve = profile, curve
         if math.isfinite(xi_period):
             self.periods.append((beta2_used, s.distance_m - d0))
         self.curve = self.base_curve

@@ -176,3 +176,13 @@ def test_missing_tables_are_named(pset):
 def test_soc_outside_range_is_refused(pset, soc):
     with pytest.raises(InputError, match="must be in"):
         Plant(pset, initial_soc=soc)
+
+
+def test_remaining_energy_is_the_ocv_integral_down_to_soc_min(pset):
+    plant = Plant(pset, initial_soc=0.63)
+    assert plant.remaining_energy_ws() == pytest.approx(plant.usable_energy_ws, rel=1e-12)
+    follow(plant, np.full(200, 12.0))
+    s = plant.state
+    assert plant.remaining_energy_ws() == pytest.approx(ocv_energy_ws(s.soc, 0.0, pset.battery, plant.capacity_ah), rel=1e-12)
+    # what was drawn plus what is left is what there was (to the rounding of the SoC integration)
+    assert s.energy_drawn_ws + plant.remaining_energy_ws() == pytest.approx(plant.usable_energy_ws, rel=1e-4)

@@ -198,6 +198,7 @@ def test_table_4_10_grid(pset):
             assert s["shortfall_km"] > 0.05 * best_km
     table = "\n".join(f"SoC {r[0]:.0%} beta2 {r[1]:g}: required {r[2]:.2f} km (best {r[3]:.2f}), obtained {r[4]:.2f} km, "
                       f"{r[5]:+.2f} % {r[6]}" for r in rows)
+    print("\n" + table)
     for r in rows:
         if r[2] < 0.9 * r[3]:
             assert abs(r[5]) <= 1.5, table
