@@ -309,6 +309,8 @@ def tyre_section(result: FitResult, axle: str, existing: dict | None, fallback: 
     if result.quality["camber_identified"] or f"{axle}_camber_n_per_rad" not in sec:
         sec[f"{axle}_camber_n_per_rad"] = max(v["camber_stiffness_n_per_rad"], 0.0)
         sources[f"{axle}_camber_n_per_rad"] = f"fit-tyre pacejka: camber_per_n * {v['nominal_load_n']:.6g} N"
+        if v["camber_stiffness_n_per_rad"] < 0:
+            sources[f"{axle}_camber_n_per_rad"] += f" (fitted {v['camber_stiffness_n_per_rad']:.4g} < 0, clipped to 0: the lateral model needs >= 0)"
     table = pacejka_table(result, axle)
     sec[f"pacejka_{axle}"] = table
     sec["pacejka"] = table

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ecobench.models.lateral import (
-    DriveSeries, LateralVehicle, LinearTyres, MagicFormulaTyre, MagicFormulaTyres, State, simulate, simulate_response,
+    DriveSeries, LateralVehicle, LinearTyres, MagicFormulaTyre, MagicFormulaTyres, State, simulate_response,
 )
 from ecobench.models.tyre import cornering_stiffness_n_per_rad, linear_fy, magic_formula_fy, peak_slip_rad
 from ecobench.params.presets import load_preset
