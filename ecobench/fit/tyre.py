@@ -548,12 +548,27 @@ def sensitivity_sweep(
     -------
     SensitivityResult
         ``extra["table"]``: the Table-3.10-like rows of the last pass (coefficient, 1-based
-        iteration in its grid, minimising value, errors there). ``extra["one_at_a_time"]``: the
-        set made of the four minimisers together (the thesis's reading). ``values``: the tuned set,
-        the lowest combined error among the a-priori set, that combination, and every set
-        simulated in the sweeps (a one-at-a-time minimiser may not combine well with the others,
-        which is reported). ``extra["a_priori"]`` / ``extra["tuned"]``: errors and yaw prediction
-        horizon; ``quality``: error reductions (%) of the tuned set against the a-priori one.
+        iteration in its grid, minimising value, errors there, the value the others were held at).
+        ``extra["one_at_a_time"]``: the set made of the four minimisers of the first pass together
+        (the thesis's reading of Table 3.10). ``values``: the tuned set, the lowest combined error
+        among the a-priori set, that combination and the best single-coefficient change (a
+        one-at-a-time minimiser found with the others at their a-priori values may not combine
+        well, which a warning reports). ``extra["a_priori"]`` / ``extra["tuned"]``: errors and
+        yaw prediction horizon; ``quality``: error reductions (%) of tuned against a priori.
+        ``curves`` (not in the JSON summary): every swept value's errors, and the running yaw
+        error over time, for :func:`ecobench.report.tyre.plot_sensitivity`.
+
+    Example
+    -------
+    >>> from ecobench.models.lateral import LateralVehicle
+    >>> from ecobench.params.presets import load_preset
+    >>> from ecobench.params.presets.lateral_study import A_PRIORI
+    >>> from ecobench.data.cycles import dataset_path
+    >>> run = load_reference(dataset_path("tyre/reference_10mps.csv"))
+    >>> res = sensitivity_sweep(LateralVehicle.from_params(load_preset("lateral-study")), run, A_PRIORI,
+    ...                         {"cr1": (5000.0, 90000.0, 5000.0)})
+    >>> res.extra["tuned"]["yaw_error_pct"] < res.extra["a_priori"]["yaw_error_pct"]
+    True
     """
     grid = dict(TABLE_3_9 if grid is None else grid)
     weights = {"vx": 1.0, "vy": 1.0, "yaw": 1.0} | (weights or {})

@@ -252,3 +252,19 @@ def test_lateral_study_preset_is_cited():
     for section in (p.vehicle, p.lateral, p.tyre):
         for key in section.model_fields_set - {"sources", "name", "provenance", "torque_min_nm", "speed_min_mps"}:
             assert key in section.sources, key
+
+
+def test_reference_unit_variants_are_converted(tmp_path):
+    frame = pd.read_csv(DATASETS / "reference_10mps.csv").head(40)
+    si = load_reference_from(frame, tmp_path / "si.csv")
+    other = frame.assign(vx_kmh=frame.vx_mps * 3.6, yaw_deg=np.degrees(frame.yaw_rad), steer_deg=np.degrees(frame.steer_rad),
+                         roll_deg=np.degrees(frame.roll_rad), bank_deg=np.degrees(frame.bank_rad))
+    other = other.drop(columns=["vx_mps", "yaw_rad", "steer_rad", "roll_rad", "bank_rad"])
+    conv = load_reference_from(other, tmp_path / "units.csv")
+    for name in ("vx_mps", "yaw_rad", "steer_rad", "roll_rad", "bank_rad", "grade_rad"):
+        np.testing.assert_allclose(getattr(conv, name), getattr(si, name), rtol=1e-12, atol=1e-12)
+
+
+def load_reference_from(frame: pd.DataFrame, path: Path):
+    frame.to_csv(path, index=False)
+    return load_reference(path)
