@@ -749,13 +749,14 @@ def _extract_levels(name, bgr, lab, plot_box, interior, detection, speed_axis, t
     n, labels, stats, _ = cv2.connectedComponentsWithStats((~barrier).astype(np.uint8), connectivity=4)
     h, w = line.shape
     big = np.zeros(n, dtype=bool)
-    big[1:] = stats[1:, cv2.CC_STAT_AREA] >= max(30, 0.0005 * h * w)
+    # small regions are label interiors and slivers between a label and its line
+    big[1:] = stats[1:, cv2.CC_STAT_AREA] >= max(100, 0.002 * h * w)
     labels = np.where(big[labels], labels, 0)
     pairs = _adjacent_regions(labels, LABEL_GAP_PX + 3)
     blank = _blank_region(labels, pairs)
     if blank:
         pairs = {p: c for p, c in pairs.items() if blank not in p}
-    island_label, depth = _region_depths(labels, stats, pairs, blank)
+    island_label, depth = _region_depths(labels, pairs, blank, line, levels)
     max_depth = max(depth.values()) if depth else 0
     if island_label is None or max_depth not in (len(levels) - 1, len(levels)):
         raise InputError(f"{name}: found {max_depth + 1 if depth else 0} nested iso-efficiency lines for "
@@ -789,7 +790,8 @@ def _adjacent_regions(labels: np.ndarray, radius: int) -> dict[tuple[int, int], 
 
 
 def _blank_region(labels: np.ndarray, pairs: dict) -> int:
-    """The infeasible region: holds the frame's top-right corner and borders three or more regions."""
+    """The infeasible region: holds the frame's top-right corner and borders two or more regions
+    (a corner region bordering one region is the outermost band of a map that fills the frame)."""
     h, w = labels.shape
     corner = labels[: max(3, h // 20), w - max(3, w // 20):]
     found = corner[corner > 0]
@@ -797,40 +799,59 @@ def _blank_region(labels: np.ndarray, pairs: dict) -> int:
         return 0
     cand = int(np.bincount(found).argmax())
     degree = sum(1 for p in pairs if cand in p)
-    return cand if degree >= 3 else 0
+    return cand if degree >= 2 else 0
 
 
-def _region_depths(labels, stats, pairs, blank) -> tuple[int | None, dict[int, int]]:
-    """The innermost region and each region's number of line crossings from it."""
-    h, w = labels.shape
+def _region_depths(labels, pairs, blank, line, levels) -> tuple[int | None, dict[int, int]]:
+    """The innermost region and each region's number of line crossings from it.
+
+    Any region could be the innermost one: it must give between ``len(levels) - 1`` and
+    ``len(levels)`` crossings to the farthest region. Of those that do, the one whose levelled
+    lines a quadratic surface in speed and torque fits best is taken (a wrong choice gives the
+    lines levels that rise and fall across the map).
+    """
     neighbours: dict[int, set[int]] = {}
     for a, b in pairs:
         neighbours.setdefault(a, set()).add(b)
         neighbours.setdefault(b, set()).add(a)
-    candidates = []
-    for r, nb in neighbours.items():
-        x, y, bw, bh, area = stats[r]
-        inside = x > 1 and y > 1 and x + bw < w - 1 and y + bh < h - 1
-        if r != blank and len(nb) == 1 and inside:
-            candidates.append((area, r))
-    if not candidates:
-        return None, {}
-    # the innermost region is the enclosed leaf farthest (in crossings) from everything else
-    best = None
-    for _, r in sorted(candidates, reverse=True):
-        depth = {r: 0}
-        frontier = [r]
-        while frontier:
-            nxt = []
-            for q in frontier:
-                for p in neighbours.get(q, ()):
-                    if p not in depth:
-                        depth[p] = depth[q] + 1
-                        nxt.append(p)
-            frontier = nxt
-        if best is None or max(depth.values()) > max(best[1].values()):
-            best = (r, depth)
+    best, best_rms = (None, {}), np.inf
+    for r in sorted(neighbours):
+        if r == blank:
+            continue
+        depth = _bfs(neighbours, r)
+        if max(depth.values()) not in (len(levels) - 1, len(levels)):
+            continue
+        rms = _quadratic_rms(_line_values(labels, depth, line, levels))
+        if rms < best_rms:
+            best, best_rms = (r, depth), rms
     return best
+
+
+def _quadratic_rms(value: np.ndarray) -> float:
+    """RMS residual of ``value ~ 1 + x + x^2 + y + y^2`` over the levelled pixels (every 3rd)."""
+    ys, xs = np.nonzero(np.isfinite(value))
+    ys, xs = ys[::3], xs[::3]
+    if xs.size < 20:
+        return np.inf
+    x, y = xs / max(xs.max(), 1), ys / max(ys.max(), 1)
+    design = np.stack([np.ones_like(x), x, x * x, y, y * y], axis=1)
+    v = value[ys, xs]
+    coef, *_ = np.linalg.lstsq(design, v, rcond=None)
+    return float(np.sqrt(np.mean((v - design @ coef) ** 2)))
+
+
+def _bfs(neighbours: dict[int, set[int]], start: int) -> dict[int, int]:
+    depth = {start: 0}
+    frontier = [start]
+    while frontier:
+        nxt = []
+        for q in frontier:
+            for p in neighbours.get(q, ()):
+                if p not in depth:
+                    depth[p] = depth[q] + 1
+                    nxt.append(p)
+        frontier = nxt
+    return depth
 
 
 def _line_values(labels, depth, line, levels) -> np.ndarray:
