@@ -69,8 +69,67 @@ def rotor_blocking() -> list[dict]:
     }]
 
 
+#: copper / iron / friction losses of the 1.2 kW bench motor (chosen, not published: the fitted
+#: paraboloid of the feasible map lands at B0 ~ 92.6 %, see datasets/bench/README.md)
+BENCH_MOTOR_LOSSES = {"copper_w_per_nm2": 0.025, "iron_w_per_rpm1p5": 0.01, "friction_w_per_rpm": 0.02,
+                      "power_max_w": 1.0e9, "torque_max_nm": 98.0}
+BENCH_WHEEL_RADIUS_M = 0.34  # the test-bench preset's wheel (rpm axis <-> Table 5.2 m/s lines)
+
+
+class _BenchLossMap:
+    """The loss model bounded by the Table 5.2 envelope, in the shape ``render_map_image`` draws
+    (``efficiency_pct`` and ``torque_limit_nm`` of speed in rpm)."""
+
+    def efficiency_pct(self, speed_rpm, torque_nm):
+        from ecobench.synth.efficiency_map import loss_model_efficiency_pct
+
+        return loss_model_efficiency_pct(speed_rpm, torque_nm, BENCH_MOTOR_LOSSES)
+
+    def torque_limit_nm(self, speed_rpm):
+        from ecobench.models.efficiency import RAD_S_PER_RPM
+        from ecobench.models.torque_limit import torque_limit_nm
+        from ecobench.params.presets import load_preset
+
+        import numpy as np
+
+        speed_mps = np.asarray(speed_rpm, dtype=float) * RAD_S_PER_RPM * BENCH_WHEEL_RADIUS_M
+        return torque_limit_nm(speed_mps, load_preset("test-bench").torque_limit)
+
+
+def efficiency_map() -> list[dict]:
+    """ANSYS-like map of the 1.2 kW bench motor: loss model inside the Table 5.2 envelope, as a wide
+    grid CSV and as a picture with a colour bar."""
+    import numpy as np
+
+    from ecobench.data.efficiency_map import map_from_samples, write_grid_csv
+    from ecobench.synth.efficiency_map import loss_model_map
+    from ecobench.synth.map_image import MapImageSpec, render_map_image
+
+    seed, noise = 57, 0.2
+    frame = loss_model_map(seed, losses=BENCH_MOTOR_LOSSES, speed_max_rpm=400.0, n_speed=41, n_torque=50,
+                           noise_pct=noise)
+    limit = _BenchLossMap().torque_limit_nm(frame["speed_rpm"].to_numpy())
+    frame.loc[frame["torque_nm"].to_numpy() > limit + 1e-9, "efficiency_pct"] = np.nan
+    write_grid_csv(map_from_samples(frame, source="synthetic", fmt="grid"), HERE / "efficiency_map_grid.csv", rows="torque")
+    spec = MapImageSpec(cmap="jet", style="continuous", width_px=1000, height_px=800, speed_range=(0.0, 400.0),
+                        torque_range=(0.0, 100.0), colorbar_range=(40.0, 96.0),
+                        title="1.2 kW bench motor efficiency map (synthetic, ANSYS-like)")
+    render_map_image(HERE / "efficiency_map.png", spec, seed=seed, known=_BenchLossMap())
+    losses = ", ".join(f"{k} {v:g}" for k, v in BENCH_MOTOR_LOSSES.items() if k != "power_max_w")
+    model = (f"loss model P_loss = k_cu T^2 + k_fe n^1.5 + k_fr n ({losses}); cells above the Table 5.2 envelope "
+             f"(wheel radius {BENCH_WHEEL_RADIUS_M} m) blank")
+    return [
+        {"file": "efficiency_map_grid.csv", "description": "bench motor efficiency map, wide grid (torque_nm down, speed_rpm across, percent)",
+         "generator": "ecobench.synth.efficiency_map.loss_model_map", "seed": seed,
+         "parameters": f"{model}; 10-400 rpm by 10, 2-98 Nm by 2, noise {noise} % (1 sigma)"},
+        {"file": "efficiency_map.png", "description": "the same loss model drawn as a datasheet picture with a colour bar",
+         "generator": "ecobench.synth.map_image.render_map_image", "seed": seed,
+         "parameters": f"{model}; jet, continuous, 1000x800 px, axes 0-400 rpm x 0-100 Nm, colour bar 40-96 %, no noise"},
+    ]
+
+
 #: one entry per generator; append yours
-GENERATORS = [throttle_sweep, thermal_logs, rotor_blocking]
+GENERATORS = [throttle_sweep, thermal_logs, rotor_blocking, efficiency_map]
 
 
 def main() -> None:
