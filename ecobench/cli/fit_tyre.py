@@ -22,8 +22,8 @@ PACEJKA_HELP = """Fit the magic formula (B, C, mu with D = mu Fz, E, camber thru
 DATA is a CSV with slip_angle_rad (or slip_angle_deg), fy_n, fz_n and optionally camber_rad
 (or camber_deg), or a .tir file (its pure lateral force is sampled at 0.5-1.5 x its nominal load
 and fitted). Reports B*C*D per load and the linear coefficients at the nominal load (C1 = B C D,
-C2 = camber thrust x load). With --params, [tyre] (this axle's linear coefficients) and
-[tyre.pacejka_<axle>] / [tyre.pacejka] are written; other tables are kept.
+C2 = camber thrust x load). With --params, \\[tyre] (this axle's linear coefficients) and
+\\[tyre.pacejka_<axle>] / \\[tyre.pacejka] are written; other tables are kept.
 
 Examples:
 
@@ -36,7 +36,7 @@ SENSITIVITY_HELP = """Tune the four linear tyre coefficients by the one-at-a-tim
 
 REFERENCE is a CSV with time_s, vx_mps, vy_mps, yaw_rad, steer_rad, roll_rad and optionally
 torque_nm, grade_rad, bank_rad, yaw_rate_radps. Each coefficient is swept over its range with the
-others at their a-priori values (the [tyre] table of --params, default the lateral-study preset),
+others at their a-priori values (the \\[tyre] table of --params, default the lateral-study preset),
 all simulations vectorised. Reports the Table 3.10-like minimisers, the error reduction against
 the a-priori set and the yaw prediction horizon (running yaw error under 10 %).
 
@@ -67,7 +67,7 @@ def _params_or_preset(params: Path | None):
 def pacejka(
     data: Annotated[Path, typer.Argument(help="Force-slip CSV or .tir file.", show_default=False)],
     axle: Annotated[str, typer.Option(help="Which axle's tyre: front or rear.")] = "front",
-    params: Annotated[Path | None, typer.Option("--params", "-p", help="Parameter set to write [tyre] into (created if missing).")] = None,
+    params: Annotated[Path | None, typer.Option("--params", "-p", help="Parameter set to write \\[tyre] into (created if missing).")] = None,
     nominal_load_n: Annotated[float | None, typer.Option(help="Load for the linear coefficients (default: static axle load from --params, else the .tir nominal load, else the median load).")] = None,
     tir_out: Annotated[Path | None, typer.Option(help="Also write the fitted tyre as a PAC2002 .tir file.")] = None,
     max_rms_fraction: Annotated[float | None, typer.Option(help="Exit 1 when the RMS force error / D is above this.")] = None,
@@ -159,13 +159,13 @@ def _render_pacejka(console, result, params) -> None:
 @app.command("sensitivity", help=SENSITIVITY_HELP)
 def sensitivity(
     reference: Annotated[Path, typer.Argument(help="Reference run CSV.", show_default=False)],
-    params: Annotated[Path | None, typer.Option("--params", "-p", help="Parameter set with [vehicle], [lateral] and the a-priori [tyre] (default: the lateral-study preset).")] = None,
+    params: Annotated[Path | None, typer.Option("--params", "-p", help="Parameter set with \\[vehicle], \\[lateral] and the a-priori \\[tyre] (default: the lateral-study preset).")] = None,
     range_: Annotated[list[str] | None, typer.Option("--range", help="NAME=MIN:MAX:STEP, replaces Table 3.9 for that coefficient (repeatable).")] = None,
     sweep: Annotated[str, typer.Option(help="Coefficients to sweep, comma-separated.")] = "cf1,cr1,cf2,cr2",
     weights: Annotated[str, typer.Option(help="Weights of the combined error, e.g. vx=1,vy=1,yaw=1.")] = "vx=1,vy=1,yaw=1",
     passes: Annotated[int, typer.Option(help="1 = the thesis's test; more = sweep again around the best set (coordinate descent).")] = 1,
     max_step_s: Annotated[float, typer.Option(help="Largest integration step (s).")] = 0.025,
-    update: Annotated[bool, typer.Option("--update", help="Write the tuned coefficients to [tyre] of --params.")] = False,
+    update: Annotated[bool, typer.Option("--update", help="Write the tuned coefficients to \\[tyre] of --params.")] = False,
     max_yaw_error_pct: Annotated[float | None, typer.Option(help="Exit 1 when the tuned yaw error (%) is above this.")] = None,
     plot: PlotOpt = None,
     json_out: JsonOpt = False,
