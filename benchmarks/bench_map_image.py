@@ -10,7 +10,8 @@ from seeded known maps) it prints:
    (target <= 1 point continuous, <= half a band banded);
 3. the paraboloid fitted from the picture against the one fitted from the underlying data
    (target: B0 within 1 point, centres within 2 % of the axis span);
-4. the island centre against the maximum of the known map.
+4. the island centre against the maximum of the known map (iso-line maps: the centroid of the
+   region inside the highest line, which is not the maximum when the map is skewed).
 """
 
 from __future__ import annotations
@@ -39,12 +40,20 @@ CONFIGS = {
                                                         height_px=480, band_step_pct=7.0),
     "jet continuous JPEG 480x384": MapImageSpec(cmap="jet", fmt="jpg", width_px=480, height_px=384),
     "viridis horizontal bar PNG": MapImageSpec(cmap="viridis", colorbar_orientation="horizontal"),
+    "iso-lines only (--levels) JPEG q75": MapImageSpec(style="lines", fmt="jpg"),
 }
+
+
+def _truth(truth, speed, torque):
+    """What the picture can show: clipped to the colour bar (iso-line maps: the map itself)."""
+    if truth.spec.style == "lines":
+        return truth.known.efficiency_pct(speed, torque)
+    return truth.clipped_truth(speed, torque)
 
 
 def _truth_fit(truth):
     table = truth.known.table(np.linspace(0, 800, 81), np.linspace(0, 190, 77))
-    table = table.assign(efficiency_pct=truth.clipped_truth(table["speed_rpm"], table["torque_nm"]))
+    table = table.assign(efficiency_pct=_truth(truth, table["speed_rpm"], table["torque_nm"]))
     return fit_efficiency(table).values
 
 
@@ -64,14 +73,18 @@ def run(seeds: int, repeats: int) -> None:
         times, med, p95, db0, dnc, dtc, isl = [], [], [], [], [], [], []
         for seed in range(seeds):
             truth = render_map_image(folder / f"m{seed}.{spec.fmt}", spec, seed=1000 + seed)
-            opts = ImageOptions(speed_range=spec.speed_range, torque_range=spec.torque_range,
-                                colorbar_range=spec.colorbar_range)
+            if spec.style == "lines":
+                opts = ImageOptions(speed_range=spec.speed_range, torque_range=spec.torque_range,
+                                    levels=list(spec.line_levels))
+            else:
+                opts = ImageOptions(speed_range=spec.speed_range, torque_range=spec.torque_range,
+                                    colorbar_range=spec.colorbar_range)
             for _ in range(repeats):
                 t0 = time.perf_counter()
                 ext = extract_map_samples(truth.path, opts)
                 times.append(time.perf_counter() - t0)
             s = ext.samples
-            err = np.abs(s["efficiency_pct"] - truth.clipped_truth(s["speed_rpm"], s["torque_nm"]))
+            err = np.abs(s["efficiency_pct"] - _truth(truth, s["speed_rpm"], s["torque_nm"]))
             med.append(float(np.median(err)))
             p95.append(float(np.percentile(err, 95)))
             ref, got = _truth_fit(truth), fit_efficiency(s).values

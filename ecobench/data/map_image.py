@@ -760,7 +760,8 @@ def _extract_levels(name, bgr, lab, plot_box, interior, detection, speed_axis, t
     max_depth = max(depth.values()) if depth else 0
     if island_label is None or max_depth not in (len(levels) - 1, len(levels)):
         raise InputError(f"{name}: found {max_depth + 1 if depth else 0} nested iso-efficiency lines for "
-                         f"{len(levels)} --levels; check --levels (every drawn line, low to high) and --plot-box")
+                         f"{len(levels)} --levels; check --levels (every drawn line, low to high) and --plot-box "
+                         "(the lines must split the plot into regions, ended by the frame or a drawn torque-limit line)")
     value = _line_values(labels, depth, line, levels)
     cls = np.where(np.isfinite(value), -1, REASONS.index("background")).astype(np.int8)
     cls[line & ~np.isfinite(value)] = REASONS.index("dark")

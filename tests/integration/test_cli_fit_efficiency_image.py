@@ -89,6 +89,21 @@ def test_overrides_used_when_given(cli, picture):
     assert doc["image"]["samples"] == len(ext.samples)
 
 
+def test_iso_line_picture_with_levels(cli, tmp_path):
+    spec = MapImageSpec(style="lines", fmt="jpg", width_px=800, height_px=640)
+    truth = render_map_image(tmp_path / "lines.jpg", spec, seed=8)
+    levels = ",".join(f"{v:g}" for v in spec.line_levels)
+    doc = cli.json("fit-efficiency", truth.path, "--speed-range", "0", "800", "--torque-range", "0", "190",
+                   "--levels", levels)
+    assert doc["image"]["levels_pct"] == list(spec.line_levels)
+    ref = fit_efficiency(truth.known.table(np.linspace(0, 800, 81), np.linspace(0, 190, 77))).values
+    assert doc["values"]["b0_pct"] == pytest.approx(ref["b0_pct"], abs=1.0)
+    assert doc["values"]["speed_center_rpm"] == pytest.approx(ref["speed_center_rpm"], abs=0.02 * 800)
+    assert doc["values"]["torque_center_nm"] == pytest.approx(ref["torque_center_nm"], abs=0.02 * 190)
+    _bad(cli, tmp_path, truth.path, "--speed-range", "0", "800", "--torque-range", "0", "190", "--levels", "80,84",
+         words=("--levels",))
+
+
 # ---------------------------------------------------------------------------------------------
 # bad pictures and options: exit 2, one line, outputs untouched
 
