@@ -1,53 +1,71 @@
 """Eco-driving NMPC (SPEC §8, thesis eq. 4.24): torque plan over a 10 s horizon, one move applied.
 
-Problem (single shooting: the N torques are the only decision variables)::
+Problem (multiple shooting: decision ``w = [T_0..T_{N-1}, v_1..v_N]``, the speeds tied to the
+torques by equality constraints)::
 
-    min_T  beta1 beta2 phi1(e_N)
+    min_w  beta1 beta2 phi1(e_N)
            + sum_{k=0}^{N-1} [ beta2 * r(v_k, T_k) + (v_{k+1} - v_ref,k)^2
                                + w_T (T_k / T_max)^2 + w_dT ((T_k - T_{k-1}) / T_max)^2 ]
-    s.t.   T_min <= T_k <= T_max,   T_k <= T_limit(v_k)  (smooth envelope of [torque_limit])
-           v_min <= v_{k+1} <= v_max,   e_{k+1} - e_0 <= energy budget,   x_{k+1} = RK4(x_k, T_k)
+    s.t.   v_{k+1} = RK4(v_k, T_k)  (SPEC §1 aero, rolling, grade; torque held over the sample)
+           T_min <= T_k <= T_max,   T_k <= T_limit(v_k)  (smooth envelope of [torque_limit])
+           v_min <= v_{k+1} <= v_max,   e_{k+1} - e_0 <= energy left in the battery
 
 ``speed_ref_mps[k]`` is the intended speed at ``t + (k+1) Ts``, compared with the predicted
 ``v_{k+1}`` (the measured ``v_0`` cannot be changed, so every tracking term depends on a decision).
 ``T_{-1}`` is the torque applied at the previous step; the rate weight ``w_dT`` (J2/J4 of §4.3.4) is
-0 by default and set through ``[controller] torque_rate_weight``.
+0 by default (``[controller] torque_rate_weight`` or ``torque_rate_weight=``); ``w_T`` is
+``[controller] torque_effort_weight`` (1e-3). A measured speed outside ``[v_min, v_max]`` (sensor
+noise) is clipped to it before the solve.
 
-Efficiency term ``r``
----------------------
-The thesis rewards ``-eta`` at every step. That reward is paid whatever the motor does: at rest
-with ``v_ref = 0`` a torque near the efficiency centre ``T_c`` earns ~7 points per step, so the
-plain form pushes and brakes the bike on the spot, spending energy to collect "efficiency"
-(``tests/unit/test_nmpc.py`` shows it). The shipped form penalises the *inefficiency* of motoring
-instead::
+Efficiency term ``r`` (the shipped choice)
+------------------------------------------
+The thesis rewards ``-eta`` at every step. That reward is paid whatever the motor does: at rest with
+``v_ref = 0`` a torque near the efficiency centre ``T_c`` earns ~7 points per step, so the plain
+form pushes the bike off and brakes it again, spending energy to collect "efficiency"; with more
+beta2 it also drives faster than asked, towards the centre speed (the issue-8 reference problem uses
+*more* energy as beta2 rises: ``benchmarks/RESULTS.md``). The shipped form charges the motor's
+*losses* instead::
 
-    r = w(P_mech) * (100 - eta),      w(P) = P+ / (P+ + P_gate),  P+ = smooth max(P, 0)
+    r = (P_batt(v, T) - P_mech(v, T)) Ts / E_ref  =  P_mech (1/eta - 1) Ts / E_ref   (motoring)
 
-``r >= 0`` and ``r = 0`` when the motor does not deliver power (rest, coasting, braking), so no
-torque pattern can lower the cost below doing nothing; while motoring it still prefers operating
-points near the efficiency centre exactly as ``-eta`` does (``w -> 1`` above a few hundred watts).
-``P_gate`` is 10 % of the power at the efficiency centre, ``0.1 T_c omega_c`` (121 W for the
-Forest-Litio motor). ``form="reference"`` keeps the plain ``-beta2 eta`` of the issue-8 reference
-problem; ``efficiency_term="plain"`` puts it in the shipped form for comparison.
+that is the inefficiency ``1/eta - 1`` weighted by the mechanical power share. ``r >= 0``, ``r = 0``
+when no power flows (rest, coasting), and it grows with any power, so no torque pattern can lower
+the cost by spending energy; at a given power it still prefers the operating points near the
+efficiency centre, which is what the thesis's term is for. Raising beta2 now only ever asks for
+less energy, so the energy coefficient falls monotonically with beta2 (tested), as the energy loop
+needs. ``form="reference"`` keeps the plain ``-beta2 eta``; ``efficiency_term="plain"`` puts it in
+the shipped form for comparison (``tests/unit/test_nmpc.py`` shows the difference at rest).
 
 Energy term ``phi1``
 --------------------
 ``phi1 = (e_N - e_0) / E_ref`` with ``E_ref`` the battery energy of one sample period of steady
-cruising at the motor's efficiency-centre speed on a flat road (the prediction model's own numbers:
-~300 Ws for the Forest-Litio bike). With ``beta1 = 1`` one such sample weighs as much as a
-1 (m/s)^2 tracking error or one efficiency point, so the three terms of eq. 4.24 are on one scale.
-The reference form uses the issue's ``(e_N - e_0) / 3600`` (Wh).
+cruising at the motor's efficiency-centre speed on a flat road, from the prediction model itself
+(305 Ws for the Forest-Litio bike). With ``beta1 = 1`` one such cruising second weighs as much as a
+1 m/s tracking error held for one second, so the terms of eq. 4.24 sit on one scale and beta2 in
+0–5 spans pure tracking to strong saving (WLTC class 1 without noise: 41.9 Ws/m at beta2 = 0,
+39.3 at 2, 37.2 at 5). The reference form uses the issue's ``(e_N - e_0) / 3600`` (Wh).
 
-Solver
-------
-CasADi builds the single-shooting problem and its exact derivatives. The solve is CasADi's
-``sqpmethod`` (exact Hessian, convexified by eigenvalue clipping, ``daqp`` for the 10-variable
-QPs), warm-started from the shifted previous plan and its multipliers. The cost has several local
-optima (pulse-and-glide versus steady torque); the warm start keeps the controller on the branch it
-is already following, which is what keeps the applied torque smooth. When a solve fails (iteration
-limit, infeasible QP, NaN) the step returns the shifted previous plan clipped to the current
-bounds, flagged ``fallback=True`` and counted in :attr:`NmpcController.stats`; it never raises.
-The solve is deterministic: same inputs and history, same output.
+Solver (measured choices, ``benchmarks/RESULTS.md``)
+-----------------------------------------------------
+CasADi builds the problem and its exact derivatives (SX). The solve is CasADi's ``sqpmethod``: exact
+Hessian convexified by eigenvalue reflection, ``daqp`` for the 20-variable QPs, torque scaled by
+``T_max`` inside the solver, print-outs off, ``error_on_fail`` off. Multiple shooting keeps the
+Lagrangian Hessian block-diagonal (10.5k SX instructions against 29k for single shooting), which
+roughly halved the time per iteration; ``daqp`` beat ``qrqp`` and ``qpOASES`` on these QPs.
+The solve is warm-started from the shifted previous solution and its multipliers: the cost has
+several local optima (pulse-and-glide against steady torque) and the start decides which one you
+get, so the warm start keeps the controller on the branch it already follows. Outcomes:
+
+- converged (``success=True``);
+- not converged from the warm start: one retry from the tracking feed-forward plan (the warm start
+  can sit on a plateau, e.g. braking at rest does nothing);
+- still not converged but an attempt ended on a feasible plan (iteration limit reached while
+  creeping along a flat valley): that plan is applied, ``success=False``, counted as ``suboptimal``;
+- no feasible plan: the shifted previous plan clipped to the current bounds is applied,
+  ``fallback=True``, counted in ``fallbacks``. The controller never raises on a failed solve.
+
+Every non-converged step is counted in ``stats["failures"]``. The solve is deterministic: the
+same inputs and history give the same output.
 """
 
 from __future__ import annotations
@@ -64,10 +82,12 @@ from ecobench.models.efficiency import RAD_S_PER_RPM
 from ecobench.models.torque_limit import torque_limit_nm
 from ecobench.params.schema import Controller, ParameterSet
 
-EFFICIENCY_TERMS = ("gated", "plain")
-GATE_POWER_SHARE = 0.1  # P_gate = 0.1 * T_c * omega_c
+EFFICIENCY_TERMS = ("losses", "plain")
 REFERENCE_EFFORT_WEIGHT = 1e-3
 N_FIXED_PARAMS = 5  # v0, e0, T_prev, beta2, energy budget
+#: sqpmethod statuses taken as converged (a vanishing step at a feasible point is stationary: the
+#: reference form has kinks at T = 0 where the dual tolerance cannot be met)
+CONVERGED = ("Solve_Succeeded", "Search_Direction_Becomes_Too_Small")
 
 
 @dataclass
@@ -88,8 +108,10 @@ class NmpcStep:
 @dataclass
 class _History:
     solve_times_s: list[float] = field(default_factory=list)
+    cpu_times_s: list[float] = field(default_factory=list)
     iterations: list[int] = field(default_factory=list)
     failures: int = 0
+    suboptimal: int = 0
     fallbacks: int = 0
     steps: int = 0
 
@@ -103,13 +125,13 @@ class NmpcController:
         Parameter set with ``[vehicle]`` and ``[efficiency]``; ``[torque_limit]`` and
         ``[controller]`` are used when present.
     form
-        ``"shipped"`` (smoothed model, gated efficiency term, grade) or ``"reference"`` (the
-        issue-8 reference problem, for side-by-side timing with other tools).
+        ``"shipped"`` (smoothed model, loss-based efficiency term, grade, torque limit, energy
+        bound) or ``"reference"`` (the issue-8 reference problem, for side-by-side timing).
     horizon_steps, sample_time_s, beta1
         Override ``[controller]`` (defaults 10, 1 s, 1).
     efficiency_term
-        ``"gated"`` or ``"plain"``; default ``"gated"`` for the shipped form, ``"plain"`` for the
-        reference form (see the module docstring).
+        ``"losses"`` or ``"plain"``; default ``"losses"`` for the shipped form, ``"plain"`` for
+        the reference form (see the module docstring).
     energy_budget_ws
         Upper bound on the energy state (``e_k <= budget``); default the pack energy
         ``V_nom * Ah * 3600`` when ``[battery]`` exists, else unbounded. Settable later.
@@ -127,7 +149,7 @@ class NmpcController:
     >>> from ecobench.params.presets import load_preset
     >>> nmpc = NmpcController(load_preset("forest-litio"))
     >>> step = nmpc.make_step(np.array([0.0, 5.0, 0.0]), np.full(10, 5.0), beta2=0.0)
-    >>> step.success, abs(step.predicted_speed_mps[-1] - 5.0) < 0.1
+    >>> step.success, bool(abs(step.predicted_speed_mps[-1] - 5.0) < 0.1)
     (True, True)
     """
 
@@ -152,7 +174,7 @@ class NmpcController:
         if self.horizon_steps < 1 or self.sample_time_s <= 0:
             raise InputError("NMPC horizon_steps must be >= 1 and sample_time_s > 0")
         self.beta1 = float(cfg.beta1 if beta1 is None else beta1)
-        self.efficiency_term = efficiency_term or ("plain" if form == "reference" else "gated")
+        self.efficiency_term = efficiency_term or ("plain" if form == "reference" else "losses")
         if self.efficiency_term not in EFFICIENCY_TERMS:
             raise InputError(
                 f"unknown efficiency term '{self.efficiency_term}'; expected one of: {', '.join(EFFICIENCY_TERMS)}"
@@ -176,28 +198,29 @@ class NmpcController:
         torque = -zero_torque_accel * m.veh.mass_kg * m.veh.wheel_radius_m
         return max(float(m.battery_power_w(v, torque)) * self.sample_time_s, 1.0)
 
-    def _gate(self, p_mech):
-        eff = self.model.eff
-        p_gate = GATE_POWER_SHARE * max(eff.torque_center_nm, 1.0) * max(eff.speed_center_rpm, 1.0) * RAD_S_PER_RPM
-        p_pos = 0.5 * (p_mech + ca.sqrt(p_mech * p_mech + (0.05 * p_gate) ** 2))
-        return p_pos / (p_pos + p_gate)
-
     def _efficiency_cost(self, v, t):
-        eta = self.model.efficiency_pct(v, t)
+        """Stage efficiency term: ``-eta`` (plain) or the motor's loss energy (shipped, module doc)."""
         if self.efficiency_term == "plain":
-            return -eta
-        return self._gate(self.model.mechanical_power_w(v, t)) * (100.0 - eta)
+            return -self.model.efficiency_pct(v, t)
+        loss_w = self.model.battery_power_w(v, t) - self.model.mechanical_power_w(v, t)
+        return loss_w * self.sample_time_s / self.energy_scale_ws
 
-    def _horizon(self, torque, p):
-        """Cost, constraints and trajectories of one torque plan (CasADi expressions)."""
+    def _stage_energy(self, v, t, grade):
+        """Battery energy of one sample from speed ``v`` with torque ``t`` (the RK4 energy increment)."""
+        _, _, e = self.model.step(0.0, v, 0.0, t, grade, self.sample_time_s)
+        return e
+
+    def _problem(self, w, p):
+        """Multiple-shooting cost and constraints for ``w = [T_0..T_{N-1}, v_1..v_N]``."""
         n, m = self.horizon_steps, self.model
-        v0, e0, t_prev, beta2 = p[0], p[1], p[2], p[3]
+        torque, speed = w[:n], w[n:]
+        v0, t_prev, beta2 = p[0], p[2], p[3]
         vref = p[N_FIXED_PARAMS:N_FIXED_PARAMS + n]
         grade = p[N_FIXED_PARAMS + n:N_FIXED_PARAMS + 2 * n]
         t_scale = m.veh.torque_max_nm
-        d, v, e = 0.0, v0, e0
-        speeds, energies, limits = [v0], [e0], []
-        cost = 0
+        cost, energy = 0, 0
+        defects, energies, limits = [], [], []
+        v = v0
         for k in range(n):
             tk = torque[k]
             cost += beta2 * self._efficiency_cost(v, tk) + self.effort_weight * (tk / t_scale) ** 2
@@ -206,33 +229,66 @@ class NmpcController:
             lim = m.torque_limit_nm(v)
             if lim is not None and k > 0:
                 limits.append(tk - lim)
-            d, v, e = m.step(d, v, e, tk, grade[k], self.sample_time_s)
-            cost += (v - vref[k]) ** 2
-            speeds.append(v)
-            energies.append(e)
-        cost += self.beta1 * beta2 * (e - e0) / self.energy_scale_ws
-        g = [ca.vertcat(*speeds[1:])]
+            _, v_next, e_k = m.step(0.0, v, 0.0, tk, grade[k], self.sample_time_s)
+            defects.append(speed[k] - v_next)
+            energy = energy + e_k
+            energies.append(energy)
+            cost += (speed[k] - vref[k]) ** 2
+            v = speed[k]
+        cost += self.beta1 * beta2 * energy / self.energy_scale_ws
+        g = [ca.vertcat(*defects)]
         if self.form == "shipped":
-            g.append(ca.vertcat(*energies[1:]) - e0)
+            g.append(ca.vertcat(*energies) / self.energy_scale_ws)
         if limits:
             g.append(ca.vertcat(*limits))
-        return cost, ca.vertcat(*g), ca.vertcat(*speeds), ca.vertcat(*energies)
+        return cost, ca.vertcat(*g)
+
+    def _simulate(self, torque, p):
+        """Speeds and energies (N+1 each, from the measured state) of a torque plan."""
+        n, m = self.horizon_steps, self.model
+        grade = p[N_FIXED_PARAMS + n:N_FIXED_PARAMS + 2 * n]
+        d, v, e = 0.0, p[0], p[1]
+        speeds, energies = [v], [e]
+        for k in range(n):
+            d, v, e = m.step(d, v, e, torque[k], grade[k], self.sample_time_s)
+            speeds.append(v)
+            energies.append(e)
+        return ca.vertcat(*speeds), ca.vertcat(*energies)
+
+    def _tracking_plan(self, p):
+        """``w`` of the plan that reaches each reference speed in one sample (clipped torque)."""
+        n, m = self.horizon_steps, self.model
+        veh = m.veh
+        vref = p[N_FIXED_PARAMS:N_FIXED_PARAMS + n]
+        grade = p[N_FIXED_PARAMS + n:N_FIXED_PARAMS + 2 * n]
+        v, torques, speeds = p[0], [], []
+        for k in range(n):
+            resist = -m.acceleration_mps2(v, 0.0, grade[k]) * veh.mass_kg * veh.wheel_radius_m
+            tk = resist + veh.mass_kg * veh.wheel_radius_m * (vref[k] - v) / self.sample_time_s
+            tk = ca.fmin(ca.fmax(tk, veh.torque_min_nm), veh.torque_max_nm)
+            _, v, _ = m.step(0.0, v, 0.0, tk, grade[k], self.sample_time_s)
+            v = ca.fmax(v, veh.speed_min_mps)
+            torques.append(tk)
+            speeds.append(v)
+        return ca.vertcat(*torques, *speeds)
 
     def _build(self) -> None:
         n = self.horizon_steps
-        torque = ca.SX.sym("T", n)
+        w = ca.SX.sym("w", 2 * n)
         p = ca.SX.sym("p", N_FIXED_PARAMS + 2 * n)
-        cost, g, speeds, energies = self._horizon(torque, p)
+        cost, g = self._problem(w, p)
         self._n_g = g.shape[0]
         self._n_lim = self._n_g - n - (n if self.form == "shipped" else 0)
-        self._trajectory = ca.Function("trajectory", [torque, p], [speeds, energies])
+        torque = ca.SX.sym("T", n)
+        self._trajectory = ca.Function("trajectory", [torque, p], list(self._simulate(torque, p)))
+        self._feedforward = ca.Function("feedforward", [p], [self._tracking_plan(p)])
         opts = {
             "qpsol": "daqp",
             "qpsol_options": {"error_on_fail": False},
             "hessian_approximation": "exact",
-            "convexify_strategy": "eigen-clip",
+            "convexify_strategy": "eigen-reflect",
             "max_iter": self.max_iter,
-            "tol_du": 1e-6,
+            "tol_du": 1e-3,
             "tol_pr": 1e-6,
             "print_header": False,
             "print_iteration": False,
@@ -240,7 +296,11 @@ class NmpcController:
             "print_time": False,
             "error_on_fail": False,
         }
-        self._solver = ca.nlpsol("nmpc", "sqpmethod", {"x": torque, "p": p, "f": cost, "g": g}, opts)
+        # the solver sees torque in units of T_max so that both halves of w have O(1) curvature
+        self._scale = np.concatenate([np.full(n, self.model.veh.torque_max_nm), np.ones(n)])
+        ws = ca.SX.sym("w_scaled", 2 * n)
+        cost, g = ca.substitute([cost, g], [w], [ws * self._scale])
+        self._solver = ca.nlpsol("nmpc", "sqpmethod", {"x": ws, "p": p, "f": cost, "g": g}, opts)
 
     # --- stepping ------------------------------------------------------------------------------
     def reset(self) -> None:
@@ -253,24 +313,27 @@ class NmpcController:
 
     def _bounds(self, speed_mps: float, budget_ws: float):
         n, veh = self.horizon_steps, self.model.veh
-        lbx = np.full(n, veh.torque_min_nm)
-        ubx = np.full(n, veh.torque_max_nm)
+        lbx = np.concatenate([np.full(n, veh.torque_min_nm), np.full(n, veh.speed_min_mps)])
+        ubx = np.concatenate([np.full(n, veh.torque_max_nm), np.full(n, veh.speed_max_mps)])
         if self._torque_limit_section is not None and self._torque_limit_section.lines:
             ubx[0] = max(float(torque_limit_nm(max(speed_mps, 0.0), self._torque_limit_section)), 0.0)
-        lbg = [np.full(n, veh.speed_min_mps)]
-        ubg = [np.full(n, veh.speed_max_mps)]
+        lbg, ubg = [np.zeros(n)], [np.zeros(n)]
         if self.form == "shipped":
             lbg.append(np.full(n, -np.inf))
-            ubg.append(np.full(n, budget_ws))
+            ubg.append(np.full(n, budget_ws / self.energy_scale_ws))
         lbg.append(np.full(self._n_lim, -np.inf))
         ubg.append(np.zeros(self._n_lim))
         return lbx, ubx, np.concatenate(lbg), np.concatenate(ubg)
 
-    def _initial_guess(self, lbx: np.ndarray, ubx: np.ndarray):
+    def _initial_guess(self, lbx: np.ndarray, ubx: np.ndarray, p: np.ndarray):
+        """Shifted previous solution and multipliers; a coasting plan when there is none."""
+        n = self.horizon_steps
         if self._plan is None:
-            return np.clip(np.zeros(self.horizon_steps), lbx, ubx), None, None
-        guess = np.clip(_shift(self._plan), lbx, ubx)
-        lam_x = _shift(self._lam_x)
+            torque = np.clip(np.zeros(n), lbx[:n], ubx[:n])
+            speeds = np.asarray(self._trajectory(torque, p)[0]).reshape(-1)[1:]
+            return np.clip(np.concatenate([torque, speeds]), lbx, ubx), None, None
+        guess = np.clip(np.concatenate([_shift(self._plan[:n]), _shift(self._plan[n:])]), lbx, ubx)
+        lam_x = np.concatenate([_shift(self._lam_x[:n]), _shift(self._lam_x[n:])])
         lam_g = np.concatenate([_shift(chunk) for chunk in self._split_g(self._lam_g)])
         return guess, lam_x, lam_g
 
@@ -308,52 +371,78 @@ class NmpcController:
         state = np.asarray(state, dtype=float).reshape(-1)
         vref = np.broadcast_to(np.asarray(speed_ref_mps, dtype=float).reshape(-1), (n,))
         grade = np.zeros(n) if self.form == "reference" else np.broadcast_to(np.asarray(grade_pct, dtype=float), (n,))
-        v0, e0 = float(state[1]), float(state[2])
+        veh = self.model.veh
+        # a noisy sensor may read below 0 or above v_max; the bike itself cannot be there
+        v0, e0 = float(np.clip(state[1], veh.speed_min_mps, veh.speed_max_mps)), float(state[2])
         budget = max(self.energy_budget_ws - e0, 0.0)
         p = np.concatenate([[v0, e0, self._last_torque, float(beta2), budget], vref, grade])
         lbx, ubx, lbg, ubg = self._bounds(v0, budget)
-        x0, lam_x0, lam_g0 = self._initial_guess(lbx, ubx)
+        x0, lam_x0, lam_g0 = self._initial_guess(lbx, ubx, p)
         args = {"x0": x0, "p": p, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
         if lam_x0 is not None:
             args.update(lam_x0=lam_x0, lam_g0=lam_g0)
-        start = time.perf_counter()
-        sol = self._solver(**args)
-        elapsed = time.perf_counter() - start
-        stats = self._solver.stats()
-        plan = np.asarray(sol["x"]).reshape(-1)
-        success = stats.get("return_status") == "Solve_Succeeded" and _feasible(sol, args)
-        return self._finish(plan, sol, p, lbx, ubx, success, stats, elapsed)
+        start, start_cpu = time.perf_counter(), time.thread_time()
+        attempts = [self._solve(args)]
+        if not attempts[0][2]:
+            # the warm start can sit on a plateau (e.g. braking at rest does nothing): retry once
+            # from the tracking feed-forward plan before giving up
+            retry = dict(args, x0=np.clip(np.asarray(self._feedforward(p)).reshape(-1), lbx, ubx))
+            retry.pop("lam_x0", None)
+            retry.pop("lam_g0", None)
+            attempts.append(self._solve(retry))
+        elapsed, elapsed_cpu = time.perf_counter() - start, time.thread_time() - start_cpu
+        self._history.cpu_times_s.append(elapsed_cpu)
+        sol, stats, outcome = _pick(attempts)
+        return self._finish(sol, p, lbx, ubx, outcome, stats, elapsed)
 
-    def _finish(self, plan, sol, p, lbx, ubx, success, stats, elapsed) -> NmpcStep:
-        hist = self._history
+    def _solve(self, args: dict):
+        """One sqpmethod call -> ``(sol, stats, converged, feasible)`` in physical units."""
+        scale = self._scale
+        scaled = dict(args, x0=args["x0"] / scale, lbx=args["lbx"] / scale, ubx=args["ubx"] / scale)
+        if "lam_x0" in args:
+            scaled["lam_x0"] = args["lam_x0"] * scale
+        raw = self._solver(**scaled)
+        sol = {"x": np.asarray(raw["x"]).reshape(-1) * scale, "g": np.asarray(raw["g"]).reshape(-1),
+               "lam_x": np.asarray(raw["lam_x"]).reshape(-1) / scale, "lam_g": np.asarray(raw["lam_g"]).reshape(-1),
+               "f": float(raw["f"])}
+        stats = dict(self._solver.stats())
+        feasible = _feasible(sol, args)
+        return sol, stats, stats.get("return_status") in CONVERGED and feasible, feasible
+
+    def _finish(self, sol, p, lbx, ubx, outcome: str, stats: dict, elapsed: float) -> NmpcStep:
+        n, hist = self.horizon_steps, self._history
         hist.steps += 1
         hist.solve_times_s.append(elapsed)
         iters = int(stats.get("iter_count", 0))
         hist.iterations.append(iters)
         status = str(stats.get("return_status", "unknown"))
-        fallback = not success
-        if success:
-            self._plan = plan
-            self._lam_x = np.asarray(sol["lam_x"]).reshape(-1)
-            self._lam_g = np.asarray(sol["lam_g"]).reshape(-1)
+        usable = outcome in ("converged", "suboptimal")
+        if usable:
+            w = sol["x"]
+            torque = w[:n]
+            self._lam_x, self._lam_g = sol["lam_x"], sol["lam_g"]
         else:
-            hist.failures += 1
-            hist.fallbacks += 1
-            base = self._plan if self._plan is not None else np.zeros(self.horizon_steps)
-            plan = np.clip(_shift(base) if self._plan is not None else base, lbx, ubx)
-            self._plan = plan
-            self._lam_x = np.zeros_like(plan)
-            self._lam_g = np.zeros(self._n_g)
-        speeds, energies = self._trajectory(plan, p)
-        self._last_torque = float(plan[0])
+            previous = _shift(self._plan[:n]) if self._plan is not None else np.zeros(n)
+            torque = np.clip(previous, lbx[:n], ubx[:n])
+            self._lam_x, self._lam_g = np.zeros(2 * n), np.zeros(self._n_g)
+        hist.failures += int(outcome != "converged")
+        hist.suboptimal += int(outcome == "suboptimal")
+        hist.fallbacks += int(not usable)
+        if outcome == "suboptimal":
+            status = f"{status} (feasible iterate applied)"
+        elif not usable:
+            status = f"{status} (shifted previous plan applied)"
+        speeds, energies = (np.asarray(a).reshape(-1) for a in self._trajectory(torque, p))
+        self._plan = w if usable else np.concatenate([torque, speeds[1:]])
+        self._last_torque = float(torque[0])
         return NmpcStep(
-            torque_nm=float(plan[0]),
-            plan_torque_nm=plan.copy(),
-            predicted_speed_mps=np.asarray(speeds).reshape(-1),
-            predicted_energy_ws=np.asarray(energies).reshape(-1) - p[1],
+            torque_nm=float(torque[0]),
+            plan_torque_nm=np.array(torque, dtype=float),
+            predicted_speed_mps=speeds,
+            predicted_energy_ws=energies - p[1],
             solve_time_s=elapsed,
-            success=success,
-            fallback=fallback,
+            success=outcome == "converged",
+            fallback=not usable,
             status=status,
             iterations=iters,
         )
@@ -363,13 +452,30 @@ class NmpcController:
         """Solve-time statistics (s) and counts since the last :meth:`reset`."""
         hist = self._history
         times = np.asarray(hist.solve_times_s, dtype=float)
-        out = {"steps": hist.steps, "failures": hist.failures, "fallbacks": hist.fallbacks}
+        out = {"steps": hist.steps, "failures": hist.failures, "suboptimal": hist.suboptimal,
+               "fallbacks": hist.fallbacks}
         for name, q in (("median", 50), ("p90", 90), ("p99", 99)):
             out[f"solve_time_{name}_s"] = float(np.percentile(times, q)) if times.size else 0.0
         out["solve_time_max_s"] = float(times.max()) if times.size else 0.0
+        cpu = np.asarray(hist.cpu_times_s, dtype=float)
+        for name, q in (("median", 50), ("p90", 90), ("p99", 99), ("max", 100)):
+            out[f"solve_cpu_{name}_s"] = float(np.percentile(cpu, q)) if cpu.size else 0.0
         out["solve_time_mean_s"] = float(times.mean()) if times.size else 0.0
         out["iterations_mean"] = float(np.mean(hist.iterations)) if hist.iterations else 0.0
         return out
+
+
+def _pick(attempts: list) -> tuple[dict, dict, str]:
+    """The first converged attempt, else the feasible one with the lowest cost, else the last."""
+    for sol, stats, converged, _ in attempts:
+        if converged:
+            return sol, stats, "converged"
+    feasible = [a for a in attempts if a[3]]
+    if feasible:
+        sol, stats, _, _ = min(feasible, key=lambda a: a[0]["f"])
+        return sol, stats, "suboptimal"
+    sol, stats, _, _ = attempts[-1]
+    return sol, stats, "failed"
 
 
 def _feasible(sol: dict, args: dict, tol: float = 1e-5) -> bool:

@@ -11,7 +11,7 @@ Two forms share this module:
     floor)``, ``P_batt = P_mech / eta`` when ``P_mech >= 0`` and ``P_mech * eta`` otherwise, flat road.
 ``"shipped"``
     the same physics with the two kinks smoothed (``|T| ~ sqrt(T^2 + 1)``, the motoring /
-    generating switch blended over ~10 W) so that Newton steps see continuous curvature, and the
+    generating switch blended by ``tanh(P / 100 W)``, exact beyond a few hundred watts) so that Newton steps see continuous curvature, and the
     route grade and wind of SPEC §1.
 
 Rolling resistance opposes motion through ``tanh(v / 0.1 m/s)``, so a bike at rest with no torque
@@ -34,8 +34,9 @@ from ecobench.params.schema import ParameterSet
 
 FORMS = ("shipped", "reference")
 ROLL_SIGN_SPEED_MPS = 0.1  # width of the tanh that turns rolling resistance on as the wheel turns
-ABS_SMOOTH_NM = 1.0  # |T| ~ sqrt(T^2 + eps^2) in the shipped form
-SWITCH_SMOOTH_W = 10.0  # width of the motoring/generating blend in the shipped form
+BRAKE_FADE_SPEED_MPS = 1.0  # shipped form: braking torque acts fully above ~2 m/s
+ABS_SMOOTH_NM = 20.0  # shipped form: |T| ~ sqrt(T^2 + eps^2); only matters near T = 0 where P ~ 0
+SWITCH_SMOOTH_W = 100.0  # width of the motoring/generating blend in the shipped form
 
 
 @dataclass(frozen=True)
@@ -99,6 +100,7 @@ class PredictionModel:
         self.veh = vehicle_numbers(params)
         self.eff = params.efficiency
         self.torque_limit = params.torque_limit if form == "shipped" else None
+        self.brake_fade = False
 
     # --- motor -------------------------------------------------------------------------------
     def _abs_torque(self, torque_nm):
@@ -115,6 +117,14 @@ class PredictionModel:
         eta = e.b0_pct - e.b1_per_rpm2 * dn * dn - e.b2_per_nm2 * dt * dt
         return ca.fmax(eta, e.floor_pct)
 
+    def motoring_efficiency_pct(self, speed_mps, torque_nm):
+        """Efficiency (percent) for a torque known to be >= 0 (no ``|T|`` needed)."""
+        e = self.eff
+        speed_rpm = speed_mps / self.veh.wheel_radius_m / RAD_S_PER_RPM
+        dn = speed_rpm - e.speed_center_rpm
+        dt = torque_nm - e.torque_center_nm
+        return ca.fmax(e.b0_pct - e.b1_per_rpm2 * dn * dn - e.b2_per_nm2 * dt * dt, e.floor_pct)
+
     def mechanical_power_w(self, speed_mps, torque_nm):
         return torque_nm * speed_mps / self.veh.wheel_radius_m
 
@@ -124,10 +134,8 @@ class PredictionModel:
         eta = self.efficiency_pct(speed_mps, torque_nm) / 100.0
         if self.form == "reference":
             return ca.if_else(p >= 0, p / eta, p * eta)
-        root = ca.sqrt(p * p + SWITCH_SMOOTH_W**2)
-        p_pos = 0.5 * (p + root) - 0.5 * SWITCH_SMOOTH_W
-        p_neg = 0.5 * (p - root) + 0.5 * SWITCH_SMOOTH_W
-        return p_pos / eta + p_neg * eta
+        motoring = 0.5 * (1.0 + ca.tanh(p / SWITCH_SMOOTH_W))
+        return p * (motoring / eta + (1.0 - motoring) * eta)
 
     def torque_limit_nm(self, speed_mps):
         """Smooth torque-speed envelope (``[torque_limit]``), or ``None`` when there is none."""
@@ -146,6 +154,11 @@ class PredictionModel:
         f_roll = (veh.rolling_mu0 + veh.rolling_mu1_s2_per_m2 * speed_mps**2) * mg * ca.cos(theta)
         f_roll = f_roll * ca.tanh(speed_mps / ROLL_SIGN_SPEED_MPS)
         f_grade = mg * ca.sin(theta)
+        if self.brake_fade:
+            # brakes only oppose motion: braking torque fades out below ~1 m/s instead of
+            # reversing the bike (the width keeps one 1 s RK4 step stable at full braking)
+            braking = ca.fmin(torque_nm, 0.0)
+            torque_nm = torque_nm - braking * (1.0 - ca.tanh(speed_mps / BRAKE_FADE_SPEED_MPS))
         return (torque_nm / veh.wheel_radius_m - f_aero - f_roll - f_grade) / veh.mass_kg
 
     def rates(self, speed_mps, torque_nm, grade_pct=0.0):
