@@ -38,7 +38,7 @@ Examples:
 
   ecobench run-trip --params bike.params.toml --cycle wltc-class-1 --soc 0.5 --distance-km 35
 
-  ecobench run-trip --driven-cycle wltc-class-2 --route vail-to-golden --trace-out trip.csv --plot trip.png
+  ecobench run-trip --cycle wltc-class-1:urban --driven-cycle wltc-class-2:urban --route vail-to-golden --trace-out trip.csv --plot trip.png
 
   ecobench run-trip --beta2 2 --no-noise --json --check-error-pct 1.5
 """
@@ -69,7 +69,7 @@ def command(
     soc: Annotated[float, typer.Option(help="Initial state of charge, in (0, 1].")] = DEFAULT_SOC,
     distance_km: Annotated[float, typer.Option(help="Required trip distance (km).")] = DEFAULT_DISTANCE_KM,
     beta2: Annotated[float | None, typer.Option(help="Fixed efficiency weight (energy loop off).")] = None,
-    driven_cycle: Annotated[str | None, typer.Option(help="The cycle the rider actually drives (default: --cycle).")] = None,
+    driven_cycle: Annotated[str | None, typer.Option(help="The cycle the rider actually drives (default: --cycle); NAME:urban or NAME:rural for a part.")] = None,
     route: Annotated[str | None, typer.Option(help="Route with distance and grade/elevation (bundled name or CSV); repeated when shorter.")] = None,
     grade_pct: Annotated[float, typer.Option(help="Constant road grade (%) when no route is given.")] = 0.0,
     seed: Annotated[int, typer.Option(help="Seed of the disturbances.")] = 0,

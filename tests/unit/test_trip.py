@@ -169,9 +169,11 @@ def test_reference_above_the_torque_limit_is_refused(pset, tmp_path):
 
 # -- Table 4.10 grid (NMPC, energy loop, noise): slow ------------------------------------------
 
-#: SoC levels of the grid, scaled down from the thesis's 100/50/20 % by 5 so the nine NMPC trips
-#: (and their xi curves) run in ~2-3 minutes on a shared 2-core machine; the protocol is the same
-TABLE_4_10_SOC = (0.20, 0.10, 0.04)
+#: SoC levels of the grid: the thesis's 100/50/20 % scaled down (by 5 at the top) so the ten NMPC
+#: trips and their xi curves run in ~2-3 minutes on a shared 2-core machine; the lowest is 8 %, not
+#: 4 %, so the shortest trip (~18 km) stays above the thesis's smallest required distance (16 km)
+#: and sees more than one energy-loop update. The protocol is the thesis's.
+TABLE_4_10_SOC = (0.20, 0.12, 0.08)
 TABLE_4_10_BETA2 = (5.0, 2.0, 0.0)
 
 
@@ -202,3 +204,15 @@ def test_table_4_10_grid(pset):
     for r in rows:
         if r[2] < 0.9 * r[3]:
             assert abs(r[5]) <= 1.5, table
+
+
+@pytest.mark.slow
+def test_open_loop_xi_never_rises_with_beta2(pset):
+    """Raising beta2 never raises xi in open loop (Fig. 4.10, Table 5.5), and it buys energy."""
+    from ecobench.sim.studies import default_beta2_grid, open_loop_run
+
+    grid = default_beta2_grid(pset)
+    xi = [open_loop_run(pset, "wltc-class-1:urban", b, initial_soc=0.5).xi_ws_per_m for b in grid]
+    text = ", ".join(f"beta2 {b:g}: {x:.2f} Ws/m" for b, x in zip(grid, xi))
+    assert all(later <= earlier * 1.005 for earlier, later in zip(xi, xi[1:])), text
+    assert xi[-1] < 0.95 * xi[0], text
