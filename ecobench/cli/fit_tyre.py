@@ -34,11 +34,12 @@ Examples:
 
 SENSITIVITY_HELP = """Tune the four linear tyre coefficients by the one-at-a-time sweep of thesis §3.4 (Table 3.9).
 
-REFERENCE is a CSV with time_s, vx_mps, vy_mps, yaw_rad, steer_rad, roll_rad and optionally
+Each REFERENCE is a CSV with time_s, vx_mps, vy_mps, yaw_rad, steer_rad, roll_rad and optionally
 torque_nm, grade_rad, bank_rad, yaw_rate_radps. Each coefficient is swept over its range with the
 others at their a-priori values (the \\[tyre] table of --params, default the lateral-study preset),
 all simulations vectorised. Reports the Table 3.10-like minimisers, the error reduction against
-the a-priori set and the yaw prediction horizon (running yaw error under 10 %).
+the a-priori set and the yaw prediction horizon (running yaw error under 10 %). With several
+references (e.g. the constant-speed and the variable-speed runs) every value's errors are averaged.
 
 Examples:
 
@@ -158,7 +159,7 @@ def _render_pacejka(console, result, params) -> None:
 
 @app.command("sensitivity", help=SENSITIVITY_HELP)
 def sensitivity(
-    reference: Annotated[Path, typer.Argument(help="Reference run CSV.", show_default=False)],
+    references: Annotated[list[Path], typer.Argument(help="Reference run CSV(s); with several, errors are averaged over them.", show_default=False)],
     params: Annotated[Path | None, typer.Option("--params", "-p", help="Parameter set with \\[vehicle], \\[lateral] and the a-priori \\[tyre] (default: the lateral-study preset).")] = None,
     range_: Annotated[list[str] | None, typer.Option("--range", help="NAME=MIN:MAX:STEP, replaces Table 3.9 for that coefficient (repeatable).")] = None,
     sweep: Annotated[str, typer.Option(help="Coefficients to sweep, comma-separated.")] = "cf1,cr1,cf2,cr2",
@@ -188,18 +189,18 @@ def sensitivity(
         w = _weights(weights)
         pset, source = _params_or_preset(params)
         pset.require("tyre")
-        run = load_reference(reference)
+        runs = [load_reference(r) for r in references]
         vehicle = LateralVehicle.from_params(pset)
         t = pset.tyre
         a_priori = {"cf1": t.front_cornering_n_per_rad, "cr1": t.rear_cornering_n_per_rad, "cf2": t.front_camber_n_per_rad, "cr2": t.rear_camber_n_per_rad}
         info(f"a-priori coefficients and vehicle from {source}", quiet)
-        result = sensitivity_sweep(vehicle, run, a_priori, grid, weights=w, passes=passes, max_step_s=max_step_s)
+        result = sensitivity_sweep(vehicle, runs if len(runs) > 1 else runs[0], a_priori, grid, weights=w, passes=passes, max_step_s=max_step_s)
         if isinstance(result, FailedEstimate):
-            result.raise_for_failure(str(reference))
+            result.raise_for_failure(", ".join(map(str, references)))
         summary = result.summary()
         if update:
             existing = t.model_dump(mode="json", exclude_none=True)
-            section = tuned_tyre_section(result, existing) | {"provenance": make_provenance(input_file=reference, quality=_scalar(result.quality))}
+            section = tuned_tyre_section(result, existing) | {"provenance": make_provenance(input_file=references[0], quality=_scalar(result.quality))}
             update_section(params, "tyre", section)
             summary["params_file"] = str(params)
         if plot is not None:

@@ -26,6 +26,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import lmfit
@@ -482,14 +483,22 @@ class SensitivityResult(FitResult):
     curves: dict = field(default_factory=dict)
 
 
-def _one_pass(vehicle, run, centre, values, weights, max_step_s):
-    """One one-at-a-time sweep around ``centre``: all values of all coefficients in one simulation."""
+def _mean_errors(vehicle, runs, tyres, max_step_s, horizon=False):
+    """Per-signal errors averaged over the reference runs; diverged if in any run; per-run details."""
+    per_run = [simulate_errors(vehicle, r, tyres, max_step_s=max_step_s, horizon=horizon) for r in runs]
+    errors = {k: np.mean([pr[0][k] for pr in per_run], axis=0) for k in SIGNALS}
+    diverged = np.logical_or.reduce([pr[1] for pr in per_run])
+    return errors, diverged, per_run
+
+
+def _one_pass(vehicle, runs, centre, values, weights, max_step_s):
+    """One one-at-a-time sweep around ``centre``: all values of all coefficients in one simulation per run."""
     columns = {c: [] for c in COEFFICIENTS}
     for name, vals in values.items():
         for c in COEFFICIENTS:
             columns[c].append(vals if c == name else np.full(vals.size, centre[c]))
     tyres = LinearTyres(*(np.concatenate(columns[c]) for c in COEFFICIENTS))
-    errors, diverged, _, _ = simulate_errors(vehicle, run, tyres, max_step_s=max_step_s)
+    errors, diverged, _ = _mean_errors(vehicle, runs, tyres, max_step_s)
     combined = np.where(diverged, np.inf, combined_error(errors, weights))
     table, curves, candidates, start = [], {}, [], 0
     for name, vals in values.items():
@@ -506,23 +515,30 @@ def _one_pass(vehicle, run, centre, values, weights, max_step_s):
     return table, curves, candidates, int(tyres.size()), diverged
 
 
-def _evaluate_sets(vehicle, run, sets: list[dict], weights, max_step_s):
-    """Errors, combined error, yaw horizon and running yaw error of a few coefficient sets."""
-    tyres = LinearTyres(*(np.array([s[c] for s in sets]) for c in COEFFICIENTS))
-    err, div, hor, running = simulate_errors(vehicle, run, tyres, max_step_s=max_step_s, horizon=True)
+def _set_rows(sets, err, div, hor, weights) -> list[dict]:
     comb = combined_error(err, weights)
-    out = []
-    for i, s in enumerate(sets):
-        out.append({
-            "coefficients": {c: float(s[c]) for c in COEFFICIENTS}, **{f"{k}_error_pct": float(err[k][i]) for k in SIGNALS},
-            "combined_error_pct": float(comb[i]) if not div[i] else float("inf"), "yaw_horizon_s": float(hor[i]), "diverged": bool(div[i]),
-        })
-    return out, np.array(running)
+    return [{
+        "coefficients": {c: float(s[c]) for c in COEFFICIENTS}, **{f"{k}_error_pct": float(err[k][i]) for k in SIGNALS},
+        "combined_error_pct": float(comb[i]) if not div[i] else float("inf"), "yaw_horizon_s": float(hor[i]), "diverged": bool(div[i]),
+    } for i, s in enumerate(sets)]
+
+
+def _evaluate_sets(vehicle, runs, sets: list[dict], weights, max_step_s):
+    """Errors (averaged over runs), combined error, yaw horizon (shortest over runs) of a few sets.
+
+    Also returns the rows of every run and the running yaw error of the first run.
+    """
+    tyres = LinearTyres(*(np.array([s[c] for s in sets]) for c in COEFFICIENTS))
+    err, div, per_run = _mean_errors(vehicle, runs, tyres, max_step_s, horizon=True)
+    hor = np.min([pr[2] for pr in per_run], axis=0)
+    rows = _set_rows(sets, err, div, hor, weights)
+    each = [_set_rows(sets, pr[0], pr[1], pr[2], weights) for pr in per_run]
+    return rows, np.array(per_run[0][3]), each
 
 
 def sensitivity_sweep(
     vehicle: LateralVehicle,
-    run: ReferenceRun,
+    run: ReferenceRun | Sequence[ReferenceRun],
     a_priori: dict[str, float],
     grid: dict[str, tuple[float, float, float]] | None = None,
     *,
@@ -534,6 +550,10 @@ def sensitivity_sweep(
 
     Parameters
     ----------
+    run
+        One reference run, or several (e.g. the constant-speed and variable-speed runs): the
+        errors of every value are then averaged over the runs, and the yaw horizon is the
+        shortest of the runs' (each run's own figures are in ``extra["per_reference"]``).
     a_priori
         ``cf1, cr1, cf2, cr2`` (N/rad), the values held while another coefficient is swept.
     grid
@@ -579,30 +599,35 @@ def sensitivity_sweep(
     values = {name: grid_values(*grid[name]) for name in COEFFICIENTS if name in grid}
     if not values:
         return FailedEstimate("tyre_sensitivity", "no coefficient to sweep", cause="data")
+    runs = [run] if isinstance(run, ReferenceRun) else list(run)
+    if not runs:
+        return FailedEstimate("tyre_sensitivity", "no reference run", cause="data")
     a_priori = {c: float(a_priori[c]) for c in COEFFICIENTS}
     best, n_sims, n_div, history, first = dict(a_priori), 0, 0, [], None
     for _ in range(passes):
-        table, curves, candidates, n, diverged = _one_pass(vehicle, run, best, values, weights, max_step_s)
+        table, curves, candidates, n, diverged = _one_pass(vehicle, runs, best, values, weights, max_step_s)
         n_sims, n_div = n_sims + n, n_div + int(diverged.sum())
         combo = best | {row["coefficient"]: row["value"] for row in table}
         single = min(candidates, key=lambda c: c[0])[1]
         # one small vectorised run scores a priori, the combination, the best single change, the best so far
         sets = [a_priori, combo, single, best]
-        evals, running = _evaluate_sets(vehicle, run, sets, weights, max_step_s)
+        evals, running, each = _evaluate_sets(vehicle, runs, sets, weights, max_step_s)
         i_best = int(np.argmin([e["combined_error_pct"] for e in evals]))
         best = dict(sets[i_best])
-        first = first or (evals, running)
+        first = first or (evals, running, each)
         history.append({"combination": combo, "combination_combined_error_pct": evals[1]["combined_error_pct"],
                         "best": dict(best), "best_combined_error_pct": evals[i_best]["combined_error_pct"]})
-        tun, run_tuned = evals[i_best], running[:, i_best]
+        tun, run_tuned, each_tuned = evals[i_best], running[:, i_best], [rows[i_best] for rows in each]
     if not np.isfinite(tun["combined_error_pct"]):
         return FailedEstimate("tyre_sensitivity", "every simulated value diverged; check the reference run and the vehicle")
-    (apr, oat, *_), run_first = first
+    (apr, oat, *_), run_first, each_first = first
+    per_reference = [{"reference": r.where, "duration_s": float(r.time_s[-1] - r.time_s[0]), "a_priori": rows[0], "tuned": tuned}
+                     for r, rows, tuned in zip(runs, each_first, each_tuned)]
     for row in table:
         row["a_priori"] = a_priori[row["coefficient"]]
     reduction = {f"{k}_error_reduction_pct": _reduction(apr[f"{k}_error_pct"], tun[f"{k}_error_pct"]) for k in SIGNALS}
     reduction["combined_error_reduction_pct"] = _reduction(apr["combined_error_pct"], tun["combined_error_pct"])
-    warnings = _sweep_warnings(run, table, n_sims, n_div, apr, oat)
+    warnings = _sweep_warnings(runs, table, n_sims, n_div, apr, oat)
     return SensitivityResult(
         kind="tyre_sensitivity",
         values=dict(best),
@@ -610,19 +635,22 @@ def sensitivity_sweep(
         residuals=np.empty(0),
         quality={**reduction, "yaw_horizon_a_priori_s": apr["yaw_horizon_s"], "yaw_horizon_tuned_s": tun["yaw_horizon_s"],
                  "n_simulations": n_sims, "n_diverged": n_div, "passes": passes,
-                 "duration_s": float(run.time_s[-1] - run.time_s[0]), "n_samples": int(run.time_s.size)},
-        extra={"table": table, "a_priori": apr, "one_at_a_time": oat, "tuned": tun, "passes_history": history, "weights": weights,
+                 "n_references": len(runs), "duration_s": float(sum(r.time_s[-1] - r.time_s[0] for r in runs)),
+                 "n_samples": int(sum(r.time_s.size for r in runs))},
+        extra={"table": table, "a_priori": apr, "one_at_a_time": oat, "tuned": tun, "per_reference": per_reference,
+               "passes_history": history, "weights": weights,
                "error_definition": "mean over samples of 100|model-ref|/max(|ref|, 0.1 max|ref|); combined = weighted mean of vx, vy, yaw",
                "horizon_definition": f"time from the start until the running mean yaw error first exceeds {HORIZON_ERROR_PCT:g} %"},
         warnings=warnings,
-        curves=curves | {"running_yaw_error_pct": {"time_s": run.time_s[1:] - run.time_s[0], "a_priori": run_first[:, 0], "one_at_a_time": run_first[:, 1], "tuned": run_tuned}},
+        curves=curves | {"running_yaw_error_pct": {"time_s": runs[0].time_s[1:] - runs[0].time_s[0], "a_priori": run_first[:, 0], "one_at_a_time": run_first[:, 1], "tuned": run_tuned}},
     )
 
 
-def _sweep_warnings(run: ReferenceRun, table: list[dict], n_sims: int, n_div: int, apr: dict, oat: dict) -> list[str]:
+def _sweep_warnings(runs: list[ReferenceRun], table: list[dict], n_sims: int, n_div: int, apr: dict, oat: dict) -> list[str]:
     warnings = []
-    if run.torque_nm is None:
-        warnings.append("no torque_nm column: the longitudinal speed follows the reference, its error is zero by construction")
+    for r in runs:
+        if r.torque_nm is None:
+            warnings.append(f"{r.where}: no torque_nm column: the longitudinal speed follows the reference, its error is zero by construction")
     if n_div:
         warnings.append(f"{n_div} of {n_sims} simulated values diverged (unstable linear model); they are never chosen")
     for row in table:

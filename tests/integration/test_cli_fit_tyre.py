@@ -160,3 +160,11 @@ def test_invalid_params_file_left_untouched(cli, tmp_path):
 def test_help(cli):
     code, out, _ = cli("fit-tyre", "--help")
     assert code == 0 and "pacejka" in out and "sensitivity" in out
+
+
+def test_sensitivity_several_references(cli, reference, tmp_path):
+    frame = pd.read_csv(DATASETS / "tyre" / "reference_15mps.csv")
+    second = tmp_path / "ref15.csv"
+    frame[frame.time_s <= 10.0].to_csv(second, index=False)
+    out = cli.json("fit-tyre", "sensitivity", reference, second, "--sweep", "cf1", "--range", "cf1=10000:50000:10000")
+    assert out["quality"]["n_references"] == 2 and len(out["per_reference"]) == 2

@@ -268,3 +268,17 @@ def test_reference_unit_variants_are_converted(tmp_path):
 def load_reference_from(frame: pd.DataFrame, path: Path):
     frame.to_csv(path, index=False)
     return load_reference(path)
+
+
+def test_several_references_average_the_errors(vehicle, tmp_path):
+    a = load_reference(_short_reference(tmp_path, "reference_5mps", seconds=10.0))
+    b = load_reference(_short_reference(tmp_path, "reference_20mps", seconds=10.0))
+    grid = {"cf1": (10000.0, 50000.0, 10000.0), "cr2": (500.0, 2000.0, 500.0)}
+    both = sensitivity_sweep(vehicle, [a, b], A_PRIORI, grid)
+    ra, rb = sensitivity_sweep(vehicle, a, A_PRIORI, grid), sensitivity_sweep(vehicle, b, A_PRIORI, grid)
+    for name in grid:
+        np.testing.assert_allclose(both.curves[name]["yaw"], 0.5 * (ra.curves[name]["yaw"] + rb.curves[name]["yaw"]), rtol=1e-12)
+    assert both.extra["a_priori"]["yaw_error_pct"] == pytest.approx(0.5 * (ra.extra["a_priori"]["yaw_error_pct"] + rb.extra["a_priori"]["yaw_error_pct"]))
+    assert both.extra["a_priori"]["yaw_horizon_s"] == min(ra.extra["a_priori"]["yaw_horizon_s"], rb.extra["a_priori"]["yaw_horizon_s"])
+    assert [r["reference"] for r in both.extra["per_reference"]] == [a.where, b.where]
+    assert both.quality["n_references"] == 2
