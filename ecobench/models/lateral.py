@@ -12,8 +12,10 @@ Inputs: wheel torque (or a prescribed speed profile), and the parametric inputs 
     alpha_f = delta cos(eps) - (vy + Lf r) / vx      alpha_r = -(vy - Lr r) / vx
     gamma_f = sin(eps) cos(phi) sin(delta) + sin(phi) cos(delta),   gamma_r = phi
 
-``beta > 0`` means the road surface falls towards the vehicle's left (+y), the inside of a left
-curve. The tyre force is either linear (``C1 alpha + C2 gamma``, the model being tuned) or the
+The slip angles are in the thesis's small-angle form (eqs. 2.54-2.55, no arctan); the rear
+slip uses ``-(vy - Lr r)`` of eq. 2.49 (eq. 2.55 prints ``+ Lr``, a typo: a yaw rate must turn the
+rear contact point the other way from the front one). ``beta > 0`` means the road surface falls
+towards the vehicle's left (+y), the inside of a left curve. The tyre force is either linear (``C1 alpha + C2 gamma``, the model being tuned) or the
 magic formula of :mod:`ecobench.models.tyre` with the axle loads (used to make references).
 
 Integration: the lateral pair ``(vy, r)`` is stiff at low speed (yaw time constants of a few
