@@ -11,7 +11,8 @@ from seeded known maps) it prints:
 3. the paraboloid fitted from the picture against the one fitted from the underlying data
    (target: B0 within 1 point, centres within 2 % of the axis span);
 4. the island centre against the maximum of the known map (iso-line maps: the centroid of the
-   region inside the highest line, which is not the maximum when the map is skewed).
+   region inside the highest line, which is not the maximum when the map is skewed);
+5. the same figures on real NREL ADVISOR maps (``../shared/data``) drawn as pictures.
 """
 
 from __future__ import annotations
@@ -23,10 +24,15 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
+from ecobench.data.efficiency_map import load_efficiency_map
 from ecobench.data.map_image import ImageOptions, extract_map_samples
 from ecobench.fit.efficiency import fit_efficiency
-from ecobench.synth.map_image import MapImageSpec, render_map_image
+from ecobench.synth.map_image import GridMap, MapImageSpec, render_map_image
+
+ADVISOR = Path(__file__).resolve().parents[2] / "shared" / "data" / "motor_maps_advisor"
+REAL_MAPS = ("MC_PM8", "MC_PM32", "MC_AC59", "MC_PM100_UQM", "MC_INSIGHT_draft", "MC_PRIUS_JPN")
 
 CONFIGS = {
     "jet continuous PNG": MapImageSpec(cmap="jet"),
@@ -99,12 +105,56 @@ def run(seeds: int, repeats: int) -> None:
               f"   ({size}, worst of {seeds} seeds)")
 
 
+def _advisor_grid_map(name: str) -> GridMap:
+    """A real NREL ADVISOR map (motoring region) with its torque envelope scaled to the grid's top."""
+    emap = load_efficiency_map(ADVISOR / f"{name}_eff_map.csv")
+    grid, trq = emap.grid_pct(), emap.torque_axis_nm
+    keep = trq > 0
+    lim = pd.read_csv(ADVISOR / f"{name}_max_torque.csv")
+    lim_speed = lim.iloc[:, 0].to_numpy() * 60 / (2 * np.pi)
+    lim_torque = lim.iloc[:, 1].to_numpy()
+    lim_torque = lim_torque * trq[keep].max() / lim_torque.max()
+    return GridMap(emap.speed_axis_rpm, trq[keep], grid[keep], lim_speed, lim_torque)
+
+
+def run_real_maps() -> None:
+    """Real ADVISOR maps drawn as pictures (shapes no seeded paraboloid has)."""
+    if not ADVISOR.is_dir():
+        print(f"(real maps skipped: {ADVISOR} not present)")
+        return
+    folder = Path(tempfile.mkdtemp(prefix="bench_map_image_real_"))
+    print("\nreal NREL ADVISOR maps drawn as pictures, colour bar 50-100 %, 1000x800:")
+    print(f"{'map / picture':44s} {'time s':>6s} {'medAE':>6s} {'p95AE':>6s} {'dB0':>6s} {'dNc %':>6s} {'dTc %':>6s}")
+    for name in REAL_MAPS:
+        gmap = _advisor_grid_map(name)
+        sr = (0.0, float(np.ceil(gmap.speed_axis_rpm[-1] / 100) * 100))
+        tr = (0.0, float(np.ceil(gmap.torque_axis_nm[-1] * 1.05)))
+        for style, fmt, cmap in (("continuous", "jpg", "jet"), ("banded", "png", "viridis")):
+            spec = MapImageSpec(cmap=cmap, style=style, fmt=fmt, speed_range=sr, torque_range=tr,
+                                colorbar_range=(50.0, 100.0), band_step_pct=5.0)
+            truth = render_map_image(folder / f"{name}_{style}.{fmt}", spec, known=gmap)
+            t0 = time.perf_counter()
+            ext = extract_map_samples(truth.path, ImageOptions(speed_range=sr, torque_range=tr, colorbar_range=(50, 100)))
+            elapsed = time.perf_counter() - t0
+            s = ext.samples
+            err = np.abs(s["efficiency_pct"] - truth.clipped_truth(s["speed_rpm"], s["torque_nm"]))
+            table = gmap.table(np.linspace(*sr, 81), np.linspace(*tr, 77))
+            eta = truth.clipped_truth(table["speed_rpm"], table["torque_nm"])
+            if style == "banded":  # filled contours leave the region below the lowest level blank
+                eta = np.where(gmap.efficiency_pct(table["speed_rpm"], table["torque_nm"]) < 50.0, np.nan, eta)
+            ref, got = fit_efficiency(table.assign(efficiency_pct=eta)).values, fit_efficiency(s).values
+            print(f"{name + ' ' + style + ' ' + fmt:44s} {elapsed:6.3f} {np.median(err):6.2f} {np.percentile(err, 95):6.2f} "
+                  f"{got['b0_pct'] - ref['b0_pct']:6.2f} {100 * (got['speed_center_rpm'] - ref['speed_center_rpm']) / sr[1]:6.2f} "
+                  f"{100 * (got['torque_center_nm'] - ref['torque_center_nm']) / tr[1]:6.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
     run(args.seeds, args.repeats)
+    run_real_maps()
 
 
 if __name__ == "__main__":

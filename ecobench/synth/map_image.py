@@ -90,6 +90,36 @@ class KnownMap:
                              "efficiency_pct": self.efficiency_pct(n[ok], t[ok])})
 
 
+@dataclass(frozen=True, eq=False)
+class GridMap:
+    """A tabulated map (e.g. a real one) with the interface of :class:`KnownMap`, for drawing.
+
+    ``efficiency_grid_pct[i, j]`` is the efficiency at ``torque_axis_nm[i]``, ``speed_axis_rpm[j]``
+    (bilinear in between, the edge value held outside); the torque limit is interpolated in
+    ``limit_speed_rpm`` / ``limit_torque_nm``.
+    """
+
+    speed_axis_rpm: np.ndarray
+    torque_axis_nm: np.ndarray
+    efficiency_grid_pct: np.ndarray
+    limit_speed_rpm: np.ndarray
+    limit_torque_nm: np.ndarray
+
+    def efficiency_pct(self, speed_rpm, torque_nm) -> np.ndarray:
+        from scipy.interpolate import RegularGridInterpolator
+
+        n = np.clip(np.asarray(speed_rpm, float), self.speed_axis_rpm[0], self.speed_axis_rpm[-1])
+        t = np.clip(np.asarray(torque_nm, float), self.torque_axis_nm[0], self.torque_axis_nm[-1])
+        f = RegularGridInterpolator((self.torque_axis_nm, self.speed_axis_rpm), self.efficiency_grid_pct)
+        return f(np.stack([t, n], axis=-1))
+
+    def torque_limit_nm(self, speed_rpm) -> np.ndarray:
+        return np.interp(np.asarray(speed_rpm, float), self.limit_speed_rpm, self.limit_torque_nm)
+
+    def table(self, speed_rpm, torque_nm) -> pd.DataFrame:
+        return KnownMap.table(self, speed_rpm, torque_nm)  # same rule: feasible grid points
+
+
 def known_map(seed: int, **overrides) -> KnownMap:
     """A seeded variant of the thesis's FEA map (Table 4.2): centre, curvatures and distortion jittered."""
     rng = np.random.default_rng(seed)
@@ -136,7 +166,7 @@ class MapImageTruth:
     """What the picture was drawn from, and where matplotlib put things (image pixels, y down)."""
 
     path: Path
-    known: KnownMap
+    known: KnownMap | GridMap
     spec: MapImageSpec
     plot_box: tuple[float, float, float, float]
     colorbar_box: tuple[float, float, float, float] | None
@@ -149,7 +179,7 @@ class MapImageTruth:
 
 
 def render_map_image(path: str | os.PathLike, spec: MapImageSpec = MapImageSpec(), seed: int = 0,
-                     known: KnownMap | None = None) -> MapImageTruth:
+                     known: KnownMap | GridMap | None = None) -> MapImageTruth:
     """Draw the known map (seeded :func:`known_map` unless given) and save it atomically.
 
     Example
