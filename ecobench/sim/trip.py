@@ -218,7 +218,7 @@ def _prepare(params: ParameterSet, config: TripConfig) -> _Setup:
 
 
 def run_trip(params: ParameterSet, config: TripConfig, progress: Callable[[float], None] | None = None, *,
-             controller_factory: Callable | None = None) -> TripResult:
+             controller_factory: Callable | None = None, model_params: ParameterSet | None = None) -> TripResult:
     """Run one closed-loop trial.
 
     Parameters
@@ -234,6 +234,10 @@ def run_trip(params: ParameterSet, config: TripConfig, progress: Callable[[float
         controller has the :class:`ecobench.control.nmpc.NmpcController` interface
         (``make_step(state, speed_ref, beta2, grade) -> step`` with ``torque_nm``). Default: the
         NMPC on ``params`` (and xi curves cached).
+    model_params
+        The parameter set the controller and the xi(beta2) estimate believe (the nominal model);
+        the plant always runs ``params`` (the truth). Default: ``params``. A Monte Carlo over
+        parameter uncertainty passes the nominal set here, so the curves are computed once.
 
     Returns
     -------
@@ -246,22 +250,24 @@ def run_trip(params: ParameterSet, config: TripConfig, progress: Callable[[float
         infeasible reference.
     """
     setup = _prepare(params, config)
+    model = model_params if model_params is not None else params
     if controller_factory is None:
         from ecobench.control.nmpc import NmpcController
 
-        controller = NmpcController(params)
+        controller = NmpcController(model)
     else:
-        controller = controller_factory(params)
-    return _TripLoop(params, config, setup, controller, progress, controller_factory).run()
+        controller = controller_factory(model)
+    return _TripLoop(params, config, setup, controller, progress, controller_factory, model).run()
 
 
 class _TripLoop:
     """The state of one trip while it runs (kept apart so :func:`run_trip` reads in one screen)."""
 
-    def __init__(self, params, config: TripConfig, setup: _Setup, controller, progress, factory=None) -> None:
+    def __init__(self, params, config: TripConfig, setup: _Setup, controller, progress, factory=None, model=None) -> None:
         self.params, self.config, self.setup, self.ctrl, self.progress = params, config, setup, controller, progress
         self.factory = factory
-        csec = controller_section(params)
+        self.model = model if model is not None else params
+        csec = controller_section(self.model)
         self.ts = float(getattr(controller, "sample_time_s", csec.sample_time_s))
         self.n = int(getattr(controller, "horizon_steps", csec.horizon_steps))
         self.plant = Plant(params, initial_soc=config.initial_soc, route=setup.route, grade_pct=config.grade_pct,
@@ -284,7 +290,7 @@ class _TripLoop:
         from ecobench.control.style_estimator import StyleEstimator
 
         cfg = self.config
-        self.grid = tuple(cfg.beta2_grid) if cfg.beta2_grid else default_beta2_grid(self.params)
+        self.grid = tuple(cfg.beta2_grid) if cfg.beta2_grid else default_beta2_grid(self.model)
         self.curve_soc = 0.5 * (cfg.initial_soc + self.plant.soc_min)
         self.profile = str(cfg.cycle)
         self.curves_used: dict[str, dict] = {}
@@ -309,7 +315,7 @@ class _TripLoop:
         """xi(beta2) of a profile; ``None`` (and a note) when it cannot be had and is not ``required``."""
         grid = tuple(grid or self.grid)
         try:
-            curve = xi_curve(self.params, profile, grid, initial_soc=self.curve_soc,
+            curve = xi_curve(self.model, profile, grid, initial_soc=self.curve_soc,
                              substep_s=self.config.substep_s, controller_factory=self.factory)
         except InputError as exc:
             if required:

@@ -216,3 +216,20 @@ def test_open_loop_xi_never_rises_with_beta2(pset):
     text = ", ".join(f"beta2 {b:g}: {x:.2f} Ws/m" for b, x in zip(grid, xi))
     assert all(later <= earlier * 1.005 for earlier, later in zip(xi, xi[1:])), text
     assert xi[-1] < 0.95 * xi[0], text
+
+
+def test_controller_and_estimate_use_the_model_parameters(pset):
+    """The plant runs the truth; the controller and xi(beta2) see the nominal model."""
+    heavy = pset.model_copy(update={"vehicle": pset.vehicle.model_copy(update={"mass_kg": 250.0})})
+    seen = []
+
+    def factory(p):
+        seen.append(p.vehicle.mass_kg)
+        return SpeedController(p)
+
+    cfg = TripConfig(initial_soc=0.05, distance_km=10.0)
+    truth = run_trip(heavy, cfg, controller_factory=factory, model_params=pset).summary()
+    assert set(seen) == {150.0}
+    nominal = run_trip(pset, cfg, controller_factory=SpeedController).summary()
+    assert truth["xi_curves"]["wltc-class-1"] == nominal["xi_curves"]["wltc-class-1"]
+    assert truth["xi_ws_per_m"] > nominal["xi_ws_per_m"]
