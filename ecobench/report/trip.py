@@ -35,6 +35,11 @@ def plot_trip(result):
     ax2.plot(hours, tr["xi_ws_per_m"], color="tab:green", lw=1.0, label="xi measured")
     ax2.plot(hours, tr["xi_estimate_ws_per_m"], color="tab:olive", lw=1.0, ls="--", label="xi(beta2) estimate")
     ax2.set_ylabel("xi [Ws/m]")
+    settled = tr.loc[tr["distance_m"] > 500.0, ["xi_ws_per_m", "xi_estimate_ws_per_m"]].to_numpy(dtype=float)
+    settled = settled[np.isfinite(settled)]
+    if settled.size:  # the first metres from rest say nothing about xi: keep them off the scale
+        lo, hi = float(settled.min()), float(settled.max())
+        ax2.set_ylim(lo - 0.1 * (hi - lo) - 1.0, hi + 0.1 * (hi - lo) + 1.0)
     _legend(ax, ax2)
 
     ax = axes[2]
