@@ -465,10 +465,58 @@ def detect_colorbar(lab: np.ndarray, plot_box: Box) -> Box | None:
         vertical = bh >= 3 * bw and bh >= 0.3 * ph and bw >= 4
         horizontal = bw >= 3 * bh and bw >= 0.3 * pw and bh >= 4
         if (vertical or horizontal) and area >= 0.8 * bw * bh and area > best_area:
-            best, best_area = (bx, by, bx + bw - 1, by + bh - 1), area
+            best, best_area = k, area
     if best is None:
         return None
-    return _trim_outline(L, chroma, best)
+    box = _trim_pointed_ends(labels == best, stats[best])
+    box = _trim_outline(L, chroma, box)
+    return None if box is None else _extend_to_outline(L, chroma, box)
+
+
+def _trim_pointed_ends(mask: np.ndarray, stat) -> Box:
+    """The strip without the triangular ends of an ``extend`` colour bar (rows or columns that
+    the strip does not fill across)."""
+    bx, by, bw, bh = (int(v) for v in stat[:4])
+    sub = mask[by:by + bh, bx:bx + bw]
+    vertical = bh >= bw
+    fill = sub.mean(axis=1) if vertical else sub.mean(axis=0)
+    full = np.flatnonzero(fill >= 0.9 * np.median(fill))  # tick marks widen some rows: not max
+    lo, hi = (int(full[0]), int(full[-1])) if full.size else (0, len(fill) - 1)
+    if vertical:
+        return bx, by + lo, bx + bw - 1, by + hi
+    return bx + lo, by, bx + hi, by + bh - 1
+
+
+def _extend_to_outline(L: np.ndarray, chroma: np.ndarray, box: Box) -> Box:
+    """Grow the strip along its length over near-white bar colours up to the bar's dark outline.
+
+    A colour map that ends in white (``hot``, ``Greys``) looks like background there; when an
+    outline closes the bar within a quarter of its length, the bar reaches that outline.
+    """
+    x0, y0, x1, y1 = box
+    h, w = L.shape
+    vertical = y1 - y0 >= x1 - x0
+    length = (y1 - y0) if vertical else (x1 - x0)
+    dark = (L < 35) & (chroma < 12)
+    ends = []
+    for step in (-1, 1):
+        pos = (y0 if step < 0 else y1) if vertical else (x0 if step < 0 else x1)
+        found = pos
+        for d in range(1, max(2, length // 4)):
+            q = pos + step * d
+            if not (0 <= q < (h if vertical else w)):
+                break
+            line = dark[q, x0:x1 + 1] if vertical else dark[y0:y1 + 1, q]
+            if line.mean() > 0.8:
+                found = q - step
+                break
+            light = (L[q, x0:x1 + 1] if vertical else L[y0:y1 + 1, q]).mean()
+            if light < 85:  # neither near-white bar colour nor outline: not this bar
+                break
+        ends.append(found)
+    if vertical:
+        return x0, ends[0], x1, ends[1]
+    return ends[0], y0, ends[1], y1
 
 
 def _trim_outline(L: np.ndarray, chroma: np.ndarray, box: Box) -> Box | None:
@@ -533,10 +581,13 @@ def colorbar_palette(lab: np.ndarray, box: Box, value_range: tuple[float, float]
 
 def _palette_keep(prof: np.ndarray) -> np.ndarray:
     """Entries that are bar colours: not the outline or background caught at the bar's ends, and
-    never white or black (those are the background and the lines, whatever the bar says)."""
+    never (near) white or black: those are the background and the lines, whatever the bar says."""
     n = len(prof)
-    chroma = np.hypot(prof[:, 1], prof[:, 2])
-    keep = ~(((prof[:, 0] > 92) | (prof[:, 0] < 12)) & (chroma < 6))
+    # within matching distance of white or black, a bar colour would take in the background or
+    # the lines (colour maps ending in white, like hot, lose their palest end)
+    white = np.linalg.norm(prof - np.array([100.0, 0.0, 0.0]), axis=1)
+    black = np.linalg.norm(prof, axis=1)
+    keep = (white > REJECT_DELTA_E + 2) & (black > REJECT_DELTA_E + 2)
     for ends, inward in ((range(min(3, n)), 4), (range(n - 1, max(n - 4, -1), -1), -4)):
         for j in ends:
             ref = min(max(j + inward, 0), n - 1)
