@@ -38,7 +38,9 @@ the shipped form for comparison (``tests/unit/test_nmpc.py`` shows the differenc
 
 Energy term ``phi1``
 --------------------
-``phi1 = (e_N - e_0) / E_ref`` with ``E_ref`` the battery energy of one sample period of steady
+``phi1 = (e_N - e_0 - m (v_N^2 - v_0^2) / 2) / E_ref``: the energy drawn over the horizon net of the
+kinetic energy the bike still carries at its end (without the kinetic term the plan brakes at its
+last step to bank regenerated energy that is never charged for). ``E_ref`` is the battery energy of one sample period of steady
 cruising at the motor's efficiency-centre speed on a flat road, from the prediction model itself
 (305 Ws for the Forest-Litio bike). With ``beta1 = 1`` one such cruising second weighs as much as a
 1 m/s tracking error held for one second, so the terms of eq. 4.24 sit on one scale and beta2 in
@@ -83,6 +85,10 @@ from ecobench.models.torque_limit import torque_limit_nm
 from ecobench.params.schema import Controller, ParameterSet
 
 EFFICIENCY_TERMS = ("losses", "plain")
+SOLVER_CACHE_SIZE = 16
+#: built solvers by configuration: controllers with identical settings share one (a CasADi
+#: Function holds no state between calls; warm starts live in the controller)
+_SOLVER_CACHE: dict[tuple, tuple] = {}
 REFERENCE_EFFORT_WEIGHT = 1e-3
 N_FIXED_PARAMS = 5  # v0, e0, T_prev, beta2, energy budget
 #: sqpmethod statuses taken as converged (a vanishing step at a feasible point is stationary: the
@@ -235,7 +241,12 @@ class NmpcController:
             energies.append(energy)
             cost += (speed[k] - vref[k]) ** 2
             v = speed[k]
-        cost += self.beta1 * beta2 * energy / self.energy_scale_ws
+        phi1 = energy
+        if self.form == "shipped":
+            # kinetic energy still carried at the horizon end is not spent: without this term the
+            # plan brakes at its last step to bank regenerated energy it will never be charged for
+            phi1 = phi1 - 0.5 * m.veh.mass_kg * (speed[n - 1] ** 2 - v0**2)
+        cost += self.beta1 * beta2 * phi1 / self.energy_scale_ws
         g = [ca.vertcat(*defects)]
         if self.form == "shipped":
             g.append(ca.vertcat(*energies) / self.energy_scale_ws)
@@ -272,16 +283,36 @@ class NmpcController:
             speeds.append(v)
         return ca.vertcat(*torques, *speeds)
 
+    def _cache_key(self) -> tuple:
+        m = self.model
+        sections = [m.eff.model_dump_json(exclude={"provenance", "sources"})]
+        if self._torque_limit_section is not None:
+            sections.append(self._torque_limit_section.model_dump_json(exclude={"provenance", "sources"}))
+        return (m.veh, tuple(sections), self.form, self.horizon_steps, self.sample_time_s, self.beta1,
+                self.efficiency_term, self.effort_weight, self.rate_weight, self.max_iter, self.energy_scale_ws)
+
     def _build(self) -> None:
+        """Build (or reuse, for an identical configuration) the CasADi functions and solver."""
+        n = self.horizon_steps
+        # the solver sees torque in units of T_max so that both halves of w have O(1) curvature
+        self._scale = np.concatenate([np.full(n, self.model.veh.torque_max_nm), np.ones(n)])
+        key = self._cache_key()
+        if key not in _SOLVER_CACHE:
+            if len(_SOLVER_CACHE) >= SOLVER_CACHE_SIZE:
+                _SOLVER_CACHE.pop(next(iter(_SOLVER_CACHE)))
+            _SOLVER_CACHE[key] = self._make_functions()
+        self._n_g, self._n_lim, self._trajectory, self._feedforward, self._solver = _SOLVER_CACHE[key]
+
+    def _make_functions(self) -> tuple:
         n = self.horizon_steps
         w = ca.SX.sym("w", 2 * n)
         p = ca.SX.sym("p", N_FIXED_PARAMS + 2 * n)
         cost, g = self._problem(w, p)
-        self._n_g = g.shape[0]
-        self._n_lim = self._n_g - n - (n if self.form == "shipped" else 0)
+        n_g = g.shape[0]
+        n_lim = n_g - n - (n if self.form == "shipped" else 0)
         torque = ca.SX.sym("T", n)
-        self._trajectory = ca.Function("trajectory", [torque, p], list(self._simulate(torque, p)))
-        self._feedforward = ca.Function("feedforward", [p], [self._tracking_plan(p)])
+        trajectory = ca.Function("trajectory", [torque, p], list(self._simulate(torque, p)))
+        feedforward = ca.Function("feedforward", [p], [self._tracking_plan(p)])
         opts = {
             "qpsol": "daqp",
             "qpsol_options": {"error_on_fail": False},
@@ -296,11 +327,10 @@ class NmpcController:
             "print_time": False,
             "error_on_fail": False,
         }
-        # the solver sees torque in units of T_max so that both halves of w have O(1) curvature
-        self._scale = np.concatenate([np.full(n, self.model.veh.torque_max_nm), np.ones(n)])
         ws = ca.SX.sym("w_scaled", 2 * n)
         cost, g = ca.substitute([cost, g], [w], [ws * self._scale])
-        self._solver = ca.nlpsol("nmpc", "sqpmethod", {"x": ws, "p": p, "f": cost, "g": g}, opts)
+        solver = ca.nlpsol("nmpc", "sqpmethod", {"x": ws, "p": p, "f": cost, "g": g}, opts)
+        return n_g, n_lim, trajectory, feedforward, solver
 
     # --- stepping ------------------------------------------------------------------------------
     def reset(self) -> None:

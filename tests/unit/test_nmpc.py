@@ -1,0 +1,230 @@
+"""NMPC controller (SPEC §8, eq. 4.24): tracking, bounds, warm start, fallback, beta2 and energy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ecobench.control.nmpc import NmpcController
+from ecobench.control.prediction_model import PredictionModel
+from ecobench.errors import InputError
+from ecobench.models.torque_limit import torque_limit_nm
+from ecobench.params.presets import load_preset
+
+N = 10
+
+
+@pytest.fixture(scope="module")
+def forest():
+    return load_preset("forest-litio")
+
+
+def closed_loop(ctrl: NmpcController, ref: np.ndarray, beta2: float, v0: float = 0.0, grade_pct: float = 0.0):
+    """Run the controller on its own model (1 s RK4 steps): speeds, torques, final state."""
+    step_fn = ctrl.model.step_function(ctrl.sample_time_s)
+    x = np.array([0.0, v0, 0.0])
+    speeds, torques = [], []
+    for k in range(len(ref) - N):
+        step = ctrl.make_step(x, ref[k + 1:k + 1 + N], beta2, grade_pct)
+        x = np.asarray(step_fn(x, step.torque_nm, grade_pct)).reshape(-1)
+        x[1] = max(x[1], 0.0)
+        speeds.append(x[1])
+        torques.append(step.torque_nm)
+    return np.array(speeds), np.array(torques), x
+
+
+def test_tracks_feasible_reference_with_beta2_zero(forest):
+    ctrl = NmpcController(forest)
+    ref = np.concatenate([np.linspace(0.0, 10.0, 21), np.full(20, 10.0), np.linspace(10.0, 0.0, 16), np.zeros(12)])
+    speeds, _, _ = closed_loop(ctrl, ref, beta2=0.0)
+    err = speeds - ref[1:1 + len(speeds)]
+    assert np.sqrt(np.mean(err**2)) < 0.05
+    assert np.max(np.abs(err)) < 0.2
+    assert ctrl.stats["failures"] == 0
+
+
+def test_respects_torque_bounds_and_torque_limit():
+    bench = load_preset("test-bench")
+    ctrl = NmpcController(bench)
+    veh = bench.vehicle
+    for v0 in (2.0, 6.0, 9.0):
+        ctrl.reset()
+        step = ctrl.make_step(np.array([0.0, v0, 0.0]), np.full(N, veh.speed_max_mps), beta2=0.0)
+        assert step.success
+        plan = step.plan_torque_nm
+        assert np.all(plan >= veh.torque_min_nm - 1e-6) and np.all(plan <= veh.torque_max_nm + 1e-6)
+        # first move: the exact envelope at the measured speed; later moves: the smooth envelope
+        # (within its documented log(K)/k = 3.2 Nm of the exact one) at the predicted speeds
+        assert step.torque_nm <= float(torque_limit_nm(v0, bench.torque_limit)) + 1e-6
+        limits = torque_limit_nm(step.predicted_speed_mps[:-1], bench.torque_limit)
+        assert np.all(plan <= limits + 3.3)
+        # the limit binds: asking for v_max from 6 m/s must use the envelope, not T_max
+        if v0 == 6.0:
+            assert step.torque_nm == pytest.approx(float(torque_limit_nm(v0, bench.torque_limit)), abs=0.5)
+        assert np.all(step.predicted_speed_mps <= veh.speed_max_mps + 1e-6)
+
+
+def test_speed_stays_in_bounds_when_stopping(forest):
+    ctrl = NmpcController(forest)
+    step = ctrl.make_step(np.array([0.0, 3.0, 0.0]), np.zeros(N), beta2=0.0)
+    assert step.success
+    assert np.all(step.predicted_speed_mps >= -1e-6)
+    assert step.predicted_speed_mps[-1] < 0.05
+
+
+def test_warm_start_needs_fewer_iterations(forest):
+    ctrl = NmpcController(forest)
+    state, ref = np.array([0.0, 8.0, 0.0]), np.full(N, 8.0)
+    first = ctrl.make_step(state, ref, beta2=1.0)
+    second = ctrl.make_step(state, ref, beta2=1.0)
+    assert first.success and second.success
+    assert second.iterations < first.iterations
+    ctrl.reset()
+    cold = ctrl.make_step(state, ref, beta2=1.0)
+    assert cold.iterations == first.iterations
+
+
+def test_fallback_when_solver_cannot_finish(forest):
+    # steep descent at v_max: even full braking cannot keep v <= v_max, no plan is feasible
+    ctrl = NmpcController(forest)
+    state = np.array([0.0, forest.vehicle.speed_max_mps, 0.0])
+    step = ctrl.make_step(state, np.full(N, 30.0), beta2=0.0, grade_pct=-60.0)
+    assert not step.success and step.fallback
+    assert np.isfinite(step.torque_nm)
+    assert forest.vehicle.torque_min_nm <= step.torque_nm <= forest.vehicle.torque_max_nm
+    # a good solve, then a failing one: the shifted previous plan is applied
+    ok = ctrl.make_step(np.array([0.0, 20.0, 0.0]), np.full(N, 20.0), beta2=0.0)
+    assert ok.success
+    bad = ctrl.make_step(state, np.full(N, 30.0), beta2=0.0, grade_pct=-60.0)
+    assert bad.fallback
+    expected = np.clip(np.append(ok.plan_torque_nm[1:], ok.plan_torque_nm[-1]),
+                       forest.vehicle.torque_min_nm, forest.vehicle.torque_max_nm)
+    np.testing.assert_allclose(bad.plan_torque_nm, expected)
+    st = ctrl.stats
+    assert st["fallbacks"] == 2 and st["failures"] == 2 and st["steps"] == 3
+
+
+def test_iteration_limit_is_counted_not_raised(forest):
+    ctrl = NmpcController(forest, max_iter=0)
+    step = ctrl.make_step(np.array([0.0, 2.0, 0.0]), np.linspace(3.0, 12.0, N), beta2=1.0)
+    assert not step.success
+    assert step.fallback or "feasible iterate" in step.status
+    assert ctrl.stats["failures"] == 1
+
+
+def test_raising_beta2_never_raises_energy(forest):
+    # fixed open-loop scenario: the urban start of WLTC class 1, the controller on its own model
+    from ecobench.data.cycles import load_cycle
+
+    cycle = load_cycle("wltc-class-1")
+    ref = np.asarray(cycle.speed_at(np.arange(0.0, 90.0) + cycle.time_s[0]), dtype=float)
+    energies = []
+    for beta2 in (0.0, 1.0, 2.0, 5.0):
+        ctrl = NmpcController(forest)
+        _, _, x = closed_loop(ctrl, ref, beta2=beta2)
+        energies.append(x[2])
+    assert all(b <= a + 1e-6 * abs(a) for a, b in zip(energies, energies[1:])), energies
+    assert energies[-1] < 0.97 * energies[0]
+
+
+def test_reference_form_uses_more_energy_as_beta2_rises(forest):
+    """The plain thesis form (issue-8 reference problem) is the one that does not have that property."""
+    from ecobench.data.cycles import load_cycle
+
+    cycle = load_cycle("wltc-class-1")
+    ref = np.asarray(cycle.speed_at(np.arange(0.0, 90.0) + cycle.time_s[0]), dtype=float)
+    energies = []
+    for beta2 in (0.0, 5.0):
+        ctrl = NmpcController(forest, form="reference")
+        _, _, x = closed_loop(ctrl, ref, beta2=beta2)
+        energies.append(x[2])
+    assert energies[1] > energies[0]
+
+
+def test_no_efficiency_reward_for_spending_energy_at_rest(forest):
+    """At rest with v_ref = 0 the plain -eta reward pushes the bike off and brakes it again to sit
+    near the efficiency centre, spending battery energy; the shipped loss term keeps it still."""
+    state, ref = np.zeros(3), np.zeros(N)
+    plain = NmpcController(forest, efficiency_term="plain").make_step(state, ref, beta2=1.0)
+    shipped = NmpcController(forest).make_step(state, ref, beta2=1.0)
+    assert plain.success and shipped.success
+    assert np.max(np.abs(plain.plan_torque_nm)) > 30.0
+    assert plain.predicted_energy_ws.max() > 100.0
+    assert np.max(np.abs(shipped.plan_torque_nm)) < 1.0
+    assert np.max(np.abs(shipped.predicted_energy_ws)) < 1.0
+    assert np.max(shipped.predicted_speed_mps) < 0.01
+
+
+def test_no_efficiency_reward_for_braking_while_coasting(forest):
+    """Coasting down with the reference equal to the bike's own coast-down: the plain reward brakes
+    at ~T_c to collect efficiency points (leaving the reference); the shipped term just coasts."""
+    coast = PredictionModel(forest).step_function(1.0)
+    state = np.array([0.0, 6.0, 0.0])
+    ref, x = [], state.copy()
+    for _ in range(N):
+        x = np.asarray(coast(x, 0.0, 0.0)).reshape(-1)
+        ref.append(x[1])
+    ref = np.array(ref)
+    plain = NmpcController(forest, efficiency_term="plain").make_step(state, ref, beta2=1.0)
+    shipped = NmpcController(forest).make_step(state, ref, beta2=1.0)
+    assert plain.success and shipped.success
+    assert np.max(np.abs(plain.plan_torque_nm)) > 30.0
+    assert np.max(np.abs(plain.predicted_speed_mps[1:] - ref)) > 0.5
+    assert np.max(np.abs(shipped.plan_torque_nm)) < 2.0
+    assert np.max(np.abs(shipped.predicted_speed_mps[1:] - ref)) < 0.05
+    assert shipped.predicted_energy_ws[-1] < 5.0  # nothing spent (a little regeneration is fine)
+
+
+def test_energy_budget_limits_the_plan(forest):
+    # 100 Ws left, a hard acceleration asked: the plan regenerates first, then stays in budget
+    ctrl = NmpcController(forest, energy_budget_ws=1000.0)
+    step = ctrl.make_step(np.array([0.0, 5.0, 900.0]), np.linspace(2.0, 20.0, N), beta2=0.0)
+    assert step.success
+    assert step.predicted_energy_ws.max() <= 100.0 + 1e-3
+    free = NmpcController(forest).make_step(np.array([0.0, 5.0, 900.0]), np.linspace(2.0, 20.0, N), beta2=0.0)
+    assert free.predicted_energy_ws[-1] > 1000.0
+
+
+def test_reference_form_matches_issue_problem(forest):
+    ctrl = NmpcController(forest, form="reference")
+    model = ctrl.model
+    assert ctrl.energy_scale_ws == 3600.0 and ctrl.effort_weight == 1e-3 and ctrl.beta1 == 1.0
+    assert (model.veh.torque_min_nm, model.veh.torque_max_nm, model.veh.speed_max_mps) == (-220.0, 280.0, 30.0)
+    # eta uses |T| and is floored at 5 %
+    assert float(model.efficiency_pct(5.0, -60.0)) == pytest.approx(float(model.efficiency_pct(5.0, 60.0)))
+    assert float(model.efficiency_pct(60.0, 280.0)) == pytest.approx(5.0)
+    # P/eta motoring, P*eta generating
+    eta = float(model.efficiency_pct(10.0, 50.0)) / 100
+    p_mech = 50.0 * 10.0 / forest.vehicle.wheel_radius_m
+    assert float(model.battery_power_w(10.0, 50.0)) == pytest.approx(p_mech / eta)
+    assert float(model.battery_power_w(10.0, -50.0)) == pytest.approx(-p_mech * eta)
+
+
+def test_deterministic(forest):
+    ref = np.linspace(0.0, 12.0, 40)
+    runs = []
+    for _ in range(2):
+        speeds, torques, _ = closed_loop(NmpcController(forest), ref, beta2=2.0)
+        runs.append(np.concatenate([speeds, torques]))
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_stats_report_solve_times(forest):
+    ctrl = NmpcController(forest)
+    for v in (0.0, 1.0, 2.0):
+        ctrl.make_step(np.array([0.0, v, 0.0]), np.full(N, v + 1.0), beta2=0.5)
+    st = ctrl.stats
+    assert st["steps"] == 3
+    for key in ("solve_time_median_s", "solve_time_p90_s", "solve_time_p99_s", "solve_time_max_s", "solve_cpu_median_s"):
+        assert 0.0 < st[key] < 1.0
+    assert st["solve_time_median_s"] <= st["solve_time_max_s"]
+
+
+def test_bad_input(forest):
+    with pytest.raises(InputError, match="unknown NMPC form"):
+        NmpcController(forest, form="fancy")
+    with pytest.raises(InputError, match="efficiency term"):
+        NmpcController(forest, efficiency_term="gated")
+    empty = forest.model_copy(update={"efficiency": None})
+    with pytest.raises(InputError, match=r"\[efficiency\]"):
+        NmpcController(empty)
