@@ -417,10 +417,16 @@ def detect_plot_box(gray: np.ndarray) -> Box | None:
         on_line = comp & (hl | vl)[by:by + bh, bx:bx + bw].astype(bool)
         if stands_out[by:by + bh, bx:bx + bw][on_line].mean() < 0.3:
             continue
-        best, best_area = (bx, by, bw, bh, rows, cols), bw * bh
+        best, best_area = (bx, by, on_line), bw * bh
     if best is None:
         return None
-    bx, by, bw, bh, rows, cols = best
+    # the frame's extent is that of its (undilated) line pixels
+    ox, oy, on_line = best
+    ys, xs = np.nonzero(on_line)
+    bx, by = int(ox + xs.min()), int(oy + ys.min())
+    bw, bh = int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)
+    rows = hl[by:by + bh, bx:bx + bw].astype(bool).sum(axis=1)
+    cols = vl[by:by + bh, bx:bx + bw].astype(bool).sum(axis=0)
     return (bx + _edge_line(cols, 0.3 * bh, first=True), by + _edge_line(rows, 0.3 * bw, first=True),
             bx + _edge_line(cols, 0.3 * bh, first=False), by + _edge_line(rows, 0.3 * bw, first=False))
 
@@ -484,7 +490,7 @@ def _trim_pointed_ends(mask: np.ndarray, stat) -> Box:
     lo, hi = (int(full[0]), int(full[-1])) if full.size else (0, len(fill) - 1)
     if vertical:
         return bx, by + lo, bx + bw - 1, by + hi
-    return bx + lo, by, bx + hi, by + bh - 1
+    return bx + lo, by, bx + hi, by + bh - 1  # plain ints (from int(v) above)
 
 
 def _extend_to_outline(L: np.ndarray, chroma: np.ndarray, box: Box) -> Box:

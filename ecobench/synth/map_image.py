@@ -35,17 +35,18 @@ def colormap(name: str) -> Colormap:
     """One of :data:`CMAPS` as a matplotlib colour map.
 
     ``greys`` runs from light grey (low) to dark grey (high), stopping short of white and black so
-    that the background and the black lines stay distinguishable from data.
+    that the background and the black lines stay distinguishable from data. Other matplotlib
+    names (``hot``, ``turbo``...) are passed through.
     """
     if name == "parula":
         return LinearSegmentedColormap.from_list("parula_like", _PARULA_LIKE)
     if name == "greys":
         return LinearSegmentedColormap.from_list("greys_mid", [(0.82, 0.82, 0.82), (0.25, 0.25, 0.25)])
-    if name in ("jet", "viridis"):
-        from matplotlib import colormaps
+    from matplotlib import colormaps
 
+    if name in colormaps:  # jet, viridis, and any other matplotlib map (hot, turbo...)
         return colormaps[name]
-    raise ValueError(f"unknown colour map {name!r}; use one of {', '.join(CMAPS)}")
+    raise ValueError(f"unknown colour map {name!r}; use one of {', '.join(CMAPS)} or a matplotlib name")
 
 
 @dataclass(frozen=True)
@@ -156,6 +157,10 @@ class MapImageSpec:
     grid: bool = True
     limit_line: bool = True
     colorbar_orientation: str = "vertical"
+    #: banded style: "neither" or "both" (triangular ends on the colour bar)
+    colorbar_extend: str = "neither"
+    #: draw only the left and bottom sides of the frame
+    open_frame: bool = False
     #: speed axis unit drawn on the picture ("rpm" or "rad_s")
     speed_unit: str = "rpm"
     title: str = "Motor efficiency map (synthetic)"
@@ -233,7 +238,7 @@ def _draw_map(ax, cax, known: KnownMap, spec: MapImageSpec) -> list[float]:
     if spec.style == "lines":
         return _draw_lines(ax, x, tt, eta, n * to_axis, known.torque_limit_nm(n), spec)
     if spec.style == "banded":
-        mappable = ax.contourf(x, tt, eta, levels=levels, cmap=cmap, vmin=lo, vmax=hi)
+        mappable = ax.contourf(x, tt, eta, levels=levels, cmap=cmap, vmin=lo, vmax=hi, extend=spec.colorbar_extend)
     else:
         mappable = ax.pcolormesh(x, tt, eta, cmap=cmap, vmin=lo, vmax=hi, shading="gouraud", rasterized=True)
     if spec.contour_lines:
@@ -265,6 +270,9 @@ def _draw_lines(ax, x, tt, eta, limit_x, limit_t, spec: MapImageSpec) -> list[fl
 
 
 def _decorate(ax, spec: MapImageSpec) -> None:
+    if spec.open_frame:
+        ax.spines["top"].set_visible(False)
+        ax.spines["right"].set_visible(False)
     ax.set_xlim(*spec.speed_range)
     ax.set_ylim(*spec.torque_range)
     unit = "rad/s" if spec.speed_unit == "rad_s" else "rpm"

@@ -188,6 +188,20 @@ def test_max_samples_sets_the_stride(pictures):
     assert few.stride_px > ext.stride_px
 
 
+@pytest.mark.parametrize("spec", [
+    MapImageSpec(cmap="hot", width_px=640, height_px=512),  # white at the top end of the bar
+    MapImageSpec(cmap="turbo", fmt="jpg", width_px=640, height_px=512, open_frame=True),  # L-shaped frame
+    MapImageSpec(cmap="viridis", style="banded", colorbar_extend="both", width_px=640, height_px=512),
+    MapImageSpec(cmap="jet", width_px=640, height_px=512, dpi=150, grid=False),  # big text, long ticks
+], ids=["hot", "turbo-open-frame", "extend-triangles", "dpi150"])
+def test_picture_variants(tmp_path, spec):
+    truth = render_map_image(tmp_path / f"variant.{spec.fmt}", spec, seed=31)
+    ext = extract_map_samples(truth.path, _options(spec))
+    limit = 0.5 * spec.band_step_pct if spec.style == "banded" else CONTINUOUS_MEDIAN_ERROR_PCT
+    assert np.median(np.abs(_errors(truth, ext))) <= limit
+    assert np.allclose(ext.plot_box, truth.plot_box, atol=BOX_TOL_PX)
+
+
 @pytest.mark.parametrize("fmt,size", [("png", (800, 640)), ("jpg", (640, 480))])
 def test_iso_line_map_with_levels(tmp_path, fmt, size):
     spec = MapImageSpec(style="lines", fmt=fmt, width_px=size[0], height_px=size[1])
