@@ -201,6 +201,9 @@ def test_table_4_10_grid(pset):
     table = "\n".join(f"SoC {r[0]:.0%} beta2 {r[1]:g}: required {r[2]:.2f} km (best {r[3]:.2f}), obtained {r[4]:.2f} km, "
                       f"{r[5]:+.2f} % {r[6]}" for r in rows)
     print("\n" + table)
+    # the criterion needs a controller whose largest beta2 buys > 11 % of range over beta2 = 0
+    # (the thesis's buys ~20-30 %); otherwise no trial would be held to it and the test proves nothing
+    assert any(r[2] < 0.9 * r[3] for r in rows), "xi(beta2) span too small for the criterion:\n" + table
     for r in rows:
         if r[2] < 0.9 * r[3]:
             assert abs(r[5]) <= 1.5, table
