@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 
@@ -12,6 +14,12 @@ from ecobench.models.torque_limit import torque_limit_nm
 from ecobench.params.presets import load_preset
 
 N = 10
+
+
+def make(params, **options) -> NmpcController:
+    """Controllers on the CasADi virtual machine (no C compile in the unit tests, same results)."""
+    options.setdefault("compiled", False)
+    return NmpcController(params, **options)
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +42,7 @@ def closed_loop(ctrl: NmpcController, ref: np.ndarray, beta2: float, v0: float =
 
 
 def test_tracks_feasible_reference_with_beta2_zero(forest):
-    ctrl = NmpcController(forest)
+    ctrl = make(forest)
     ref = np.concatenate([np.linspace(0.0, 10.0, 21), np.full(20, 10.0), np.linspace(10.0, 0.0, 16), np.zeros(12)])
     speeds, _, _ = closed_loop(ctrl, ref, beta2=0.0)
     err = speeds - ref[1:1 + len(speeds)]
@@ -45,7 +53,7 @@ def test_tracks_feasible_reference_with_beta2_zero(forest):
 
 def test_respects_torque_bounds_and_torque_limit():
     bench = load_preset("test-bench")
-    ctrl = NmpcController(bench)
+    ctrl = make(bench)
     veh = bench.vehicle
     for v0 in (2.0, 6.0, 9.0):
         ctrl.reset()
@@ -65,7 +73,7 @@ def test_respects_torque_bounds_and_torque_limit():
 
 
 def test_speed_stays_in_bounds_when_stopping(forest):
-    ctrl = NmpcController(forest)
+    ctrl = make(forest)
     step = ctrl.make_step(np.array([0.0, 3.0, 0.0]), np.zeros(N), beta2=0.0)
     assert step.success
     assert np.all(step.predicted_speed_mps >= -1e-6)
@@ -73,7 +81,7 @@ def test_speed_stays_in_bounds_when_stopping(forest):
 
 
 def test_warm_start_needs_fewer_iterations(forest):
-    ctrl = NmpcController(forest)
+    ctrl = make(forest)
     state, ref = np.array([0.0, 8.0, 0.0]), np.full(N, 8.0)
     first = ctrl.make_step(state, ref, beta2=1.0)
     second = ctrl.make_step(state, ref, beta2=1.0)
@@ -86,7 +94,7 @@ def test_warm_start_needs_fewer_iterations(forest):
 
 def test_fallback_when_solver_cannot_finish(forest):
     # steep descent at v_max: even full braking cannot keep v <= v_max, no plan is feasible
-    ctrl = NmpcController(forest)
+    ctrl = make(forest)
     state = np.array([0.0, forest.vehicle.speed_max_mps, 0.0])
     step = ctrl.make_step(state, np.full(N, 30.0), beta2=0.0, grade_pct=-60.0)
     assert not step.success and step.fallback
@@ -105,7 +113,7 @@ def test_fallback_when_solver_cannot_finish(forest):
 
 
 def test_iteration_limit_is_counted_not_raised(forest):
-    ctrl = NmpcController(forest, max_iter=0)
+    ctrl = make(forest, max_iter=0)
     step = ctrl.make_step(np.array([0.0, 2.0, 0.0]), np.linspace(3.0, 12.0, N), beta2=1.0)
     assert not step.success
     assert step.fallback or "feasible iterate" in step.status
@@ -120,7 +128,7 @@ def test_raising_beta2_never_raises_energy(forest):
     ref = np.asarray(cycle.speed_at(np.arange(0.0, 90.0) + cycle.time_s[0]), dtype=float)
     energies = []
     for beta2 in (0.0, 1.0, 2.0, 5.0):
-        ctrl = NmpcController(forest)
+        ctrl = make(forest)
         _, _, x = closed_loop(ctrl, ref, beta2=beta2)
         energies.append(x[2])
     assert all(b <= a + 1e-6 * abs(a) for a, b in zip(energies, energies[1:])), energies
@@ -135,7 +143,7 @@ def test_reference_form_uses_more_energy_as_beta2_rises(forest):
     ref = np.asarray(cycle.speed_at(np.arange(0.0, 90.0) + cycle.time_s[0]), dtype=float)
     energies = []
     for beta2 in (0.0, 5.0):
-        ctrl = NmpcController(forest, form="reference")
+        ctrl = make(forest, form="reference")
         _, _, x = closed_loop(ctrl, ref, beta2=beta2)
         energies.append(x[2])
     assert energies[1] > energies[0]
@@ -145,8 +153,8 @@ def test_no_efficiency_reward_for_spending_energy_at_rest(forest):
     """At rest with v_ref = 0 the plain -eta reward pushes the bike off and brakes it again to sit
     near the efficiency centre, spending battery energy; the shipped loss term keeps it still."""
     state, ref = np.zeros(3), np.zeros(N)
-    plain = NmpcController(forest, efficiency_term="plain").make_step(state, ref, beta2=1.0)
-    shipped = NmpcController(forest).make_step(state, ref, beta2=1.0)
+    plain = make(forest, efficiency_term="plain").make_step(state, ref, beta2=1.0)
+    shipped = make(forest).make_step(state, ref, beta2=1.0)
     assert plain.success and shipped.success
     assert np.max(np.abs(plain.plan_torque_nm)) > 30.0
     assert plain.predicted_energy_ws.max() > 100.0
@@ -165,8 +173,8 @@ def test_no_efficiency_reward_for_braking_while_coasting(forest):
         x = np.asarray(coast(x, 0.0, 0.0)).reshape(-1)
         ref.append(x[1])
     ref = np.array(ref)
-    plain = NmpcController(forest, efficiency_term="plain").make_step(state, ref, beta2=1.0)
-    shipped = NmpcController(forest).make_step(state, ref, beta2=1.0)
+    plain = make(forest, efficiency_term="plain").make_step(state, ref, beta2=1.0)
+    shipped = make(forest).make_step(state, ref, beta2=1.0)
     assert plain.success and shipped.success
     assert np.max(np.abs(plain.plan_torque_nm)) > 30.0
     assert np.max(np.abs(plain.predicted_speed_mps[1:] - ref)) > 0.5
@@ -177,16 +185,16 @@ def test_no_efficiency_reward_for_braking_while_coasting(forest):
 
 def test_energy_budget_limits_the_plan(forest):
     # 100 Ws left, a hard acceleration asked: the plan regenerates first, then stays in budget
-    ctrl = NmpcController(forest, energy_budget_ws=1000.0)
+    ctrl = make(forest, energy_budget_ws=1000.0)
     step = ctrl.make_step(np.array([0.0, 5.0, 900.0]), np.linspace(2.0, 20.0, N), beta2=0.0)
     assert step.success
     assert step.predicted_energy_ws.max() <= 100.0 + 1e-3
-    free = NmpcController(forest).make_step(np.array([0.0, 5.0, 900.0]), np.linspace(2.0, 20.0, N), beta2=0.0)
+    free = make(forest).make_step(np.array([0.0, 5.0, 900.0]), np.linspace(2.0, 20.0, N), beta2=0.0)
     assert free.predicted_energy_ws[-1] > 1000.0
 
 
 def test_reference_form_matches_issue_problem(forest):
-    ctrl = NmpcController(forest, form="reference")
+    ctrl = make(forest, form="reference")
     model = ctrl.model
     assert ctrl.energy_scale_ws == 3600.0 and ctrl.effort_weight == 1e-3 and ctrl.beta1 == 1.0
     assert (model.veh.torque_min_nm, model.veh.torque_max_nm, model.veh.speed_max_mps) == (-220.0, 280.0, 30.0)
@@ -204,13 +212,13 @@ def test_deterministic(forest):
     ref = np.linspace(0.0, 12.0, 40)
     runs = []
     for _ in range(2):
-        speeds, torques, _ = closed_loop(NmpcController(forest), ref, beta2=2.0)
+        speeds, torques, _ = closed_loop(make(forest), ref, beta2=2.0)
         runs.append(np.concatenate([speeds, torques]))
     np.testing.assert_array_equal(runs[0], runs[1])
 
 
 def test_stats_report_solve_times(forest):
-    ctrl = NmpcController(forest)
+    ctrl = make(forest)
     for v in (0.0, 1.0, 2.0):
         ctrl.make_step(np.array([0.0, v, 0.0]), np.full(N, v + 1.0), beta2=0.5)
     st = ctrl.stats
@@ -222,9 +230,20 @@ def test_stats_report_solve_times(forest):
 
 def test_bad_input(forest):
     with pytest.raises(InputError, match="unknown NMPC form"):
-        NmpcController(forest, form="fancy")
+        make(forest, form="fancy")
     with pytest.raises(InputError, match="efficiency term"):
-        NmpcController(forest, efficiency_term="gated")
+        make(forest, efficiency_term="gated")
     empty = forest.model_copy(update={"efficiency": None})
     with pytest.raises(InputError, match=r"\[efficiency\]"):
-        NmpcController(empty)
+        make(empty)
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="no C compiler on this machine")
+def test_compiled_derivatives_give_the_same_plan(forest):
+    compiled = NmpcController(forest, compiled=True)
+    assert compiled.compiled
+    plain = make(forest)
+    state, ref = np.array([0.0, 5.0, 0.0]), np.linspace(6.0, 10.0, N)
+    a, b = compiled.make_step(state, ref, 1.0), plain.make_step(state, ref, 1.0)
+    np.testing.assert_allclose(a.plan_torque_nm, b.plan_torque_nm, atol=1e-9)
+    assert a.iterations == b.iterations
