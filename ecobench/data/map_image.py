@@ -971,12 +971,20 @@ def _overlay(ext: MapImageExtraction, eta_model: Callable | None) -> bytes:
     py = ext.torque_axis.pixel(ext.samples["torque_nm"].to_numpy())
     img[np.clip(np.round(py).astype(int), 0, img.shape[0] - 1), np.clip(np.round(px).astype(int), 0, img.shape[1] - 1)] = (255, 255, 255)
     if eta_model is not None:
-        _draw_model(img, ext, eta_model)
+        # the model's contours only over the map, not over the blank infeasible region
+        layer = img.copy()
+        _draw_model(layer, ext, eta_model)
+        on_map = np.zeros(img.shape[:2], dtype=bool)
+        on_map[iy0:iy1, ix0:ix1] = ext.pixel_class != REASONS.index("background")
+        if ext.levels is not None:
+            on_map[iy0:iy1, ix0:ix1] = True
+        img[on_map] = layer[on_map]
     cx, cy = (int(round(v)) for v in ext.island["pixel"])
     cv2.drawMarker(img, (cx, cy), (255, 255, 255), cv2.MARKER_CROSS, 22, 4)
     cv2.drawMarker(img, (cx, cy), (0, 0, 0), cv2.MARKER_CROSS, 20, 2)
     counts = ext.pixel_counts()
-    text = f"kept {counts['kept']} px, rejected {counts['rejected']} px (red); {len(ext.samples)} samples; + island centre"
+    text = (f"kept {counts['kept']} px, rejected {counts['rejected']} px (red); {len(ext.samples)} samples (white dots); "
+            f"+ island centre" + ("; blue: model contours" if eta_model is not None else ""))
     cv2.putText(img, text, (8, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 3, cv2.LINE_AA)
     cv2.putText(img, text, (8, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
     ok, png = cv2.imencode(".png", img)
