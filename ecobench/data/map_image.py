@@ -14,8 +14,15 @@ A datasheet figure or an FEA screenshot of a motor efficiency map is read in fiv
 5. **samples**: kept pixels on a regular stride, plus the centre of the highest-efficiency island
    (the thesis takes the paraboloid centre "from image analysis").
 
-Maps drawn only as iso-efficiency lines (no colour bar) are read with ``levels``: the lines are
-ordered by their elliptic distance from the innermost closed line and given the levels in turn.
+Maps drawn only as iso-efficiency lines (no colour bar) are read with ``levels``: the lines cut
+the plot into regions, the regions are counted outwards from the innermost one, and each line
+pixel gets the level between its two regions (see :func:`_extract_levels`).
+
+Limits: the colour bar must be linear in efficiency between the two values given; palette colours
+within matching distance of white or black are dropped (they cannot be told from the background
+and the lines), so a map whose colours end in white loses that end; iso-line maps must have
+lines that split the plot into regions (ended by the frame or a drawn torque-limit line) and one
+efficiency maximum.
 
 Example
 -------
