@@ -45,7 +45,7 @@ __all__ = ["TrialSpec", "TrialsResult", "run_trip_trials", "perturb_params", "dr
 #: the thesis's headline probabilities (§5.3.3): trip completed with < 1.5% distance error
 THESIS_COMPLETION = {"style_estimated_correctly": 0.98, "style_estimate_wrong_no_fallback": 0.784}
 #: columns that measure the machine, not the trip; excluded when comparing runs for identity
-TIMING_COLUMNS = ("wall_s", "solve_time_median_s", "solve_time_p99_s", "solve_time_max_s")
+TIMING_COLUMNS = ("wall_s", "cpu_s", "solve_time_median_s", "solve_time_p99_s", "solve_time_max_s")
 #: correlated groups: section -> (value keys in the order of its ``correlation`` matrix)
 CORRELATED = {"efficiency": ("b0_pct", "b1_per_rpm2", "b2_per_nm2", "speed_center_rpm", "torque_center_nm")}
 #: redraws of a section before its nominal values are kept (a draw outside the physical range)
@@ -203,6 +203,9 @@ def perturb_params(params: ParameterSet, rng: np.random.Generator,
     updates: dict[str, Any] = {}
     drawn_all: dict[str, float] = {}
     fields = ParameterSet.model_fields
+    unknown = [s for s in sections if s not in fields or s == "meta"]
+    if unknown:
+        raise InputError(f"unknown parameter section(s) {unknown}; known: {', '.join(n for n in fields if n != 'meta')}")
     for name in sections:
         value = getattr(params, name, None)
         if not value:
@@ -218,9 +221,6 @@ def perturb_params(params: ParameterSet, rng: np.random.Generator,
         model, drawn = _draw_valid(type(value), value.model_dump(mode="json"), rng, name)
         updates[name] = model
         drawn_all.update(drawn)
-    unknown = [s for s in sections if s not in fields]
-    if unknown:
-        raise InputError(f"unknown parameter section(s) {unknown}; known: {', '.join(n for n in fields if n != 'meta')}")
     return params.model_copy(update=updates), drawn_all
 
 
@@ -321,7 +321,7 @@ def _trial(index: int, ss: np.random.SeedSequence, *, params: ParameterSet, conf
            trip_fn: Callable[[ParameterSet, Any], Any], run_seed: int, run_key: str) -> dict:
     """One trial, run in a worker: draw, run the trip, reduce to one flat row."""
     params_i, config_i, record = draw_trial(params, config, spec, ss)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     row: dict[str, Any] = {"trial": index, "run_seed": run_seed, "run_key": run_key, **record}
     try:
         outcome = trip_row(trip_fn(params_i, config_i), config_i, spec.tolerance_pct)
@@ -335,6 +335,7 @@ def _trial(index: int, ss: np.random.SeedSequence, *, params: ParameterSet, conf
     row.update(outcome)
     row["failure"] = failure
     row["wall_s"] = time.perf_counter() - t0
+    row["cpu_s"] = time.process_time() - c0   # CPU of this trial: wall_s / cpu_s shows machine contention
     return row
 
 
@@ -385,6 +386,7 @@ class TrialsResult:
             "thesis_completion": dict(THESIS_COMPLETION),
             "driven_cycles": {str(k): int(v) for k, v in t["driven_cycle"].value_counts().sort_index().items()} if n else {},
             "wall_s": self.wall_s, "resumed_trials": self.resumed,
+            "trial_cpu_s_total": float(t["cpu_s"].sum()) if "cpu_s" in t.columns and n else None,
             "trials_per_s": (n - self.resumed) / self.wall_s if self.wall_s > 0 else None,
             "backend": self.backend, "workers": self.workers, "results_path": self.results_path,
         }

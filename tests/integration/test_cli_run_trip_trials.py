@@ -8,7 +8,7 @@ import pytest
 
 from ecobench.data.files import file_sha256
 
-TIMING = ("wall_s", "trials_per_s", "resumed_trials", "solve_time_s")
+TIMING = ("wall_s", "trials_per_s", "resumed_trials", "solve_time_s", "trial_cpu_s_total")
 
 
 @pytest.fixture
