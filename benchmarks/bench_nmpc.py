@@ -54,13 +54,15 @@ def run(form: str = "reference", beta2: float = 1.0, seed: int = 0, noise: bool 
     torque_noise, speed_noise = trip_noises(veh.torque_max_nm, veh.speed_max_mps, seed, enabled=noise)
     n = ctrl.horizon_steps
     x = np.array([0.0, float(ref[0]), 0.0])
-    speeds = []
+    speeds, step_times = [], []
     wall = time.perf_counter()
     for k in range(len(ref) - 1):
         t_now = k * ts
         v_seen = float(x[1] + speed_noise.make_step(t_now))
         preview = ref[np.minimum(k + 1 + np.arange(n), len(ref) - 1)]
+        t0 = time.perf_counter()
         step = ctrl.make_step(np.array([x[0], v_seen, x[2]]), preview, beta2)
+        step_times.append(time.perf_counter() - t0)
         applied = float(np.clip(step.torque_nm + torque_noise.make_step(t_now), veh.torque_min_nm, veh.torque_max_nm))
         x = np.asarray(plant(x, applied)).reshape(-1)
         speeds.append(x[1])
@@ -73,6 +75,9 @@ def run(form: str = "reference", beta2: float = 1.0, seed: int = 0, noise: bool 
         "p99_ms": 1e3 * st["solve_time_p99_s"], "max_ms": 1e3 * st["solve_time_max_s"],
         "cpu_median_ms": 1e3 * st.get("solve_cpu_median_s", 0), "cpu_p90_ms": 1e3 * st.get("solve_cpu_p90_s", 0),
         "cpu_p99_ms": 1e3 * st.get("solve_cpu_p99_s", 0), "cpu_max_ms": 1e3 * st.get("solve_cpu_max_s", 0),
+        "make_step_median_ms": 1e3 * float(np.median(step_times)),
+        "make_step_p99_ms": 1e3 * float(np.percentile(step_times, 99)),
+        "compiled": ctrl.compiled,
         "failures": st["failures"], "suboptimal": st["suboptimal"], "fallbacks": st["fallbacks"], "iterations_mean": st["iterations_mean"],
         "energy_wh": float(x[2] / 3600.0), "distance_km": float(x[0] / 1000.0),
         "rms_tracking_mps": float(np.sqrt(np.mean(err**2))), "loop_wall_s": wall,
@@ -98,6 +103,8 @@ def main() -> None:
           f"{out['iterations_mean']:.2f} SQP iterations mean)")
     print(f"  thread CPU  median {out['cpu_median_ms']:.3f} ms  p90 {out['cpu_p90_ms']:.3f} ms  "
           f"p99 {out['cpu_p99_ms']:.3f} ms  max {out['cpu_max_ms']:.3f} ms  (excludes time the OS gave to other jobs)")
+    print(f"  whole make_step (bounds, warm start, solve, predictions): median {out['make_step_median_ms']:.3f} ms"
+          f"  p99 {out['make_step_p99_ms']:.3f} ms; compiled derivatives: {out['compiled']}")
     print(f"  failures {out['failures']} (not converged; {out['suboptimal']} of them applied a feasible "
           f"iterate, {out['fallbacks']} the shifted previous plan)")
     print(f"  energy {out['energy_wh']:.1f} Wh over {out['distance_km']:.2f} km, "

@@ -343,15 +343,20 @@ class NmpcController:
             "print_status": False,
             "print_time": False,
             "error_on_fail": False,
+            "calc_lam_p": False,  # the parameter sensitivities are not used; computing them costs more than the solve
         }
         ws = ca.SX.sym("w_scaled", 2 * n)
         cost, g = ca.substitute([cost, g], [w], [ws * self._scale])
         nlp = {"x": ws, "p": p, "f": cost, "g": g}
         solver = ca.nlpsol("nmpc", "sqpmethod", nlp, opts)
-        external = _compile(solver) if self.compiled else None
-        if external is not None:
-            solver = ca.nlpsol("nmpc", "sqpmethod", nlp, dict(opts, **external))
-        return n_g, n_lim, trajectory, feedforward, solver, external is not None
+        if not self.compiled:
+            return n_g, n_lim, trajectory, feedforward, _packed(solver), False
+        external = _compile({"jac_fg": solver.get_function("nlp_jac_fg"), "hess_lag": solver.get_function("nlp_hess_l"),
+                             "trajectory": trajectory, "feedforward": feedforward})
+        if external is None:
+            return n_g, n_lim, trajectory, feedforward, _packed(solver), False
+        solver = ca.nlpsol("nmpc", "sqpmethod", nlp, dict(opts, jac_fg=external["jac_fg"], hess_lag=external["hess_lag"]))
+        return n_g, n_lim, external["trajectory"], external["feedforward"], _packed(solver), True
 
     # --- stepping ------------------------------------------------------------------------------
     def reset(self) -> None:
@@ -452,11 +457,15 @@ class NmpcController:
         scaled = dict(args, x0=args["x0"] / scale, lbx=args["lbx"] / scale, ubx=args["ubx"] / scale)
         if "lam_x0" in args:
             scaled["lam_x0"] = args["lam_x0"] * scale
-        raw = self._solver(**scaled)
-        sol = {"x": np.asarray(raw["x"]).reshape(-1) * scale, "g": np.asarray(raw["g"]).reshape(-1),
-               "lam_x": np.asarray(raw["lam_x"]).reshape(-1) / scale, "lam_g": np.asarray(raw["lam_g"]).reshape(-1),
-               "f": float(raw["f"])}
-        stats = dict(self._solver.stats())
+        n_w, n_g = scale.size, self._n_g
+        lam_x0 = scaled.get("lam_x0", np.zeros(n_w))
+        lam_g0 = scaled.get("lam_g0", np.zeros(n_g))
+        packed = np.concatenate([scaled["x0"], scaled["p"], scaled["lbx"], scaled["ubx"], scaled["lbg"],
+                                 scaled["ubg"], lam_x0, lam_g0])
+        raw = self._solver(packed).full().ravel()
+        x, f, g, lam_x, lam_g = np.split(raw, np.cumsum([n_w, 1, n_g, n_w]))
+        sol = {"x": x * scale, "g": g, "lam_x": lam_x / scale, "lam_g": lam_g, "f": float(f[0])}
+        stats = self._solver.stats()
         feasible = _feasible(sol, args)
         return sol, stats, stats.get("return_status") in CONVERGED and feasible, feasible
 
@@ -516,6 +525,22 @@ class NmpcController:
         return out
 
 
+def _packed(solver: ca.Function) -> ca.Function:
+    """``solver`` behind one packed input and output vector.
+
+    The Python binding spends ~100 us converting eight inputs and six outputs of an nlpsol call,
+    twice the solve itself; one vector each way costs ~10 us. The wrapper's ``stats()`` are those of
+    the inner solve. Input: ``[x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0]``; output:
+    ``[x, f, g, lam_x, lam_g]``.
+    """
+    names = ["x0", "p", "lbx", "ubx", "lbg", "ubg", "lam_x0", "lam_g0"]
+    sizes = [solver.sparsity_in(name).numel() for name in names]
+    z = ca.MX.sym("z", sum(sizes))
+    parts = ca.vertsplit(z, [int(i) for i in np.cumsum([0, *sizes])])
+    out = solver(**dict(zip(names, parts)))
+    return ca.Function("nmpc_packed", [z], [ca.vertcat(out["x"], out["f"], out["g"], out["lam_x"], out["lam_g"])])
+
+
 def _compile_wanted() -> bool:
     return os.environ.get("ECOBENCH_NMPC_COMPILE", "1") != "0" and shutil.which(_compiler()) is not None
 
@@ -529,16 +554,14 @@ def _cache_dir() -> Path:
     return Path(base) / "ecobench" / "nmpc"
 
 
-def _compile(solver: ca.Function) -> dict | None:
-    """Compiled ``jac_fg``/``hess_lag`` for ``solver`` (options for sqpmethod), or None on failure.
+def _compile(functions: dict[str, ca.Function]) -> dict[str, ca.Function] | None:
+    """Compiled versions of ``functions`` (by key), or None when there is no compiler or it fails.
 
     The generated C source is hashed with the compiler and flags; the shared library is built once
     per hash (written to a temporary name, then renamed: concurrent builders never see half a file).
     """
-    names = {"nlp_jac_fg": "jac_fg", "nlp_hess_l": "hess_lag"}
-    functions = [solver.get_function(name) for name in names]
     gen = ca.CodeGenerator("ecobench_nmpc.c", {"with_header": False})
-    for fn in functions:
+    for fn in functions.values():
         gen.add(fn)
     source = gen.dump()
     cc = shutil.which(_compiler())
@@ -556,7 +579,7 @@ def _compile(solver: ca.Function) -> dict | None:
                 subprocess.run([cc, *COMPILE_FLAGS, str(src), "-o", str(out), "-lm"], check=True,
                                capture_output=True, timeout=300)
                 os.replace(out, library)
-        return {opt: ca.external(name, str(library)) for name, opt in names.items()}
+        return {key: ca.external(fn.name(), str(library)) for key, fn in functions.items()}
     except (OSError, subprocess.SubprocessError, RuntimeError):
         return None
 
@@ -576,13 +599,9 @@ def _pick(attempts: list) -> tuple[dict, dict, str]:
 
 def _feasible(sol: dict, args: dict, tol: float = 1e-5) -> bool:
     """The returned plan is finite and meets the bounds and constraints (within ``tol``)."""
-    x = np.asarray(sol["x"]).reshape(-1)
-    g = np.asarray(sol["g"]).reshape(-1)
-    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(g))):
-        return False
-    ok_x = np.all(x >= args["lbx"] - tol) and np.all(x <= args["ubx"] + tol)
-    ok_g = np.all(g >= args["lbg"] - tol) and np.all(g <= args["ubg"] + tol)
-    return bool(ok_x and ok_g)
+    x, g = sol["x"], sol["g"]
+    worst = max(np.max(args["lbx"] - x), np.max(x - args["ubx"]), np.max(args["lbg"] - g), np.max(g - args["ubg"]))
+    return bool(worst <= tol)  # NaN compares False
 
 
 def _shift(values: np.ndarray) -> np.ndarray:
