@@ -9,7 +9,7 @@ import pytest
 
 from ecobench.control.fuzzy import FuzzyVariable, MamdaniSystem, Rule, trapezoid, triangle
 from ecobench.control.style_estimator import (
-    ACCEL, RULE_TABLES, SPEED, STYLES, StyleEstimator, classify_style, split_profile, style_from_score,
+    RULE_TABLES, STYLES, StyleEstimator, classify_style, split_profile, style_from_score,
     style_profile, window_features,
 )
 from ecobench.data.cycles import load_cycle
