@@ -18,7 +18,7 @@ from ecobench.errors import CheckFailed, InputError
 DEFAULT_PRESET = "forest-litio"
 DEFAULT_CYCLE = "wltc-class-1"
 DEFAULT_SOC = 0.2
-DEFAULT_DISTANCE_KM = 40.0
+DEFAULT_DISTANCE_KM = 45.0
 
 HELP = f"""Run a closed-loop NMPC eco-driving trial and say whether the trip can be completed.
 
