@@ -384,7 +384,7 @@ class TrialsResult:
             "failed_trials": int((t["failure"].astype(str).str.len() > 0).sum()) if n else 0,
             "solve_time_s": _solve_stats(t),
             "thesis_completion": dict(THESIS_COMPLETION),
-            "driven_cycles": {str(k): int(v) for k, v in t["driven_cycle"].value_counts().sort_index().items()} if n else {},
+            "by_driven_cycle": _by_group(t, "driven_cycle") if n else {},
             "wall_s": self.wall_s, "resumed_trials": self.resumed,
             "trial_cpu_s_total": float(t["cpu_s"].sum()) if "cpu_s" in t.columns and n else None,
             "trials_per_s": (n - self.resumed) / self.wall_s if self.wall_s > 0 else None,
@@ -402,6 +402,7 @@ class TrialsResult:
             f"thesis: {100 * THESIS_COMPLETION['style_estimated_correctly']:.0f}% (style estimated correctly), "
             f"{100 * THESIS_COMPLETION['style_estimate_wrong_no_fallback']:.1f}% (wrong, no fallback)",
             "distance error %: " + ", ".join(f"{k} {v:.2f}" for k, v in d.items() if v is not None),
+            *(f"  driven {name}: {g['completed']}/{g['trials']} completed" for name, g in s["by_driven_cycle"].items()),
         ])
 
     def plot(self, path: str | Path) -> Path:
@@ -409,6 +410,16 @@ class TrialsResult:
         from ecobench.report.trials import plot_trials
 
         return save_figure(plot_trials(self), path)
+
+
+def _by_group(t: pd.DataFrame, column: str) -> dict:
+    """Completion per value of ``column`` (e.g. the cycle driven: estimate right or wrong)."""
+    out = {}
+    for key, group in t.groupby(column, sort=True):
+        k, m = int(group["completed"].sum()), len(group)
+        out[str(key)] = {"trials": m, "completed": k, "completion_probability": k / m,
+                         "completion_wilson95": list(wilson_interval(k, m))}
+    return out
 
 
 def _distribution(x: np.ndarray) -> dict:

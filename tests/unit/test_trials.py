@@ -144,6 +144,11 @@ def test_each_trial_draws_its_own_inputs(params):
     # the rider on the hungrier cycle falls short more often
     by_cycle = t.groupby("driven_cycle")["distance_error_pct"].mean()
     assert by_cycle["wltc-class-2"] < by_cycle["wltc-class-1"] - 2.0
+    groups = res.summary()["by_driven_cycle"]
+    assert sum(g["trials"] for g in groups.values()) == 400
+    assert groups["wltc-class-2"]["completion_probability"] < groups["wltc-class-1"]["completion_probability"]
+    k = int(t.loc[t["driven_cycle"] == "wltc-class-1", "completed"].sum())
+    assert groups["wltc-class-1"]["completed"] == k
 
 
 # ------------------------------------------------------------------ parameter uncertainty
