@@ -184,7 +184,7 @@ class NmpcController:
         efficiency_term: str | None = None,
         energy_budget_ws: float | None = None,
         torque_rate_weight: float | None = None,
-        max_iter: int = 30,
+        max_iter: int = 60,
         compiled: bool | None = None,
     ) -> None:
         self.model = PredictionModel(params, form=form)
@@ -335,6 +335,9 @@ class NmpcController:
             "qpsol_options": {"error_on_fail": False},
             "hessian_approximation": "exact",
             "convexify_strategy": "eigen-reflect",
+            # the torque-rate term joins all stages into one 20x20 block whose eigen-decomposition
+            # needs more than the default 50 sweeps (else the solve stops without a status)
+            "max_iter_eig": 1000,
             "max_iter": self.max_iter,
             "tol_du": 1e-3,
             "tol_pr": 1e-6,
@@ -462,10 +465,14 @@ class NmpcController:
         lam_g0 = scaled.get("lam_g0", np.zeros(n_g))
         packed = np.concatenate([scaled["x0"], scaled["p"], scaled["lbx"], scaled["ubx"], scaled["lbg"],
                                  scaled["ubg"], lam_x0, lam_g0])
-        raw = self._solver(packed).full().ravel()
+        try:
+            raw = self._solver(packed).full().ravel()
+            stats = self._solver.stats()
+        except RuntimeError as err:  # a solver-internal error is a failed attempt, never a crash
+            raw = np.full(2 * n_w + 2 * n_g + 1, np.nan)
+            stats = {"return_status": f"solver error: {str(err).splitlines()[-1][:120]}", "iter_count": 0}
         x, f, g, lam_x, lam_g = np.split(raw, np.cumsum([n_w, 1, n_g, n_w]))
         sol = {"x": x * scale, "g": g, "lam_x": lam_x / scale, "lam_g": lam_g, "f": float(f[0])}
-        stats = self._solver.stats()
         feasible = _feasible(sol, args)
         return sol, stats, stats.get("return_status") in CONVERGED and feasible, feasible
 

@@ -247,3 +247,14 @@ def test_compiled_derivatives_give_the_same_plan(forest):
     a, b = compiled.make_step(state, ref, 1.0), plain.make_step(state, ref, 1.0)
     np.testing.assert_allclose(a.plan_torque_nm, b.plan_torque_nm, atol=1e-9)
     assert a.iterations == b.iterations
+
+
+def test_torque_rate_penalty_is_available_and_off_by_default(forest):
+    assert make(forest).rate_weight == 0.0
+    state, ref = np.array([0.0, 4.0, 0.0]), np.concatenate([np.full(5, 8.0), np.full(5, 2.0)])
+    free = make(forest).make_step(state, ref, beta2=0.0)
+    smooth = make(forest, torque_rate_weight=50.0).make_step(state, ref, beta2=0.0)
+    assert free.success and smooth.success
+    def roughness(step):
+        return float(np.sum(np.diff(np.concatenate([[0.0], step.plan_torque_nm])) ** 2))
+    assert roughness(smooth) < 0.5 * roughness(free)
