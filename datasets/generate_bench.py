@@ -128,8 +128,29 @@ def efficiency_map() -> list[dict]:
     ]
 
 
+def bench_cycle() -> list[dict]:
+    """WLTC class 1 at half speed: the bench (0-12 m/s, Table 5.2 envelope, 100 kg assumed) cannot
+    follow any bundled cycle at full speed; at 0.5 every sample is inside its torque limit."""
+    import numpy as np
+    import pandas as pd
+
+    from ecobench.data.cycles import load_cycle
+
+    factor = 0.5
+    cycle = load_cycle("wltc-class-1").scaled(factor)
+    frame = pd.DataFrame({"time_s": cycle.time_s, "speed_mps": np.round(cycle.speed_mps, 6),
+                          "road": cycle.road_at(cycle.time_s)})
+    atomic_write_text(HERE / "wltc-class-1-bench.csv", frame.to_csv(index=False))
+    return [{
+        "file": "wltc-class-1-bench.csv", "description": "bench drive cycle: time_s, speed_mps, road (urban/rural parts kept)",
+        "generator": "ecobench.data.cycles.Cycle.scaled", "seed": 0,
+        "parameters": f"deterministic (no randomness): the bundled WLTC class 1 with every speed x {factor} "
+                      f"(max 8.9 m/s); the thesis does not say how it fitted its cycles to the bench",
+    }]
+
+
 #: one entry per generator; append yours
-GENERATORS = [throttle_sweep, thermal_logs, rotor_blocking, efficiency_map]
+GENERATORS = [throttle_sweep, thermal_logs, rotor_blocking, efficiency_map, bench_cycle]
 
 
 def main() -> None:
