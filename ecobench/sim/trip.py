@@ -482,7 +482,7 @@ def _summarise(run: _TripLoop, trace: pd.DataFrame, solve_times, failures, fallb
     return {
         "cycle": str(cfg.cycle), "driven_cycle": str(cfg.driven_cycle or cfg.cycle),
         "route": run.setup.route.name if run.setup.route is not None else None, "grade_pct": cfg.grade_pct,
-        "initial_soc": cfg.initial_soc, "final_soc": float(s.soc),
+        "initial_soc": cfg.initial_soc, "final_soc": float(plant.soc_min if s.depleted else s.soc),
         "required_km": required_m / 1000.0, "obtained_km": obtained_m / 1000.0,
         "distance_error_pct": 100.0 * error, "tolerance_pct": cfg.tolerance_pct,
         "completed": bool(completed), "outcome": outcome,
