@@ -101,6 +101,8 @@ def command(
                             beta2=beta2, route=route, grade_pct=grade_pct, noise=not no_noise, seed=seed,
                             ambient_c=ambient_c, tolerance_pct=tolerance_pct, run_to_empty=run_to_empty)
         if trials is not None:
+            if trace_out is not None or check_error_pct is not None:
+                raise InputError("--trace-out and --check-error-pct are for one trip; with --trials use --results-out")
             _trials(pset, config, trials, seed, workers, scheduler, results_out, resume, plot, json_out, quiet)
             return
         if (workers, scheduler, results_out, resume) != (None, None, None, False):

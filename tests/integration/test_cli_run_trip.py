@@ -94,6 +94,7 @@ def test_parameter_set_missing_plant_tables(cli, tmp_path):
     (("--grade-pct", "55"), "within +-40 %"),
     (("--workers", "2"), "go with --trials"),
     (("--check-error-pct", "0"), "must be > 0"),
+    (("--trials", "3", "--trace-out", "t.csv"), "are for one trip"),
 ])
 def test_bad_options(cli, params_file, args, message):
     assert message in _bad(cli, "--params", params_file, *args)
