@@ -687,7 +687,15 @@ def _extract_colours(name, bgr, lab, plot_box, interior, cbar_box, palette, dete
 
 
 def _refuse_grey_plot(name: str, lab_in: np.ndarray, palette: Palette) -> None:
+    """Refuse pictures whose colours cannot be matched: a colour bar in colour over a grey plot,
+    or a grey bar whose lightness goes up and down (a colour map printed in grey)."""
     pal_chroma = np.hypot(palette.lab[:, 1], palette.lab[:, 2])
+    if np.median(pal_chroma) < 5:
+        d = np.diff(median_filter(palette.lab[:, 0], size=9, mode="nearest"))
+        if min(d[d > 0].sum(), -d[d < 0].sum()) > 8.0:
+            raise InputError(f"{name}: the colour bar is grey and its lightness goes up and down (a colour map "
+                             "printed in grey): one grey stands for two efficiencies; use the colour picture")
+        return
     if np.median(pal_chroma) < 15:
         return
     L, chroma = lab_in[:, :, 0], np.hypot(lab_in[:, :, 1], lab_in[:, :, 2])

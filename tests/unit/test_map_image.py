@@ -301,6 +301,13 @@ def test_greyscale_plot_with_colour_bar(tmp_path, small_picture):
     assert "greyscale" in _message(path)
 
 
+def test_colour_map_printed_in_grey(tmp_path, small_picture):
+    img = read_image(small_picture.path)
+    path = tmp_path / "printed.png"
+    cv2.imwrite(str(path), cv2.cvtColor(img, cv2.COLOR_BGR2GRAY))  # jet in grey: lightness not monotonic
+    assert "grey" in _message(path)
+
+
 def test_override_box_outside_the_picture(small_picture):
     assert "--plot-box" in _message(small_picture.path, plot_box=(10, 10, 5000, 300))
     assert "--colorbar-box" in _message(small_picture.path, colorbar_box=(300, 50, 290, 300))
