@@ -12,6 +12,7 @@ updated every 10 s, 15 % of T_max on the applied torque and 5 % of v_max on the 
 Run::
 
     /work/venv/bin/python benchmarks/bench_nmpc.py [--form reference|shipped] [--beta2 1] [--seed 0]
+        [--no-noise] [--vm] [--json]
 """
 
 from __future__ import annotations
@@ -91,9 +92,10 @@ def main() -> None:
     ap.add_argument("--beta2", type=float, default=1.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-noise", action="store_true")
+    ap.add_argument("--vm", action="store_true", help="CasADi virtual machine only (no compiled derivatives)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
-    out = run(a.form, a.beta2, a.seed, noise=not a.no_noise)
+    out = run(a.form, a.beta2, a.seed, noise=not a.no_noise, **({"compiled": False} if a.vm else {}))
     if a.json:
         print(json.dumps(out, indent=2))
         return
