@@ -356,6 +356,7 @@ class TrialsResult:
     workers: int = 1
     results_path: str | None = None
     run_key: str = ""
+    notes: list[str] = dataclasses.field(default_factory=list)
 
     def to_pandas(self) -> pd.DataFrame:
         return self.table.copy()
@@ -389,6 +390,7 @@ class TrialsResult:
             "trial_cpu_s_total": float(t["cpu_s"].sum()) if "cpu_s" in t.columns and n else None,
             "trials_per_s": (n - self.resumed) / self.wall_s if self.wall_s > 0 else None,
             "backend": self.backend, "workers": self.workers, "results_path": self.results_path,
+            "notes": list(self.notes),
         }
 
     def report(self) -> str:
@@ -528,7 +530,22 @@ def run_trip_trials(params: ParameterSet, config: Any, *, trials: int, seed: int
         journal.finish(everything)
     return TrialsResult(table, seed, int(trials), spec.tolerance_pct, wall, len(done & set(range(int(trials)))),
                         "dask" if scheduler is not None else "local", 0 if scheduler is not None else n_workers,
-                        str(results_path) if results_path is not None else None, key)
+                        str(results_path) if results_path is not None else None, key, _notes(table, config))
+
+
+def _notes(table: pd.DataFrame, config: Any) -> list[str]:
+    """What a reader of the probability should know about how the trials were drawn."""
+    notes = []
+    drawn = sorted({c.split(".")[1] for c in table.columns if c.startswith("param.")})
+    if drawn:
+        notes.append(f"parameters drawn from their stored uncertainty: [{'], ['.join(drawn)}]; the trip's controller "
+                     "and xi(beta2) curves use each trial's drawn set (so every trial computes its own curves)")
+    else:
+        notes.append("the parameter set stores no uncertainty (no *_stderr keys): parameters held fixed")
+    if "phase_s" in table.columns and len(table) and table["phase_s"].isna().all():
+        notes.append(f"the estimator-window phase is not drawn: {type(config).__name__} has none of the fields "
+                     f"{', '.join(PHASE_FIELDS)}")
+    return notes
 
 
 def _assemble(previous: pd.DataFrame, rows: list[dict], trials: int | None) -> pd.DataFrame:

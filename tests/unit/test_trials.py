@@ -347,6 +347,7 @@ def test_summary_statistics_and_json(params):
     assert s["solve_time_s"]["max"] <= 9e-3
     json.dumps(jsonable(s), allow_nan=False)
     assert "Wilson" in res.report()
+    assert any("[efficiency]" in n for n in s["notes"])
 
 
 def test_trip_row_from_summary_shape():
@@ -393,3 +394,4 @@ def test_bound_to_the_real_run_trip(tmp_path):
     assert np.isfinite(t["obtained_km"]).all() and (t["solve_time_median_s"] > 0).all()
     assert t["ambient_c"].between(20.0, 30.0).all()
     assert set(t["outcome"]) <= {"completed", "short", "surplus"}
+    assert any("held fixed" in n for n in res.summary()["notes"])
