@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ecobench.data.cycles import Cycle, Route, load_cycle, load_route
+from ecobench.data.cycles import Cycle, Route, load_route
 from ecobench.errors import InputError
 from ecobench.models.torque_limit import torque_limit_nm
 from ecobench.models.vehicle import wheel_torque_for_nm
