@@ -77,6 +77,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -91,10 +92,11 @@ from ecobench.models.torque_limit import torque_limit_nm
 from ecobench.params.schema import Controller, ParameterSet
 
 EFFICIENCY_TERMS = ("losses", "plain")
-SOLVER_CACHE_SIZE = 16
+SOLVER_CACHE_SIZE = 32
 COMPILE_FLAGS = ("-O1", "-shared", "-fPIC")
-#: built solvers by configuration: controllers with identical settings share one (a CasADi
-#: Function holds no state between calls; warm starts live in the controller)
+#: built solvers by configuration and thread: controllers with identical settings in one thread
+#: share one (the warm starts live in the controller; a solver's ``stats()`` belong to its last
+#: call, hence one per thread for the threaded trial executors)
 _SOLVER_CACHE: dict[tuple, tuple] = {}
 REFERENCE_EFFORT_WEIGHT = 1e-3
 N_FIXED_PARAMS = 5  # v0, e0, T_prev, beta2, energy budget
@@ -306,7 +308,7 @@ class NmpcController:
             sections.append(self._torque_limit_section.model_dump_json(exclude={"provenance", "sources"}))
         return (m.veh, tuple(sections), self.form, self.horizon_steps, self.sample_time_s, self.beta1,
                 self.efficiency_term, self.effort_weight, self.rate_weight, self.max_iter, self.energy_scale_ws,
-                self.compiled)
+                self.compiled, threading.get_ident())
 
     def _build(self) -> None:
         """Build (or reuse, for an identical configuration) the CasADi functions and solver."""
