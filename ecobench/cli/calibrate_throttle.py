@@ -9,9 +9,6 @@ import typer
 
 from ecobench.cli.common import DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, emit, info, kv_table, require_writable
 from ecobench.errors import CheckFailed, InputError
-from ecobench.fit.result import FailedEstimate
-from ecobench.fit.throttle import fit_throttle, load_throttle_points, throttle_section
-from ecobench.models.throttle import throttle_voltage
 from ecobench.params.io import load_params, make_provenance, update_section
 
 HELP = """Fit the throttle voltage <-> wheel speed line from steady-state points (SPEC §7).
@@ -43,6 +40,9 @@ def command(
     debug: DebugOpt = False,
 ) -> None:
     with cli_errors(debug):
+        from ecobench.fit.throttle import fit_throttle, load_throttle_points, throttle_section
+        from ecobench.fit.result import FailedEstimate
+
         if inverse is not None:
             _inverse(inverse, params, data, json_out, quiet)
             return
@@ -83,6 +83,8 @@ def command(
 
 
 def _inverse(speed: float, params: Path | None, data: Path | None, json_out: bool, quiet: bool) -> None:
+    from ecobench.models.throttle import throttle_voltage
+
     if params is None:
         raise InputError("--inverse needs --params FILE with a [throttle] table")
     if data is not None:

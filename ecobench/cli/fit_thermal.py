@@ -11,7 +11,6 @@ import typer
 from ecobench.cli.common import DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, emit, kv_table, require_writable
 from ecobench.errors import CheckFailed, InputError
 from ecobench.fit.result import FailedEstimate
-from ecobench.fit.thermal import fit_thermal_log, load_thermal_log, thermal_section
 from ecobench.params.io import load_or_new, load_params, make_provenance, save_params, with_section
 
 HELP = """Fit a Foster RC network to a temperature log (SPEC §5, thesis §3.3).
@@ -58,6 +57,8 @@ def command(
     debug: DebugOpt = False,
 ) -> None:
     with cli_errors(debug):
+        from ecobench.fit.thermal import fit_thermal_log, load_thermal_log
+
         if params is not None and component is None:
             raise InputError("--params needs --component NAME (the [thermal.NAME] table to write)")
         require_writable(plot, "plot")
@@ -95,6 +96,8 @@ def _table_names(component: str, results: dict) -> dict[str, str]:
 
 
 def _write(params: Path, component: str, results: dict, log_file: Path, ambient: float, limit_c: float | None) -> None:
+    from ecobench.fit.thermal import thermal_section
+
     pset = load_or_new(params)
     for node, table in _table_names(component, results).items():
         res = results[node]

@@ -10,7 +10,6 @@ import typer
 from ecobench.cli.common import DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, emit, kv_table, require_writable
 from ecobench.errors import InputError
 from ecobench.fit.result import FailedEstimate
-from ecobench.fit.torque_limit import CRITERIA, RotorBlockingLog, fit_torque_limit_log, load_torque_limit_input, torque_limit_section
 from ecobench.params.io import load_params, make_provenance, update_section
 
 HELP = """Fit the torque-speed limit lines from a rotor-blocking bench log (SPEC §4, Table 5.2).
@@ -111,6 +110,8 @@ def command(
     debug: DebugOpt = False,
 ) -> None:
     with cli_errors(debug):
+        from ecobench.fit.torque_limit import CRITERIA, RotorBlockingLog, fit_torque_limit_log, load_torque_limit_input, torque_limit_section
+
         n_lines = _lines_option(lines)
         if criterion not in CRITERIA:
             raise InputError(f"--criterion '{criterion}': expected one of {', '.join(CRITERIA)}")

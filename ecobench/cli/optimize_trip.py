@@ -12,7 +12,6 @@ from ecobench.data.files import atomic_write_text
 from ecobench.errors import InputError
 from ecobench.params.io import load_params
 from ecobench.params.presets import load_preset
-from ecobench.sim.optimize import COSTS, CostWeights, optimize_trip
 
 HELP = """Optimise one pass of a drive cycle at once (open loop, IPOPT through CasADi) under one of
 the thesis's cost functions J0-J4 (Table 4.6), then drive the optimum through the full plant and
@@ -32,7 +31,7 @@ Examples:
 def command(
     params: Annotated[Path | None, typer.Option("--params", "-p", help="Parameter set (default: the forest-litio preset).")] = None,
     cycle: Annotated[str, typer.Option(help="Bundled cycle name or CSV (time_s, speed_*).")] = "wltc-class-1",
-    cost: Annotated[str, typer.Option(help=f"Cost function: {', '.join(COSTS)}.")] = "J3",
+    cost: Annotated[str, typer.Option(help="Cost function: J0, J1, J2, J3, J4.")] = "J3",
     q1: Annotated[float, typer.Option(help="Weight of the efficiency reward.")] = 1.0,
     q2: Annotated[float, typer.Option(help="Weight of the tracking error.")] = 1.0,
     q3: Annotated[float, typer.Option(help="Weight of the torque-change penalty.")] = 1e-3,
@@ -45,6 +44,8 @@ def command(
     debug: DebugOpt = False,
 ) -> None:
     with cli_errors(debug):
+        from ecobench.sim.optimize import COSTS, CostWeights, optimize_trip
+
         if cost not in COSTS:
             raise InputError(f"--cost {cost}: expected one of {', '.join(COSTS)}")
         if min(q1, q2, q3) < 0:
