@@ -10,9 +10,9 @@ Two forms share this module:
     the issue-8 reference problem, exactly: ``eta = max(B0 - B1 (n - n_c)^2 - B2 (|T| - T_c)^2,
     floor)``, ``P_batt = P_mech / eta`` when ``P_mech >= 0`` and ``P_mech * eta`` otherwise, flat road.
 ``"shipped"``
-    the same physics with the two kinks smoothed (``|T| ~ sqrt(T^2 + 1)``, the motoring /
-    generating switch blended by ``tanh(P / 100 W)``, exact beyond a few hundred watts) so that Newton steps see continuous curvature, and the
-    route grade and wind of SPEC §1.
+    the same physics with the two kinks smoothed (``|T| ~ sqrt(T^2 + (5 Nm)^2)``, the motoring /
+    generating switch blended by ``tanh(P / 100 W)``, exact beyond a few hundred watts) so that
+    Newton steps see continuous curvature, and the route grade and wind of SPEC §1.
 
 Rolling resistance opposes motion through ``tanh(v / 0.1 m/s)``, so a bike at rest with no torque
 stays at rest instead of being pushed backwards by a force that only exists while rolling.
@@ -34,8 +34,7 @@ from ecobench.params.schema import ParameterSet
 
 FORMS = ("shipped", "reference")
 ROLL_SIGN_SPEED_MPS = 0.1  # width of the tanh that turns rolling resistance on as the wheel turns
-BRAKE_FADE_SPEED_MPS = 1.0  # shipped form: braking torque acts fully above ~2 m/s
-ABS_SMOOTH_NM = 20.0  # shipped form: |T| ~ sqrt(T^2 + eps^2); only matters near T = 0 where P ~ 0
+ABS_SMOOTH_NM = 5.0  # shipped form: |T| ~ sqrt(T^2 + eps^2); 0.6 Nm off at 20 Nm
 SWITCH_SMOOTH_W = 100.0  # width of the motoring/generating blend in the shipped form
 
 
@@ -100,7 +99,6 @@ class PredictionModel:
         self.veh = vehicle_numbers(params)
         self.eff = params.efficiency
         self.torque_limit = params.torque_limit if form == "shipped" else None
-        self.brake_fade = False
 
     # --- motor -------------------------------------------------------------------------------
     def _abs_torque(self, torque_nm):
@@ -154,11 +152,6 @@ class PredictionModel:
         f_roll = (veh.rolling_mu0 + veh.rolling_mu1_s2_per_m2 * speed_mps**2) * mg * ca.cos(theta)
         f_roll = f_roll * ca.tanh(speed_mps / ROLL_SIGN_SPEED_MPS)
         f_grade = mg * ca.sin(theta)
-        if self.brake_fade:
-            # brakes only oppose motion: braking torque fades out below ~1 m/s instead of
-            # reversing the bike (the width keeps one 1 s RK4 step stable at full braking)
-            braking = ca.fmin(torque_nm, 0.0)
-            torque_nm = torque_nm - braking * (1.0 - ca.tanh(speed_mps / BRAKE_FADE_SPEED_MPS))
         return (torque_nm / veh.wheel_radius_m - f_aero - f_roll - f_grade) / veh.mass_kg
 
     def rates(self, speed_mps, torque_nm, grade_pct=0.0):
