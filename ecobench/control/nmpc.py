@@ -148,8 +148,9 @@ class NmpcController:
     form
         ``"shipped"`` (smoothed model, loss-based efficiency term, grade, torque limit, energy
         bound) or ``"reference"`` (the issue-8 reference problem, for side-by-side timing).
-    horizon_steps, sample_time_s, beta1
-        Override ``[controller]`` (defaults 10, 1 s, 1).
+    horizon_steps, sample_time_s, beta1, control_horizon_steps
+        Override ``[controller]`` (defaults 10, 1 s, 1, 10). With a control horizon ``N_c < N``
+        the torque is held constant after ``N_c`` moves (capped at ``N``).
     efficiency_term
         ``"losses"`` or ``"plain"``; default ``"losses"`` for the shipped form, ``"plain"`` for
         the reference form (see the module docstring).
@@ -189,6 +190,7 @@ class NmpcController:
         horizon_steps: int | None = None,
         sample_time_s: float | None = None,
         beta1: float | None = None,
+        control_horizon_steps: int | None = None,
         efficiency_term: str | None = None,
         energy_budget_ws: float | None = None,
         torque_rate_weight: float | None = None,
@@ -202,6 +204,9 @@ class NmpcController:
         self.sample_time_s = float(sample_time_s or cfg.sample_time_s)
         if self.horizon_steps < 1 or self.sample_time_s <= 0:
             raise InputError("NMPC horizon_steps must be >= 1 and sample_time_s > 0")
+        self.control_steps = min(int(control_horizon_steps or cfg.control_horizon_steps), self.horizon_steps)
+        if self.control_steps < 1:
+            raise InputError("NMPC control_horizon_steps must be >= 1")
         self.beta1 = float(cfg.beta1 if beta1 is None else beta1)
         self.efficiency_term = efficiency_term or ("plain" if form == "reference" else "losses")
         if self.efficiency_term not in EFFICIENCY_TERMS:
@@ -271,6 +276,10 @@ class NmpcController:
             g.append(ca.vertcat(*energies) / self.energy_scale_ws)
         if limits:
             g.append(ca.vertcat(*limits))
+        # control horizon N_c < N: the torque is held after N_c moves
+        held = [torque[k] - torque[self.control_steps - 1] for k in range(self.control_steps, n)]
+        if held:
+            g.append(ca.vertcat(*held) / t_scale)
         return cost, ca.vertcat(*g)
 
     def _simulate(self, torque, p):
@@ -307,7 +316,7 @@ class NmpcController:
         sections = [m.eff.model_dump_json(exclude={"provenance", "sources"})]
         if self._torque_limit_section is not None:
             sections.append(self._torque_limit_section.model_dump_json(exclude={"provenance", "sources"}))
-        return (m.veh, tuple(sections), self.form, self.horizon_steps, self.sample_time_s, self.beta1,
+        return (m.veh, tuple(sections), self.form, self.horizon_steps, self.control_steps, self.sample_time_s, self.beta1,
                 self.efficiency_term, self.effort_weight, self.rate_weight, self.max_iter, self.energy_scale_ws,
                 self.compiled, threading.get_ident())
 
@@ -321,15 +330,18 @@ class NmpcController:
             if len(_SOLVER_CACHE) >= SOLVER_CACHE_SIZE:
                 _SOLVER_CACHE.pop(next(iter(_SOLVER_CACHE)))
             _SOLVER_CACHE[key] = self._make_functions()
-        self._n_g, self._n_lim, self._trajectory, self._feedforward, self._solver, self.compiled = _SOLVER_CACHE[key]
+        chunks, self._trajectory, self._feedforward, self._solver, self.compiled = _SOLVER_CACHE[key]
+        self._g_chunks = chunks
+        self._n_g = sum(chunks)
 
     def _make_functions(self) -> tuple:
         n = self.horizon_steps
         w = ca.SX.sym("w", 2 * n)
         p = ca.SX.sym("p", N_FIXED_PARAMS + 2 * n)
         cost, g = self._problem(w, p)
-        n_g = g.shape[0]
-        n_lim = n_g - n - (n if self.form == "shipped" else 0)
+        n_hold = n - self.control_steps
+        n_lim = g.shape[0] - n - (n if self.form == "shipped" else 0) - n_hold
+        chunks = (n, n if self.form == "shipped" else 0, n_lim, n_hold)
         torque = ca.SX.sym("T", n)
         trajectory = ca.Function("trajectory", [torque, p], list(self._simulate(torque, p)))
         feedforward = ca.Function("feedforward", [p], [self._tracking_plan(p)])
@@ -356,13 +368,13 @@ class NmpcController:
         nlp = {"x": ws, "p": p, "f": cost, "g": g}
         solver = ca.nlpsol("nmpc", "sqpmethod", nlp, opts)
         if not self.compiled:
-            return n_g, n_lim, trajectory, feedforward, _packed(solver), False
+            return chunks, trajectory, feedforward, _packed(solver), False
         external = _compile({"jac_fg": solver.get_function("nlp_jac_fg"), "hess_lag": solver.get_function("nlp_hess_l"),
                              "trajectory": trajectory, "feedforward": feedforward})
         if external is None:
-            return n_g, n_lim, trajectory, feedforward, _packed(solver), False
+            return chunks, trajectory, feedforward, _packed(solver), False
         solver = ca.nlpsol("nmpc", "sqpmethod", nlp, dict(opts, jac_fg=external["jac_fg"], hess_lag=external["hess_lag"]))
-        return n_g, n_lim, external["trajectory"], external["feedforward"], _packed(solver), True
+        return chunks, external["trajectory"], external["feedforward"], _packed(solver), True
 
     # --- stepping ------------------------------------------------------------------------------
     def reset(self) -> None:
@@ -383,8 +395,9 @@ class NmpcController:
         if self.form == "shipped":
             lbg.append(np.full(n, -np.inf))
             ubg.append(np.full(n, budget_ws / self.energy_scale_ws))
-        lbg.append(np.full(self._n_lim, -np.inf))
-        ubg.append(np.zeros(self._n_lim))
+        _, _, n_lim, n_hold = self._g_chunks
+        lbg += [np.full(n_lim, -np.inf), np.zeros(n_hold)]
+        ubg += [np.zeros(n_lim), np.zeros(n_hold)]
         return lbx, ubx, np.concatenate(lbg), np.concatenate(ubg)
 
     def _initial_guess(self, lbx: np.ndarray, ubx: np.ndarray, p: np.ndarray):
@@ -397,12 +410,12 @@ class NmpcController:
         guess = np.clip(np.concatenate([_shift(self._plan[:n]), _shift(self._plan[n:])]), lbx, ubx)
         lam_x = np.concatenate([_shift(self._lam_x[:n]), _shift(self._lam_x[n:])])
         lam_g = np.concatenate([_shift(chunk) for chunk in self._split_g(self._lam_g)])
+        if self._g_chunks[3]:  # the held torques of a control horizon: shift within, keep the rows
+            lam_g[-self._g_chunks[3]:] = 0.0
         return guess, lam_x, lam_g
 
     def _split_g(self, values: np.ndarray) -> list[np.ndarray]:
-        n = self.horizon_steps
-        cuts = [n] + ([2 * n] if self.form == "shipped" else [])
-        return [c for c in np.split(values, cuts) if c.size]
+        return np.split(values, np.cumsum(self._g_chunks)[:-1])
 
     def make_step(
         self,

@@ -258,3 +258,13 @@ def test_torque_rate_penalty_is_available_and_off_by_default(forest):
     def roughness(step):
         return float(np.sum(np.diff(np.concatenate([[0.0], step.plan_torque_nm])) ** 2))
     assert roughness(smooth) < 0.5 * roughness(free)
+
+
+def test_control_horizon_holds_the_torque(forest):
+    ctrl = make(forest, control_horizon_steps=3)
+    state, ref = np.array([0.0, 4.0, 0.0]), np.linspace(5.0, 12.0, N)
+    for _ in range(2):  # cold, then warm-started
+        step = ctrl.make_step(state, ref, beta2=1.0)
+        assert step.success
+        np.testing.assert_allclose(step.plan_torque_nm[3:], step.plan_torque_nm[2], atol=1e-6)
+    assert not np.allclose(step.plan_torque_nm[:3], step.plan_torque_nm[2])
