@@ -268,3 +268,15 @@ def test_control_horizon_holds_the_torque(forest):
         assert step.success
         np.testing.assert_allclose(step.plan_torque_nm[3:], step.plan_torque_nm[2], atol=1e-6)
     assert not np.allclose(step.plan_torque_nm[:3], step.plan_torque_nm[2])
+
+
+def test_grade_enters_the_shipped_form_only(forest):
+    state, ref = np.array([0.0, 8.0, 0.0]), np.full(N, 8.0)
+    flat = make(forest).make_step(state, ref, beta2=0.0, grade_pct=0.0)
+    hill = make(forest).make_step(state, ref, beta2=0.0, grade_pct=np.full(N, 5.0))
+    veh = forest.vehicle
+    extra = veh.mass_kg * veh.gravity_mps2 * np.sin(np.arctan(0.05)) * veh.wheel_radius_m
+    assert np.mean(hill.plan_torque_nm - flat.plan_torque_nm) == pytest.approx(extra, rel=0.05)
+    ref_flat = make(forest, form="reference").make_step(state, ref, beta2=0.0, grade_pct=0.0)
+    ref_hill = make(forest, form="reference").make_step(state, ref, beta2=0.0, grade_pct=5.0)
+    np.testing.assert_allclose(ref_flat.plan_torque_nm, ref_hill.plan_torque_nm)
