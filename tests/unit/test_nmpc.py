@@ -280,3 +280,20 @@ def test_grade_enters_the_shipped_form_only(forest):
     ref_flat = make(forest, form="reference").make_step(state, ref, beta2=0.0, grade_pct=0.0)
     ref_hill = make(forest, form="reference").make_step(state, ref, beta2=0.0, grade_pct=5.0)
     np.testing.assert_allclose(ref_flat.plan_torque_nm, ref_hill.plan_torque_nm)
+
+
+def test_solver_error_falls_back_instead_of_raising(forest):
+    class Broken:
+        def __call__(self, *args):
+            raise RuntimeError("Error in Function::call\nEvaluation failed")
+
+        def stats(self):
+            return {}
+
+    ctrl = make(forest)
+    ok = ctrl.make_step(np.array([0.0, 6.0, 0.0]), np.full(N, 6.0), beta2=0.0)
+    ctrl._solver = Broken()
+    step = ctrl.make_step(np.array([0.0, 6.0, 0.0]), np.full(N, 6.0), beta2=0.0)
+    assert step.fallback and not step.success and "solver error" in step.status
+    np.testing.assert_allclose(step.plan_torque_nm[:-1], ok.plan_torque_nm[1:])
+    assert ctrl.stats["fallbacks"] == 1
