@@ -1,0 +1,50 @@
+# Example GitLab CI pipeline: refit the bench parameter set from new bench logs, check it against
+# thresholds, run a closed-loop trip check, and keep the JSON results and plots.
+#
+# Copy to .gitlab-ci.yml in the repository that holds your bench logs (here in bench-logs/: the
+# same file layout as ecobench's datasets/bench/).
+#
+# ecobench exit codes (GitLab fails the job on the first script line with a non-zero code):
+#   0  ok
+#   1  a check failed: --max-rms (fit RMS above the threshold), --check-error-pct (trip distance
+#      error above the threshold), --limit-c (thermal check) -> the new logs do not meet the spec
+#   2  bad input: missing file, wrong column, non-numeric value, invalid parameter set; one line on
+#      stderr names the file/column/value -> fix the logs or the pipeline
+#   3  internal error (a bug in ecobench; rerun with --debug for the traceback)
+# `artifacts: when: always` keeps the JSON and plots of a failed check too.
+stages:
+  - refit
+  - trip
+
+default:
+  image: python:3.11-slim
+  before_script:
+    - pip install ecobench
+    - mkdir -p artefacts
+
+refit:
+  stage: refit
+  script:
+    - ecobench params preset test-bench -o bench.params.toml --force
+    - ecobench calibrate-throttle bench-logs/throttle_sweep.csv --params bench.params.toml --max-rms 0.5 --plot artefacts/throttle.png --json > artefacts/throttle.json
+    - ecobench fit-torque-limit bench-logs/rotor_blocking.csv --params bench.params.toml --torque-max-nm 98 --plot artefacts/torque_limit.png --json > artefacts/torque_limit.json
+    - ecobench fit-efficiency bench-logs/efficiency_map_grid.csv --params bench.params.toml --max-rms 9 --plot artefacts/efficiency.png --json > artefacts/efficiency.json
+    - ecobench fit-thermal bench-logs/inverter_temperature.csv --component inverter --params bench.params.toml --validate bench-logs/inverter_temperature_validation.csv --plot artefacts/thermal_inverter.png --json > artefacts/thermal_inverter.json
+    - ecobench fit-thermal bench-logs/battery_temperature.csv --component battery --params bench.params.toml --validate bench-logs/battery_temperature_validation.csv --plot artefacts/thermal_battery.png --json > artefacts/thermal_battery.json
+    - ecobench params validate bench.params.toml
+    - cp bench.params.toml artefacts/
+  artifacts:
+    when: always
+    paths:
+      - artefacts/
+
+trip:
+  stage: trip
+  needs: ["refit"]
+  script:
+    - cp artefacts/bench.params.toml bench.params.toml
+    - ecobench run-trip --params bench.params.toml --cycle bench-logs/wltc-class-1-bench.csv --soc 0.05 --beta2 2 --distance-km 9.1 --check-error-pct 1.5 --plot artefacts/trip.png --trace-out artefacts/trip_trace.csv --json > artefacts/trip.json
+  artifacts:
+    when: always
+    paths:
+      - artefacts/
