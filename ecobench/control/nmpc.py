@@ -443,9 +443,9 @@ class NmpcController:
             First move, plan, predictions, timing and whether the fallback plan was used.
         """
         n = self.horizon_steps
-        state = np.asarray(state, dtype=float).reshape(-1)
-        vref = np.broadcast_to(np.asarray(speed_ref_mps, dtype=float).reshape(-1), (n,))
-        grade = np.zeros(n) if self.form == "reference" else np.broadcast_to(np.asarray(grade_pct, dtype=float), (n,))
+        state, vref, grade = _check_inputs(state, speed_ref_mps, beta2, grade_pct, n)
+        if self.form == "reference":
+            grade = np.zeros(n)
         veh = self.model.veh
         # a noisy sensor may read below 0 or above v_max; the bike itself cannot be there
         v0, e0 = float(np.clip(state[1], veh.speed_min_mps, veh.speed_max_mps)), float(state[2])
@@ -546,6 +546,21 @@ class NmpcController:
         out["solve_time_mean_s"] = float(times.mean()) if times.size else 0.0
         out["iterations_mean"] = float(np.mean(hist.iterations)) if hist.iterations else 0.0
         return out
+
+
+def _check_inputs(state, speed_ref_mps, beta2, grade_pct, n: int):
+    """Validated ``state (3,)``, ``v_ref (N,)``, ``grade (N,)``; InputError names what is wrong."""
+    state = np.asarray(state, dtype=float).reshape(-1)
+    if state.size != 3 or not np.all(np.isfinite(state)):
+        raise InputError(f"NMPC state must be 3 finite numbers [distance_m, speed_mps, energy_ws], got {state}")
+    try:
+        vref = np.broadcast_to(np.asarray(speed_ref_mps, dtype=float).reshape(-1), (n,))
+        grade = np.broadcast_to(np.asarray(grade_pct, dtype=float).reshape(-1), (n,))
+    except ValueError:
+        raise InputError(f"NMPC speed reference and grade must have {n} values (one per horizon step)") from None
+    if not (np.all(np.isfinite(vref)) and np.all(np.isfinite(grade)) and np.isfinite(beta2) and beta2 >= 0):
+        raise InputError("NMPC speed reference, grade and beta2 must be finite (beta2 >= 0)")
+    return state, vref, grade
 
 
 def _packed(solver: ca.Function) -> ca.Function:

@@ -297,3 +297,14 @@ def test_solver_error_falls_back_instead_of_raising(forest):
     assert step.fallback and not step.success and "solver error" in step.status
     np.testing.assert_allclose(step.plan_torque_nm[:-1], ok.plan_torque_nm[1:])
     assert ctrl.stats["fallbacks"] == 1
+
+
+def test_bad_step_input(forest):
+    ctrl = make(forest)
+    with pytest.raises(InputError, match="3 finite numbers"):
+        ctrl.make_step(np.array([0.0, np.nan, 0.0]), np.zeros(N), beta2=0.0)
+    with pytest.raises(InputError, match=f"{N} values"):
+        ctrl.make_step(np.zeros(3), np.zeros(N - 3), beta2=0.0)
+    with pytest.raises(InputError, match="beta2"):
+        ctrl.make_step(np.zeros(3), np.zeros(N), beta2=-1.0)
+    assert ctrl.stats["steps"] == 0
