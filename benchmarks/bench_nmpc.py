@@ -79,6 +79,8 @@ def run(form: str = "reference", beta2: float = 1.0, seed: int = 0, noise: bool 
         "make_step_median_ms": 1e3 * float(np.median(step_times)),
         "make_step_p99_ms": 1e3 * float(np.percentile(step_times, 99)),
         "compiled": ctrl.compiled,
+        "share_over_2ms_wall": float(np.mean(np.asarray(ctrl._history.solve_times_s) > 2e-3)),
+        "share_over_2ms_cpu": float(np.mean(np.asarray(ctrl._history.cpu_times_s) > 2e-3)),
         "failures": st["failures"], "suboptimal": st["suboptimal"], "fallbacks": st["fallbacks"], "iterations_mean": st["iterations_mean"],
         "energy_wh": float(x[2] / 3600.0), "distance_km": float(x[0] / 1000.0),
         "rms_tracking_mps": float(np.sqrt(np.mean(err**2))), "loop_wall_s": wall,
@@ -105,6 +107,8 @@ def main() -> None:
           f"{out['iterations_mean']:.2f} SQP iterations mean)")
     print(f"  thread CPU  median {out['cpu_median_ms']:.3f} ms  p90 {out['cpu_p90_ms']:.3f} ms  "
           f"p99 {out['cpu_p99_ms']:.3f} ms  max {out['cpu_max_ms']:.3f} ms  (excludes time the OS gave to other jobs)")
+    print(f"  solves over 2 ms: {100 * out['share_over_2ms_wall']:.2f} % wall, "
+          f"{100 * out['share_over_2ms_cpu']:.2f} % thread CPU")
     print(f"  whole make_step (bounds, warm start, solve, predictions): median {out['make_step_median_ms']:.3f} ms"
           f"  p99 {out['make_step_p99_ms']:.3f} ms; compiled derivatives: {out['compiled']}")
     print(f"  failures {out['failures']} (not converged; {out['suboptimal']} of them applied a feasible "
