@@ -231,7 +231,7 @@ def extract_map_samples(path: str | os.PathLike, options: ImageOptions) -> MapIm
         plot_box = _check_box(name, options.plot_box, (w, h), "--plot-box")
         detection["plot_box"] = "override"
     else:
-        plot_box = detect_plot_box(gray)
+        plot_box = detect_plot_box(gray, lab)
         if plot_box is None:
             raise InputError(f"{name}: no plot frame detected (no rectangle of long dark lines); "
                              "give --plot-box X0 Y0 X1 Y1 (pixels of the frame lines)")
@@ -381,8 +381,8 @@ def _orientation(box: Box) -> str:
 # detection
 
 
-def _line_masks(gray: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Long thin dark horizontal and vertical lines, and where a dark pixel stands out on both sides."""
+def _line_masks(gray: np.ndarray, lab: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Long thin dark horizontal and vertical lines, and where a pixel differs from both sides."""
     h, w = gray.shape
     dark = (gray < 110).astype(np.uint8)
     # thin: a line pixel has light pixels within 3 px across the line (a filled dark area does not)
@@ -390,24 +390,32 @@ def _line_masks(gray: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     thick_h = cv2.erode(dark, np.ones((1, 7), np.uint8))
     thin_h = dark & (1 - thick_v)
     thin_v = dark & (1 - thick_h)
+    # bridge the 1-3 px breaks where a tick mark meets a frame line over dark map colours
+    thin_h = cv2.morphologyEx(thin_h, cv2.MORPH_CLOSE, np.ones((1, 5), np.uint8))
+    thin_v = cv2.morphologyEx(thin_v, cv2.MORPH_CLOSE, np.ones((5, 1), np.uint8))
     hl = cv2.morphologyEx(thin_h, cv2.MORPH_OPEN, np.ones((1, max(20, w // 8)), np.uint8))
     vl = cv2.morphologyEx(thin_v, cv2.MORPH_OPEN, np.ones((max(20, h // 8), 1), np.uint8))
-    # a drawn line is darker than what lies on both sides of it; the edge of a dark filled area
-    # is as dark as the area it bounds
-    g = gray.astype(np.int16)
-    pv = np.pad(g, ((3, 3), (0, 0)), mode="edge")
-    ph = np.pad(g, ((0, 0), (3, 3)), mode="edge")
-    stands_out = ((pv[:-6] > g + 20) & (pv[6:] > g + 20)) | ((ph[:, :-6] > g + 20) & (ph[:, 6:] > g + 20))
+    # a drawn line differs in colour from what lies on both sides of it (black on white, black on
+    # dark blue); the edge of a dark filled area is the colour of the area it bounds
+    img = lab if lab is not None else gray[:, :, None].astype(np.float32) * (100.0 / 255.0)
+    pv = np.pad(img, ((3, 3), (0, 0), (0, 0)), mode="edge")
+    ph = np.pad(img, ((0, 0), (3, 3), (0, 0)), mode="edge")
+
+    def differs(other):
+        return np.linalg.norm(other - img, axis=2) > 10.0
+
+    stands_out = (differs(pv[:-6]) & differs(pv[6:])) | (differs(ph[:, :-6]) & differs(ph[:, 6:]))
     return hl, vl, stands_out
 
 
-def detect_plot_box(gray: np.ndarray) -> Box | None:
+def detect_plot_box(gray: np.ndarray, lab: np.ndarray | None = None) -> Box | None:
     """The axes frame: the largest rectangle (or L) of long thin dark lines, or ``None``.
 
+    ``lab`` (the picture in CIE Lab) lets a black frame be told from dark map colours beside it.
     Returns the pixel positions of the frame lines ``(x0, y0, x1, y1)``.
     """
     h, w = gray.shape
-    hl, vl, stands_out = _line_masks(gray)
+    hl, vl, stands_out = _line_masks(gray, lab)
     # joined across small breaks (JPEG, anti-aliased corners) so the four sides make one piece
     joined = cv2.dilate(hl | vl, np.ones((5, 5), np.uint8))
     n, labels, stats, _ = cv2.connectedComponentsWithStats(joined, connectivity=8)
@@ -421,21 +429,36 @@ def detect_plot_box(gray: np.ndarray) -> Box | None:
         cols = (vl[by:by + bh, bx:bx + bw].astype(bool) & comp).sum(axis=0)
         if rows.max() < 0.6 * bw or cols.max() < 0.6 * bh:
             continue
+        # the frame's extent is that of its (undilated) line pixels
         on_line = comp & (hl | vl)[by:by + bh, bx:bx + bw].astype(bool)
-        if stands_out[by:by + bh, bx:bx + bw][on_line].mean() < 0.3:
+        ys, xs = np.nonzero(on_line)
+        box = _frame_edges(hl, vl, int(bx + xs.min()), int(by + ys.min()), int(bx + xs.max()), int(by + ys.max()))
+        if _frame_stands_out(box, hl, vl, stands_out) < 0.3:
             continue
-        best, best_area = (bx, by, on_line), bw * bh
-    if best is None:
-        return None
-    # the frame's extent is that of its (undilated) line pixels
-    ox, oy, on_line = best
-    ys, xs = np.nonzero(on_line)
-    bx, by = int(ox + xs.min()), int(oy + ys.min())
-    bw, bh = int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)
-    rows = hl[by:by + bh, bx:bx + bw].astype(bool).sum(axis=1)
-    cols = vl[by:by + bh, bx:bx + bw].astype(bool).sum(axis=0)
-    return (bx + _edge_line(cols, 0.3 * bh, first=True), by + _edge_line(rows, 0.3 * bw, first=True),
-            bx + _edge_line(cols, 0.3 * bh, first=False), by + _edge_line(rows, 0.3 * bw, first=False))
+        best, best_area = box, bw * bh
+    return best
+
+
+def _frame_edges(hl, vl, x0: int, y0: int, x1: int, y1: int) -> Box:
+    """Positions of the four frame lines inside the frame's bounding box."""
+    bw, bh = x1 - x0 + 1, y1 - y0 + 1
+    rows = hl[y0:y1 + 1, x0:x1 + 1].astype(bool).sum(axis=1)
+    cols = vl[y0:y1 + 1, x0:x1 + 1].astype(bool).sum(axis=0)
+    return (x0 + _edge_line(cols, 0.3 * bh, first=True), y0 + _edge_line(rows, 0.3 * bw, first=True),
+            x0 + _edge_line(cols, 0.3 * bh, first=False), y0 + _edge_line(rows, 0.3 * bw, first=False))
+
+
+def _frame_stands_out(box: Box, hl, vl, stands_out) -> float:
+    """Share of the frame lines' pixels that differ from both sides (0 for the edges of a filled
+    dark area, which look like lines from outside only)."""
+    x0, y0, x1, y1 = box
+    h, w = stands_out.shape
+    # a line 2-3 px thick over a dark area is found at its middle row: look one pixel either side
+    near = cv2.dilate(stands_out.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    sides = [near[y, x0:x1 + 1][hl[y, x0:x1 + 1] > 0] for y in (y0, y1) if 0 <= y < h]
+    sides += [near[y0:y1 + 1, x][vl[y0:y1 + 1, x] > 0] for x in (x0, x1) if 0 <= x < w]
+    pixels = np.concatenate(sides)
+    return float(pixels.mean()) if pixels.size else 0.0
 
 
 def _edge_line(coverage: np.ndarray, needed: float, first: bool, window: int = 16) -> int:

@@ -202,6 +202,18 @@ def test_picture_variants(tmp_path, spec):
     assert np.allclose(ext.plot_box, truth.plot_box, atol=BOX_TOL_PX)
 
 
+def test_frame_beside_dark_map_colours(tmp_path):
+    # a steep map that fills the frame: dark blue (jet's low end) along every side, tick marks
+    # breaking the frame lines where they meet it
+    known = known_map(3, b1_per_rpm2=6e-4, b2_per_nm2=8e-3, speed_center_rpm=400.0, torque_center_nm=95.0,
+                      power_max_w=1e6, torque_max_nm=500.0)
+    spec = MapImageSpec(cmap="jet", grid=False, width_px=800, height_px=640)
+    truth = render_map_image(tmp_path / "dark.png", spec, known=known)
+    ext = extract_map_samples(truth.path, _options(spec))
+    assert np.allclose(ext.plot_box, truth.plot_box, atol=BOX_TOL_PX)
+    assert np.median(np.abs(_errors(truth, ext))) <= CONTINUOUS_MEDIAN_ERROR_PCT
+
+
 @pytest.mark.parametrize("fmt,size", [("png", (800, 640)), ("jpg", (640, 480))])
 def test_iso_line_map_with_levels(tmp_path, fmt, size):
     spec = MapImageSpec(style="lines", fmt=fmt, width_px=size[0], height_px=size[1])
