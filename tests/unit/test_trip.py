@@ -236,3 +236,28 @@ def test_controller_and_estimate_use_the_model_parameters(pset):
     nominal = run_trip(pset, cfg, controller_factory=SpeedController).summary()
     assert truth["xi_curves"]["wltc-class-1"] == nominal["xi_curves"]["wltc-class-1"]
     assert truth["xi_ws_per_m"] > nominal["xi_ws_per_m"]
+
+
+def test_xi_curve_cache_on_disk_is_bit_identical(pset, tmp_path, monkeypatch):
+    """A curve read back from the disk cache equals the computed one exactly; a damaged file is recomputed."""
+    from ecobench.sim import studies
+
+    monkeypatch.setenv("ECOBENCH_CACHE_DIR", str(tmp_path / "cache"))
+    cycle = tmp_path / "hop.csv"
+    t = np.arange(0.0, 121.0)
+    v = np.clip(np.minimum(t, 120.0 - t) * 0.4, 0.0, 9.0)
+    pd.DataFrame({"time_s": t, "speed_mps": v}).to_csv(cycle, index=False)
+    grid = (0.0, 2.0)
+    studies.clear_cache()
+    first = studies.xi_curve(pset, str(cycle), grid, initial_soc=0.5)
+    files = list((tmp_path / "cache" / "xi").glob("*.json"))
+    assert len(files) == 1
+    studies.clear_cache()
+    again = studies.xi_curve(pset, str(cycle), grid, initial_soc=0.5)
+    assert again.xi_ws_per_m.tobytes() == first.xi_ws_per_m.tobytes()
+    files[0].write_text("{not json")
+    studies.clear_cache()
+    fixed = studies.xi_curve(pset, str(cycle), grid, initial_soc=0.5)
+    assert fixed.xi_ws_per_m.tobytes() == first.xi_ws_per_m.tobytes()
+    monkeypatch.setenv("ECOBENCH_XI_CACHE", "0")
+    assert studies.cache_dir() is None
