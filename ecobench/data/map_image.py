@@ -432,20 +432,22 @@ def detect_plot_box(gray: np.ndarray, lab: np.ndarray | None = None) -> Box | No
         # the frame's extent is that of its (undilated) line pixels
         on_line = comp & (hl | vl)[by:by + bh, bx:bx + bw].astype(bool)
         ys, xs = np.nonzero(on_line)
-        box = _frame_edges(hl, vl, int(bx + xs.min()), int(by + ys.min()), int(bx + xs.max()), int(by + ys.max()))
+        box = _frame_edges(gray, hl, vl, int(bx + xs.min()), int(by + ys.min()), int(bx + xs.max()), int(by + ys.max()))
         if _frame_stands_out(box, hl, vl, stands_out) < 0.3:
             continue
         best, best_area = box, bw * bh
     return best
 
 
-def _frame_edges(hl, vl, x0: int, y0: int, x1: int, y1: int) -> Box:
+def _frame_edges(gray, hl, vl, x0: int, y0: int, x1: int, y1: int) -> Box:
     """Positions of the four frame lines inside the frame's bounding box."""
     bw, bh = x1 - x0 + 1, y1 - y0 + 1
     rows = hl[y0:y1 + 1, x0:x1 + 1].astype(bool).sum(axis=1)
     cols = vl[y0:y1 + 1, x0:x1 + 1].astype(bool).sum(axis=0)
-    return (x0 + _edge_line(cols, 0.3 * bh, first=True), y0 + _edge_line(rows, 0.3 * bw, first=True),
-            x0 + _edge_line(cols, 0.3 * bh, first=False), y0 + _edge_line(rows, 0.3 * bw, first=False))
+    sub = gray[y0:y1 + 1, x0:x1 + 1].astype(np.float32)
+    dr, dc = sub.mean(axis=1), sub.mean(axis=0)
+    return (x0 + _edge_line(cols, 0.3 * bh, True, dc), y0 + _edge_line(rows, 0.3 * bw, True, dr),
+            x0 + _edge_line(cols, 0.3 * bh, False, dc), y0 + _edge_line(rows, 0.3 * bw, False, dr))
 
 
 def _frame_stands_out(box: Box, hl, vl, stands_out) -> float:
@@ -461,11 +463,13 @@ def _frame_stands_out(box: Box, hl, vl, stands_out) -> float:
     return float(pixels.mean()) if pixels.size else 0.0
 
 
-def _edge_line(coverage: np.ndarray, needed: float, first: bool, window: int = 16) -> int:
+def _edge_line(coverage: np.ndarray, needed: float, first: bool, darkness: np.ndarray | None = None,
+               window: int = 16) -> int:
     """Centre of the frame line nearest one end of its bounding box (rows or columns).
 
     The bounding box may reach past the frame line where a tick mark continues a side of the
-    frame, so the line is looked for within ``window`` pixels of the end.
+    frame, so the line is looked for within ``window`` pixels of the end. Over a dark map the
+    rows next to the line look like line too; ``darkness`` (mean grey per row) picks the line.
     """
     n = len(coverage)
     span = np.arange(min(window, n)) if first else np.arange(n - 1, max(n - 1 - window, -1), -1)
@@ -477,6 +481,9 @@ def _edge_line(coverage: np.ndarray, needed: float, first: bool, window: int = 1
         if abs(i - group[-1]) != 1:
             break
         group.append(i)
+    if darkness is not None:
+        g = darkness[group]
+        group = [i for i, v in zip(group, g) if v <= g.min() + 8.0]
     return int(round(float(np.mean(group))))
 
 
