@@ -106,7 +106,8 @@ class EnergyLoop:
     period_s
         Update period (1000 s in the thesis). The first call also updates (no measurement yet).
     gain
-        Proportional gain on the xi error when measured <= required; twice this when above.
+        Proportional gain on the xi error (measured so far - required); twice this when the measured
+        xi exceeds the required one. Only over-spending moves the target (see ``_update``).
     beta2_min, beta2_max
         Range the chosen beta2 is clipped to.
     """
@@ -155,7 +156,10 @@ class EnergyLoop:
         xi_measured = energy_used_ws / distance_m if distance_m >= MIN_MEASURED_DISTANCE_M else float("nan")
         if np.isfinite(xi_measured) and np.isfinite(xi_required):
             error = xi_measured - xi_required
-            correction = self.gain_for(error) * error
+            # Over-spending so far tightens the target (twice the gain: finishing comes first).
+            # Under-spending does not loosen it: the required xi already hands the saved energy to
+            # the rest of the trip, so aiming above it would spend that margin twice.
+            correction = self.gain_for(error) * error if error > 0 else 0.0
         else:
             correction = 0.0
         xi_target = xi_required - correction

@@ -42,11 +42,11 @@ Energy term ``phi1``
 the kinetic energy the bike still carries at its end (without the kinetic term the plan brakes at
 its last step to bank regenerated energy that is never charged for). ``E_ref`` is the battery
 energy of one sample period of steady cruising at the motor's efficiency-centre speed on a flat
-road, from the prediction model itself (305 Ws for the Forest-Litio bike). With ``beta1 = 1`` one
-such cruising second weighs as much as a 1 m/s tracking error held for one second, so the terms of
-eq. 4.24 sit on one scale and beta2 in 0-5 spans pure tracking to strong saving (WLTC class 1
-without noise: 41.9 Ws/m at beta2 = 0, 39.2 at 2, 37.1 at 5). The reference form uses the issue's
-``(e_N - e_0) / 3600`` (Wh).
+road, from the prediction model itself (305 Ws for the Forest-Litio bike), divided by
+:data:`ECONOMY_WEIGHT` (10): with ``beta1 = beta2 = 1`` one such cruising second weighs as much as a
+1 m/s tracking error held for ten seconds, so beta2 in 0-5 spans pure tracking to strong saving
+(WLTC class 1 without noise: 46.2 Ws/m at beta2 = 0, 35.4 at 2, 27.0 at 5). The reference form
+uses the issue's ``(e_N - e_0) / 3600`` (Wh).
 
 Solver (measured choices, ``benchmarks/RESULTS.md``)
 -----------------------------------------------------
@@ -110,6 +110,13 @@ N_FIXED_PARAMS = 5  # v0, e0, T_prev, beta2, energy budget
 #: reference form has kinks at T = 0 where the dual tolerance cannot be met)
 CONVERGED = ("Solve_Succeeded", "Search_Direction_Becomes_Too_Small")
 
+
+#: How much one sample of cruising energy (``E_ref``, below) weighs against one (m/s)^2 of tracking
+#: error at beta2 = 1. Chosen by measurement so that the beta2 scale reads as the thesis uses it:
+#: 0-2 keeps the rider in control and buys the thesis's order of savings, 5 is the autonomous end
+#: (WLTC class 1, Forest-Litio, no noise: xi 46.2 Ws/m at beta2 = 0, 40.6 at 1, 35.4 at 2,
+#: 27.0 at 5, i.e. +30 % autonomy at beta2 = 2; `benchmarks/RESULTS.md`).
+ECONOMY_WEIGHT = 10.0
 
 @dataclass
 class NmpcStep:
@@ -219,7 +226,7 @@ class NmpcController:
         self.max_iter = int(max_iter)
         self.compiled = _compile_wanted() if compiled is None else bool(compiled)
         self._torque_limit_section = params.torque_limit if form == "shipped" else None
-        self.energy_scale_ws = 3600.0 if form == "reference" else self._cruise_energy_ws()
+        self.energy_scale_ws = 3600.0 if form == "reference" else self._cruise_energy_ws() / ECONOMY_WEIGHT
         self._build()
         self.reset()
 

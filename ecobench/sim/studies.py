@@ -21,7 +21,7 @@ import hashlib
 import json
 import os
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -40,8 +40,10 @@ CODE_MODULES = ("ecobench.sim.plant", "ecobench.sim.studies", "ecobench.models.p
 
 #: beta2 grid as fractions of [beta2_min, beta2_max]: denser at low beta2 where xi falls fastest
 GRID_FRACTIONS = (0.0, 0.1, 0.25, 0.5, 1.0)
-#: share of a profile's distance an open-loop run must cover for its xi to count
-MIN_COVERAGE = 0.8
+#: share of a profile's distance an open-loop run must cover for its xi to count. High beta2 is
+#: meant to drive slower than the rider asks (travel time grows with it, thesis Table 4.6), so only a
+#: run that hardly moves is refused: at beta2 = 5 the NMPC covers ~60 % of WLTC class 1.
+MIN_COVERAGE = 0.25
 #: SoC granularity of the cache key (battery losses, hence xi, move ~1 % per 10 % of SoC)
 SOC_STEP = 0.1
 
@@ -87,6 +89,21 @@ class OpenLoopRun:
     energy_ws: float
     duration_s: float
     rms_tracking_mps: float
+    #: plant energy breakdown (traction, motor, inverter, battery) and mechanical energy regenerated
+    energy_by_component_ws: dict = field(default_factory=dict)
+    regen_wheel_ws: float = 0.0
+
+    @property
+    def mean_speed_mps(self) -> float:
+        return self.distance_m / self.duration_s if self.duration_s > 0 else 0.0
+
+    @property
+    def motor_efficiency_pct(self) -> float:
+        """Energy-weighted motor efficiency over the run, both directions: mechanical energy through
+        the motor / (that + motor losses)."""
+        mech = self.energy_by_component_ws.get("traction", 0.0) + 2.0 * self.regen_wheel_ws
+        loss = self.energy_by_component_ws.get("motor", 0.0)
+        return 100.0 * mech / (mech + loss) if mech + loss > 0 else float("nan")
 
 
 def open_loop_run(params: ParameterSet, profile: str | Cycle, beta2: float, *, initial_soc: float = 0.6,
@@ -115,7 +132,8 @@ def open_loop_run(params: ParameterSet, profile: str | Cycle, beta2: float, *, i
             break
     s = plant.state
     xi = s.energy_drawn_ws / s.distance_m if s.distance_m > 0 else float("inf")
-    return OpenLoopRun(float(beta2), float(xi), s.distance_m, s.energy_drawn_ws, s.time_s, float(np.sqrt(sq / max(k + 1, 1))))
+    return OpenLoopRun(float(beta2), float(xi), s.distance_m, s.energy_drawn_ws, s.time_s, float(np.sqrt(sq / max(k + 1, 1))),
+                       dict(s.energy_by_component_ws), float(plant.regen_wheel_ws))
 
 
 def reference_period(cycle: Cycle, sample_time_s: float) -> np.ndarray:

@@ -74,20 +74,22 @@ def test_first_step_uses_requirement_and_holds_until_period():
 
 
 def test_asymmetric_gain():
+    """Over-spending tightens the target with twice the gain; under-spending leaves it at the
+    required xi (that requirement already gives the saved energy back to the rest of the trip)."""
     gain = 0.5
     over, under = EnergyLoop(curve(), gain=gain), EnergyLoop(curve(), gain=gain)
     req = 55.0
     over.make_step(0.0, 60.0 * 1000, 1000.0, req * 9000, 9000.0)    # measured 60 > required 55
     under.make_step(0.0, 50.0 * 1000, 1000.0, req * 9000, 9000.0)   # measured 50 < required 55
     h_over, h_under = over.history[0], under.history[0]
+    assert over.gain_for(5.0) == pytest.approx(2 * over.gain_for(-5.0))
     assert h_over["correction"] == pytest.approx(2 * gain * 5.0)
-    assert h_under["correction"] == pytest.approx(gain * -5.0)
-    assert abs(h_over["correction"]) == pytest.approx(2 * abs(h_under["correction"]))
+    assert h_under["correction"] == 0.0
     assert h_over["xi_target"] == pytest.approx(req - 5.0)
-    assert h_under["xi_target"] == pytest.approx(req + 2.5)
-    # overspending tightens (higher beta2), underspending relaxes (lower beta2)
+    assert h_under["xi_target"] == pytest.approx(req)
+    # overspending tightens (higher beta2); underspending never aims above the requirement
     neutral = EnergyLoop(curve()).make_step(0.0, 0.0, 0.0, req * 9000, 9000.0)
-    assert over.beta2 > neutral > under.beta2
+    assert over.beta2 > neutral == under.beta2
     assert over.beta2 == pytest.approx(curve().smallest_beta2_meeting(50.0))
     assert over.history[0]["xi_estimate"] == pytest.approx(curve().xi_at(over.beta2))
 
