@@ -44,7 +44,7 @@ jobs:
           ecobench params validate bench.params.toml
       - name: Trip check (exit 1 when the distance error is above 1.5 %)
         run: |
-          ecobench run-trip --params bench.params.toml --cycle bench-logs/wltc-class-1-bench.csv --soc 0.05 --beta2 2 --distance-km 9.1 --check-error-pct 1.5 --plot artefacts/trip.png --trace-out artefacts/trip_trace.csv --json > artefacts/trip.json
+          ecobench run-trip --params bench.params.toml --cycle bench-logs/wltc-class-1-bench.csv --soc 0.05 --beta2 0 --distance-km 9.1 --check-error-pct 1.5 --plot artefacts/trip.png --trace-out artefacts/trip_trace.csv --json > artefacts/trip.json
           cp bench.params.toml artefacts/
       - name: Keep results and plots
         if: always()

@@ -43,7 +43,7 @@ trip:
   needs: ["refit"]
   script:
     - cp artefacts/bench.params.toml bench.params.toml
-    - ecobench run-trip --params bench.params.toml --cycle bench-logs/wltc-class-1-bench.csv --soc 0.05 --beta2 2 --distance-km 9.1 --check-error-pct 1.5 --plot artefacts/trip.png --trace-out artefacts/trip_trace.csv --json > artefacts/trip.json
+    - ecobench run-trip --params bench.params.toml --cycle bench-logs/wltc-class-1-bench.csv --soc 0.05 --beta2 0 --distance-km 9.1 --check-error-pct 1.5 --plot artefacts/trip.png --trace-out artefacts/trip_trace.csv --json > artefacts/trip.json
   artifacts:
     when: always
     paths:
