@@ -10,6 +10,7 @@ from ecobench import __version__
 from ecobench.cli import calibrate_throttle, datasets, params, recipe
 from ecobench.cli import fit_tyre
 from ecobench.cli import optimize_trip
+from ecobench.cli import sweep_beta2
 from ecobench.cli import fit_torque_limit
 from ecobench.cli import fit_thermal
 from ecobench.cli import fit_efficiency
@@ -44,6 +45,7 @@ app.command("fit-thermal", help=fit_thermal.HELP)(fit_thermal.command)
 app.command("fit-torque-limit", help=fit_torque_limit.HELP)(fit_torque_limit.command)
 app.command("fit-efficiency", help=fit_efficiency.HELP)(fit_efficiency.command)
 app.command("optimize-trip", help=optimize_trip.HELP)(optimize_trip.command)
+app.command("sweep-beta2", help=sweep_beta2.HELP)(sweep_beta2.command)
 app.command("run-trip", help=run_trip.HELP)(run_trip.command)
 app.add_typer(params.app, name="params")
 app.add_typer(fit_tyre.app, name="fit-tyre")

@@ -1,0 +1,44 @@
+"""``ecobench sweep-beta2``: open-loop xi(beta2) per cycle part (Table 5.5)."""
+
+from __future__ import annotations
+
+import pytest
+
+from ecobench.cli.sweep_beta2 import parse_grid
+from ecobench.errors import InputError
+from ecobench.params import load_preset
+from ecobench.sim.studies import sweep_table
+
+
+def test_grid_parsing():
+    assert parse_grid("0:2:0.5") == [0.0, 0.5, 1.0, 1.5, 2.0]
+    assert parse_grid("1,0,0.5") == [0.0, 0.5, 1.0]
+    for bad in ("0:2:0", "2:0:0.5", "a,b", "-1,0"):
+        with pytest.raises(InputError, match="--beta2"):
+            parse_grid(bad)
+
+
+def test_xi_falls_with_beta2_and_autonomy_grows():
+    table = sweep_table(load_preset("forest-litio"), ["ece-15"], [0.0, 1.0, 2.0], parts=["urban"], distance_km=300)
+    assert list(table["beta2"]) == [0.0, 1.0, 2.0]
+    assert (table["xi_ws_per_m"].diff().dropna() < 0).all()
+    assert table["autonomy_gain_pct"].iloc[0] == 0.0 and table["autonomy_gain_pct"].iloc[-1] > 10.0
+    assert table["reaches_distance"].dtype == bool
+
+
+def test_cli_json_equals_library(cli):
+    out = cli.json("sweep-beta2", "--cycles", "ece-15", "--beta2", "0,2", "--parts", "urban")
+    lib = sweep_table(load_preset("forest-litio"), ["ece-15"], [0.0, 2.0], parts=["urban"])
+    assert [r["xi_ws_per_m"] for r in out["rows"]] == pytest.approx(list(lib["xi_ws_per_m"]), rel=1e-12)
+    assert out["xi_monotone_non_increasing"] == {"ece-15:urban": True}
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--cycles", "nope"], "unknown cycle 'nope'"),
+    (["--parts", "suburban"], "--parts"),
+    (["--soc", "0"], "--soc"),
+    (["--beta2", "2:0:1"], "--beta2"),
+])
+def test_bad_input(cli, args, message):
+    code, _, err = cli("sweep-beta2", *args)
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1
