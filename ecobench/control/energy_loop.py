@@ -110,10 +110,15 @@ class EnergyLoop:
         xi exceeds the required one. Only over-spending moves the target (see ``_update``).
     beta2_min, beta2_max
         Range the chosen beta2 is clipped to.
+    min_period_s
+        Shortest period near the end of the trip (default: ``period_s``, the thesis's fixed period).
+        When the remaining distance at the recent speed takes less than three periods, the next
+        update comes after a third of that time, but not sooner than ``min_period_s``: a fixed
+        1000 s period leaves the last stretch of a trip uncorrected.
     """
 
     def __init__(self, curve: XiCurve, *, period_s: float = 1000.0, gain: float = 1.0,
-                 beta2_min: float = 0.0, beta2_max: float = 5.0) -> None:
+                 beta2_min: float = 0.0, beta2_max: float = 5.0, min_period_s: float | None = None) -> None:
         if not (np.isfinite(period_s) and period_s > 0):
             raise InputError(f"energy loop period must be > 0 s, got {period_s}")
         if not (np.isfinite(gain) and gain >= 0):
@@ -122,6 +127,10 @@ class EnergyLoop:
             raise InputError(f"beta2 range must satisfy beta2_min <= beta2_max, got [{beta2_min}, {beta2_max}]")
         self.curve = curve
         self.period_s = float(period_s)
+        self.min_period_s = self.period_s if min_period_s is None else min(float(min_period_s), self.period_s)
+        if not (np.isfinite(self.min_period_s) and self.min_period_s > 0):
+            raise InputError(f"energy loop minimum period must be > 0 s, got {min_period_s}")
+        self._last = (0.0, 0.0)  # time and distance at the last update
         self.gain = float(gain)
         self.beta2_min = float(beta2_min)
         self.beta2_max = float(beta2_max)
@@ -146,9 +155,29 @@ class EnergyLoop:
         if self._next_update_s is None or time_s >= self._next_update_s - 1e-9:
             self._update(*values)
             start = time_s if self._next_update_s is None else self._next_update_s
-            # skip whole periods the caller jumped over, so updates stay on the period grid
-            self._next_update_s = start + self.period_s * max(1.0, np.floor((time_s - start) / self.period_s) + 1.0)
+            interval = self._interval(time_s, distance_m, distance_remaining_m)
+            if interval < self.period_s:
+                self._next_update_s = time_s + interval
+            else:
+                # skip whole periods the caller jumped over, so updates stay on the period grid
+                self._next_update_s = start + self.period_s * max(1.0, np.floor((time_s - start) / self.period_s) + 1.0)
+            self._last = (time_s, distance_m)
         return float(self.beta2)
+
+    @property
+    def next_update_s(self) -> float | None:
+        """Time of the next update (``None`` before the first step)."""
+        return self._next_update_s
+
+    def _interval(self, time_s: float, distance_m: float, distance_remaining_m: float) -> float:
+        """Time to the next update: the period, refined near the end of the trip."""
+        t0, d0 = self._last
+        if self.min_period_s >= self.period_s or time_s <= t0 or distance_m <= d0:
+            return self.period_s
+        time_left_s = distance_remaining_m / ((distance_m - d0) / (time_s - t0))
+        if time_left_s >= 3.0 * self.period_s:
+            return self.period_s
+        return float(np.clip(time_left_s / 3.0, self.min_period_s, self.period_s))
 
     def _update(self, time_s: float, energy_used_ws: float, distance_m: float,
                 energy_remaining_ws: float, distance_remaining_m: float) -> None:

@@ -293,6 +293,9 @@ class Controller(Section):
     beta2_min: NonNegative = 0.0
     beta2_max: NonNegative = 5.0
     energy_loop_period_s: Positive = 1000.0
+    #: shortest update period near the end of a trip (the loop refines when fewer than three
+    #: periods of driving remain); equal to energy_loop_period_s to keep the thesis's fixed period
+    energy_loop_min_period_s: Positive = 100.0
     energy_loop_gain: NonNegative = 1.0
     style_window_s: Positive = 100.0
     torque_rate_weight: NonNegative = 0.0

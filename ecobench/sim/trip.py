@@ -304,7 +304,8 @@ class _TripLoop:
         if cfg.beta2 is None:
             self.curve = self.base_curve = self._curve(self.profile)
             self.loop = EnergyLoop(self.curve, period_s=csec.energy_loop_period_s, gain=csec.energy_loop_gain,
-                                   beta2_min=csec.beta2_min, beta2_max=csec.beta2_max)
+                                   beta2_min=csec.beta2_min, beta2_max=csec.beta2_max,
+                                   min_period_s=csec.energy_loop_min_period_s)
         elif cfg.estimate_autonomy:
             self.curve = self._curve(self.profile, grid=(float(cfg.beta2),), required=False)
         self.period_s = csec.energy_loop_period_s
@@ -333,8 +334,10 @@ class _TripLoop:
             return float(self.config.beta2)
         if s.time_s >= self.next_update_s - 1e-9:
             self._outer_update(s)
-        return self.loop.make_step(s.time_s, s.energy_drawn_ws, s.distance_m, self.plant.remaining_energy_ws(),
-                                   max(self.required_m - s.distance_m, 0.0))
+        beta2 = self.loop.make_step(s.time_s, s.energy_drawn_ws, s.distance_m, self.plant.remaining_energy_ws(),
+                                    max(self.required_m - s.distance_m, 0.0))
+        self.next_update_s = self.loop.next_update_s  # the loop refines its period near the end
+        return beta2
 
     def _outer_update(self, s) -> None:
         """At an energy-loop update: road fallback check, profile of the recent windows, calibration."""
@@ -368,7 +371,6 @@ class _TripLoop:
         self.loop.set_curve(self.curve)
         self.window_profiles = []
         self.last_update = (s.time_s, s.energy_drawn_ws, s.distance_m)
-        self.next_update_s += self.period_s
 
     def _road_now(self, time_s: float) -> str:
         return self.driven_road[int(round(time_s / self.ts)) % len(self.driven_road)]
