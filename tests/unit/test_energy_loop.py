@@ -133,3 +133,25 @@ def test_set_curve_and_bad_arguments():
             EnergyLoop(curve(), **kwargs)
     with pytest.raises(InputError, match="NaN"):
         loop.make_step(np.nan, 0.0, 0.0, 1.0, 1.0)
+
+
+def test_period_refines_near_the_end_of_the_trip():
+    """With min_period_s the loop updates sooner once fewer than three periods of driving remain."""
+    loop = EnergyLoop(curve(), period_s=1000.0, min_period_s=100.0)
+    speed = 10.0
+    total_m = 30_000.0
+    t = 0.0
+    while t <= 3000.0:
+        d = speed * t
+        loop.make_step(t, 50.0 * d, d, 50.0 * (total_m - d), total_m - d)
+        t += 1.0
+    times = [h["time_s"] for h in loop.history]
+    assert times[:2] == [0.0, 1000.0]            # 2000 s left at t = 1000: refine to a third of it
+    assert times[2] == pytest.approx(1000.0 + 2000.0 / 3.0, abs=1.0)
+    gaps = np.diff(times)
+    assert gaps.min() >= 100.0 - 1.0 and (gaps[1:] < 1000.0).all()
+    fixed = EnergyLoop(curve(), period_s=1000.0)  # default: the thesis's fixed period
+    for t in range(0, 3001):
+        d = speed * t
+        fixed.make_step(float(t), 50.0 * d, d, 50.0 * (total_m - d), total_m - d)
+    assert [h["time_s"] for h in fixed.history] == [0.0, 1000.0, 2000.0, 3000.0]
