@@ -90,7 +90,8 @@ def build() -> dict:
             "sources": {
                 "horizon_steps": "§4.5 (Np = 10)", "control_horizon_steps": "§4.5 (Nc = 10)",
                 "sample_time_s": "§4.5 (1 s)", "beta2_max": "§4.4 (up to 5 for autonomous use)",
-                "energy_loop_period_s": "§4.5.2 (every 1000 s)", "style_window_s": "§4.4.1 (100 s windows)",
+                "energy_loop_period_s": "§4.5.2 (every 1000 s)",
+                "energy_loop_min_period_s": "ecobench default: refines the 1000 s period near the end of a trip", "style_window_s": "§4.4.1 (100 s windows)",
             },
         },
     }

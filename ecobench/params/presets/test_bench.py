@@ -99,6 +99,7 @@ def build() -> dict:
             "energy_loop_period_s": 1000.0, "style_window_s": 100.0,
             "sources": {"beta2_max": "Table 5.5 (beta2 0-2 on the bench)", "sample_time_s": "§4.5",
                         "horizon_steps": "§4.5 (Np = 10)", "control_horizon_steps": "§4.5 (Nc = 10)",
-                        "energy_loop_period_s": "§4.5.2", "style_window_s": "§4.4.1 (100 s windows)"},
+                        "energy_loop_period_s": "§4.5.2", "energy_loop_min_period_s": "ecobench default: refines the 1000 s period near the end of a trip",
+                        "style_window_s": "§4.4.1 (100 s windows)"},
         },
     }
