@@ -182,7 +182,8 @@ def render_summary(console, s: dict) -> None:
     n = s["nmpc"]
     console.print(kv_table("Estimator and controller", [
         ("style windows", styles), ("road-category fallback", "used" if s["road_fallback"] else "not needed"),
-        ("NMPC solves", f"{n['steps']} (failures {n['failures']}, fallbacks {n['fallbacks']})"),
+        ("NMPC solves", f"{n['steps']} (not converged {n['failures']}: a feasible plan was applied; "
+                        f"fallbacks to the shifted plan {n['fallbacks']})"),
         ("solve time median / p99 / max", f"{1e3 * n['solve_time_median_s']:.2f} / {1e3 * n['solve_time_p99_s']:.2f} / "
                                           f"{1e3 * n['solve_time_max_s']:.2f} ms"),
         ("max temperature battery / inverter", f"{s['temperatures_c']['battery_max']:.1f} / {s['temperatures_c']['inverter_max']:.1f} C"),

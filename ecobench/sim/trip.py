@@ -504,6 +504,8 @@ def _summarise(run: _TripLoop, trace: pd.DataFrame, solve_times, failures, fallb
         "road_fallback": bool(run.style.road_fallback),
         "xi_curves": run.curves_used,
         "xi_curve_calibration": list(run.calibrations),
+        # failures: solves that did not converge (the NMPC then applies its feasible plan, or falls
+        # back to the shifted previous plan, counted in fallbacks)
         "nmpc": {"steps": len(solve_times), "failures": int(failures), "fallbacks": int(fallbacks),
                  **{k: float(v) for k, v in _solve_stats(times).items()}},
         "notes": notes,
