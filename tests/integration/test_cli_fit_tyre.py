@@ -62,7 +62,7 @@ def test_pacejka_reads_a_tir_file_and_plots(cli, tmp_path):
     out = cli.json("fit-tyre", "pacejka", DATASETS / "tyres" / "mf_185_80R14.tir", "--plot", tmp_path / "p.png")
     assert out["values"]["nominal_load_n"] == 3800.0
     assert (tmp_path / "p.png").stat().st_size > 1000
-    assert 1.2 < out["values"]["c"] < 1.8
+    assert out["values"]["c"] == pytest.approx(1.5, abs=0.3)
 
 
 def test_pacejka_rms_check_exits_1(cli, tmp_path):

@@ -243,5 +243,5 @@ def test_over_ordered_fit_warns_and_the_table_stays_valid(seed):
     assert res.values["total_resistance_k_per_w"] == pytest.approx(0.5, rel=1e-3)
     section = thermal_section(res, ambient_c=25.0)
     stages = with_section(ParameterSet(), "thermal.x", section).thermal["x"].stages
-    assert 1 <= len(stages) <= 4
+    assert len(stages) in (1, 2, 3, 4)
     assert sum(s.resistance_k_per_w for s in stages) == pytest.approx(0.5, rel=1e-3)

@@ -36,7 +36,7 @@ def test_real_chrono_files_read(shared_data, name):
     k = abs(lat.coeffs["PKY1"] * fz0 * np.sin(2 * np.arctan(1 / lat.coeffs["PKY2"])) * lat.scaling["LKY"])
     assert float(slope) == pytest.approx(k, rel=1e-4)
     sc = simple_coefficients(lat)
-    assert 1.0 < sc["c"] < 2.0 and 0.5 < sc["mu"] < 1.3 and sc["b"] > 0
+    assert sc["c"] == pytest.approx(1.5, abs=0.5) and sc["mu"] == pytest.approx(0.9, abs=0.4) and sc["b"] > 0
     assert sc["b"] * sc["c"] * sc["mu"] * fz0 == pytest.approx(k, rel=1e-9)
 
 
