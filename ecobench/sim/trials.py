@@ -311,10 +311,13 @@ def trip_row(result: Any, config: Any, tolerance_pct: float = 1.5) -> dict:
     }
 
 
-def _default_trip_fn(params: ParameterSet, config: Any) -> Any:
+def _default_trip_fn(params: ParameterSet, config: Any, nominal: ParameterSet | None = None) -> Any:
+    """One trip: the plant runs the drawn parameters; the controller and its xi(beta2) estimate
+    use the ``nominal`` (fitted) set, as on a real bike, so the estimate's curves are computed once
+    per run and shared by every trial instead of once per draw."""
     from ecobench.sim.trip import run_trip   # imported late: the trip loop is heavy (CasADi)
 
-    return run_trip(params, config)
+    return run_trip(params, config, model_params=nominal)
 
 
 def _trial(index: int, ss: np.random.SeedSequence, *, params: ParameterSet, config: Any, spec: TrialSpec,
@@ -324,7 +327,9 @@ def _trial(index: int, ss: np.random.SeedSequence, *, params: ParameterSet, conf
     t0, c0 = time.perf_counter(), time.process_time()
     row: dict[str, Any] = {"trial": index, "run_seed": run_seed, "run_key": run_key, **record}
     try:
-        outcome = trip_row(trip_fn(params_i, config_i), config_i, spec.tolerance_pct)
+        result = (_default_trip_fn(params_i, config_i, nominal=params) if trip_fn is _default_trip_fn
+                  else trip_fn(params_i, config_i))
+        outcome = trip_row(result, config_i, spec.tolerance_pct)
         failure = ""
     except InputError:
         raise                      # a bad configuration fails every trial: stop the run
@@ -538,8 +543,8 @@ def _notes(table: pd.DataFrame, config: Any) -> list[str]:
     notes = []
     drawn = sorted({c.split(".")[1] for c in table.columns if c.startswith("param.")})
     if drawn:
-        notes.append(f"parameters drawn from their stored uncertainty: [{'], ['.join(drawn)}]; the trip's controller "
-                     "and xi(beta2) curves use each trial's drawn set (so every trial computes its own curves)")
+        notes.append(f"parameters drawn from their stored uncertainty: [{'], ['.join(drawn)}]; each trial's plant runs "
+                     "its drawn set while the controller and its xi(beta2) curves use the nominal (fitted) set")
     else:
         notes.append("the parameter set stores no uncertainty (no *_stderr keys): parameters held fixed")
     if "phase_s" in table.columns and len(table) and table["phase_s"].isna().all():
