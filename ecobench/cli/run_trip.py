@@ -63,11 +63,31 @@ def _native_stdout_to_stderr():
         os.close(saved)
 
 
+def _distance_from_estimate(pset, config, beta2_text: str, fraction: float):
+    """The config with its required distance set from the estimator (``--distance-of-estimate``)."""
+    from dataclasses import replace
+
+    from ecobench.sim.studies import controller_section
+    from ecobench.sim.trip import check_config, estimated_distance_km
+
+    check_config(config)
+    if beta2_text.strip().lower() == "max":
+        b = controller_section(pset).beta2_max
+    else:
+        try:
+            b = float(beta2_text)
+        except ValueError:
+            raise InputError(f"--distance-of-estimate '{beta2_text}': expected a beta2 value or 'max'") from None
+    return replace(config, distance_km=estimated_distance_km(pset, config, b, fraction))
+
+
 def command(
     params: Annotated[Path | None, typer.Option("--params", "-p", help=f"Parameter-set TOML file (default: the {DEFAULT_PRESET} preset).")] = None,
     cycle: Annotated[str, typer.Option(help="Estimated/intended drive cycle (bundled name or CSV).")] = DEFAULT_CYCLE,
     soc: Annotated[float, typer.Option(help="Initial state of charge, in (0, 1].")] = DEFAULT_SOC,
     distance_km: Annotated[float, typer.Option(help="Required trip distance (km).")] = DEFAULT_DISTANCE_KM,
+    distance_of_estimate: Annotated[str | None, typer.Option(help="Instead of --distance-km: require --distance-fraction of the estimator's expected autonomy at this beta2 ('max' for beta2_max), the thesis's Table 4.10 / 5.6 protocol.")] = None,
+    distance_fraction: Annotated[float, typer.Option(help="Fraction of the estimate used with --distance-of-estimate (0.9 for the max-beta2 row).")] = 1.0,
     beta2: Annotated[float | None, typer.Option(help="Fixed efficiency weight (energy loop off).")] = None,
     driven_cycle: Annotated[str | None, typer.Option(help="The cycle the rider actually drives (default: --cycle); NAME:urban or NAME:rural for a part.")] = None,
     route: Annotated[str | None, typer.Option(help="Route with distance and grade/elevation (bundled name or CSV); repeated when shorter.")] = None,
@@ -100,6 +120,8 @@ def command(
         config = TripConfig(cycle=cycle, driven_cycle=driven_cycle, initial_soc=soc, distance_km=distance_km,
                             beta2=beta2, route=route, grade_pct=grade_pct, noise=not no_noise, seed=seed,
                             ambient_c=ambient_c, tolerance_pct=tolerance_pct, run_to_empty=run_to_empty)
+        if distance_of_estimate is not None:
+            config = _distance_from_estimate(pset, config, distance_of_estimate, distance_fraction)
         if trials is not None:
             if trace_out is not None or check_error_pct is not None:
                 raise InputError("--trace-out and --check-error-pct are for one trip; with --trials use --results-out")

@@ -217,6 +217,28 @@ def _prepare(params: ParameterSet, config: TripConfig) -> _Setup:
     return _Setup(estimated, driven, route, notes, float(max_time))
 
 
+def estimated_distance_km(params: ParameterSet, config: TripConfig, beta2: float, fraction: float = 1.0) -> float:
+    """The required distance of the thesis's trial protocol (Tables 4.10 and 5.6): ``fraction`` of
+    the estimator's expected autonomy at ``beta2``, i.e. usable energy / xi(beta2) of the trip's
+    estimated profile, computed as the trip's energy loop will see it (same curve, same SoC).
+
+    Example
+    -------
+    >>> from ecobench.params.presets import load_preset
+    >>> d = estimated_distance_km(load_preset("forest-litio"), TripConfig(initial_soc=0.2), 2.0, 0.9)  # doctest: +SKIP
+    """
+    if not 0 < fraction <= 10:
+        raise InputError(f"distance fraction {fraction:g}: expected a value in (0, 10]")
+    if beta2 < 0:
+        raise InputError(f"beta2 {beta2:g}: must be >= 0")
+    check_plant_params(params)
+    plant = Plant(params, initial_soc=config.initial_soc, ambient_c=config.ambient_c)
+    grid = tuple(config.beta2_grid) if config.beta2_grid else default_beta2_grid(params)
+    curve = xi_curve(params, config.cycle, grid, initial_soc=0.5 * (config.initial_soc + plant.soc_min),
+                     substep_s=config.substep_s)
+    return fraction * plant.usable_energy_ws / curve.xi_at(beta2) / 1000.0
+
+
 def run_trip(params: ParameterSet, config: TripConfig, progress: Callable[[float], None] | None = None, *,
              controller_factory: Callable | None = None, model_params: ParameterSet | None = None) -> TripResult:
     """Run one closed-loop trial.
