@@ -79,6 +79,7 @@ same inputs and history give the same output.
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 import shutil
 import subprocess
@@ -94,7 +95,6 @@ import numpy as np
 from ecobench.control.prediction_model import PredictionModel
 from ecobench.errors import InputError
 from ecobench.models.efficiency import RAD_S_PER_RPM
-from ecobench.models.torque_limit import torque_limit_nm
 from ecobench.params.schema import Controller, ParameterSet
 
 EFFICIENCY_TERMS = ("losses", "plain")
@@ -340,6 +340,35 @@ class NmpcController:
         chunks, self._trajectory, self._feedforward, self._solver, self.compiled = _SOLVER_CACHE[key]
         self._g_chunks = chunks
         self._n_g = sum(chunks)
+        self._step_buffers()
+
+    def _step_buffers(self) -> None:
+        """What every step reuses: constant bounds, shift indices, the solver's packed I/O buffers.
+
+        Only the first torque's bound (the torque limit at the measured speed) and the energy rows'
+        upper bound change from step to step; the warm start's shift is an index permutation.
+        """
+        n, veh = self.horizon_steps, self.model.veh
+        n_w, n_g = 2 * n, self._n_g
+        self._lbx0 = _frozen(np.concatenate([np.full(n, veh.torque_min_nm), np.full(n, veh.speed_min_mps)]))
+        self._ubx0 = _frozen(np.concatenate([np.full(n, veh.torque_max_nm), np.full(n, veh.speed_max_mps)]))
+        _, n_e, n_lim, n_hold = self._g_chunks
+        self._lbg0 = _frozen(np.concatenate([np.zeros(n), np.full(n_e, -np.inf), np.full(n_lim, -np.inf), np.zeros(n_hold)]))
+        self._ubg0 = _frozen(np.zeros(n_g))
+        self._shift_w = _shift_index((n, n))
+        self._shift_g = _shift_index(self._g_chunks)
+        section = self._torque_limit_section
+        self._limit_lines = ([(float(ln.slope_nm_per_mps), float(ln.intercept_nm)) for ln in section.lines]
+                             if section is not None and section.lines else None)
+        self._limit_max_nm = float(section.torque_max_nm) if section is not None else float("inf")
+        n_p = N_FIXED_PARAMS + 2 * n
+        # input [x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0]; output [x, f, g, lam_x, lam_g, speeds, energies]
+        self._in_cuts = np.cumsum([0, n_w, n_p, n_w, n_w, n_g, n_g, n_w, n_g])
+        self._out_cuts = np.cumsum([0, n_w, 1, n_g, n_w, n_g, n + 1, n + 1])
+        self._packed_in = np.zeros(int(self._in_cuts[-1]))
+        self._packed_out = np.zeros(int(self._out_cuts[-1]))
+        self._solver_built = self._solver
+        self._buffer = None   # the solver's FunctionBuffer, made at the first solve
 
     def _make_functions(self) -> tuple:
         n = self.horizon_steps
@@ -350,6 +379,7 @@ class NmpcController:
         n_lim = g.shape[0] - n - (n if self.form == "shipped" else 0) - n_hold
         chunks = (n, n if self.form == "shipped" else 0, n_lim, n_hold)
         torque = ca.SX.sym("T", n)
+        t_scale = float(self.model.veh.torque_max_nm)
         trajectory = ca.Function("trajectory", [torque, p], list(self._simulate(torque, p)))
         feedforward = ca.Function("feedforward", [p], [self._tracking_plan(p)])
         opts = {
@@ -375,13 +405,13 @@ class NmpcController:
         nlp = {"x": ws, "p": p, "f": cost, "g": g}
         solver = ca.nlpsol("nmpc", "sqpmethod", nlp, opts)
         if not self.compiled:
-            return chunks, trajectory, feedforward, _packed(solver), False
+            return chunks, trajectory, feedforward, _packed(solver, trajectory, n, t_scale), False
         external = _compile({"jac_fg": solver.get_function("nlp_jac_fg"), "hess_lag": solver.get_function("nlp_hess_l"),
                              "trajectory": trajectory, "feedforward": feedforward})
         if external is None:
-            return chunks, trajectory, feedforward, _packed(solver), False
+            return chunks, trajectory, feedforward, _packed(solver, trajectory, n, t_scale), False
         solver = ca.nlpsol("nmpc", "sqpmethod", nlp, dict(opts, jac_fg=external["jac_fg"], hess_lag=external["hess_lag"]))
-        return chunks, external["trajectory"], external["feedforward"], _packed(solver), True
+        return chunks, external["trajectory"], external["feedforward"], _packed(solver, external["trajectory"], n, t_scale), True
 
     # --- stepping ------------------------------------------------------------------------------
     def reset(self) -> None:
@@ -393,19 +423,21 @@ class NmpcController:
         self._history = _History()
 
     def _bounds(self, speed_mps: float, budget_ws: float):
-        n, veh = self.horizon_steps, self.model.veh
-        lbx = np.concatenate([np.full(n, veh.torque_min_nm), np.full(n, veh.speed_min_mps)])
-        ubx = np.concatenate([np.full(n, veh.torque_max_nm), np.full(n, veh.speed_max_mps)])
-        if self._torque_limit_section is not None and self._torque_limit_section.lines:
-            ubx[0] = max(float(torque_limit_nm(max(speed_mps, 0.0), self._torque_limit_section)), 0.0)
-        lbg, ubg = [np.zeros(n)], [np.zeros(n)]
+        """Bounds of this step (the constant ones are shared read-only arrays)."""
+        n = self.horizon_steps
+        ubx, ubg = self._ubx0, self._ubg0
+        if self._limit_lines is not None:
+            ubx = ubx.copy()
+            ubx[0] = max(self._torque_limit_at(max(speed_mps, 0.0)), 0.0)
         if self.form == "shipped":
-            lbg.append(np.full(n, -np.inf))
-            ubg.append(np.full(n, budget_ws / self.energy_scale_ws))
-        _, _, n_lim, n_hold = self._g_chunks
-        lbg += [np.full(n_lim, -np.inf), np.zeros(n_hold)]
-        ubg += [np.zeros(n_lim), np.zeros(n_hold)]
-        return lbx, ubx, np.concatenate(lbg), np.concatenate(ubg)
+            ubg = ubg.copy()
+            ubg[n:2 * n] = budget_ws / self.energy_scale_ws
+        return self._lbx0, ubx, self._lbg0, ubg
+
+    def _torque_limit_at(self, speed_mps: float) -> float:
+        """:func:`~ecobench.models.torque_limit.torque_limit_nm` at one speed (same arithmetic, scalar)."""
+        upper = max(m * speed_mps + b for m, b in self._limit_lines)
+        return min(max(upper, 0.0), self._limit_max_nm)
 
     def _initial_guess(self, lbx: np.ndarray, ubx: np.ndarray, p: np.ndarray):
         """Shifted previous solution and multipliers; a coasting plan when there is none."""
@@ -414,15 +446,12 @@ class NmpcController:
             torque = np.clip(np.zeros(n), lbx[:n], ubx[:n])
             speeds = np.asarray(self._trajectory(torque, p)[0]).reshape(-1)[1:]
             return np.clip(np.concatenate([torque, speeds]), lbx, ubx), None, None
-        guess = np.clip(np.concatenate([_shift(self._plan[:n]), _shift(self._plan[n:])]), lbx, ubx)
-        lam_x = np.concatenate([_shift(self._lam_x[:n]), _shift(self._lam_x[n:])])
-        lam_g = np.concatenate([_shift(chunk) for chunk in self._split_g(self._lam_g)])
+        guess = np.minimum(np.maximum(self._plan[self._shift_w], lbx), ubx)
+        lam_x = self._lam_x[self._shift_w]
+        lam_g = self._lam_g[self._shift_g]
         if self._g_chunks[3]:  # the held torques of a control horizon: shift within, keep the rows
             lam_g[-self._g_chunks[3]:] = 0.0
         return guess, lam_x, lam_g
-
-    def _split_g(self, values: np.ndarray) -> list[np.ndarray]:
-        return np.split(values, np.cumsum(self._g_chunks)[:-1])
 
     def make_step(
         self,
@@ -478,26 +507,48 @@ class NmpcController:
         return self._finish(sol, p, lbx, ubx, outcome, stats, elapsed)
 
     def _solve(self, args: dict):
-        """One sqpmethod call -> ``(sol, stats, converged, feasible)`` in physical units."""
-        scale = self._scale
-        scaled = dict(args, x0=args["x0"] / scale, lbx=args["lbx"] / scale, ubx=args["ubx"] / scale)
-        if "lam_x0" in args:
-            scaled["lam_x0"] = args["lam_x0"] * scale
-        n_w, n_g = scale.size, self._n_g
-        lam_x0 = scaled.get("lam_x0", np.zeros(n_w))
-        lam_g0 = scaled.get("lam_g0", np.zeros(n_g))
-        packed = np.concatenate([scaled["x0"], scaled["p"], scaled["lbx"], scaled["ubx"], scaled["lbg"],
-                                 scaled["ubg"], lam_x0, lam_g0])
+        """One sqpmethod call -> ``(sol, stats, converged, feasible)`` in physical units.
+
+        The inputs are written into one packed vector (the solver's scaling applied) and the solver
+        evaluates into one packed output through a CasADi ``FunctionBuffer``: no per-call
+        conversion of inputs and outputs (the binding's conversions cost as much as the solve).
+        """
+        scale, z, c = self._scale, self._packed_in, self._in_cuts
+        z[c[0]:c[1]] = args["x0"] / scale
+        z[c[1]:c[2]] = args["p"]
+        z[c[2]:c[3]] = args["lbx"] / scale
+        z[c[3]:c[4]] = args["ubx"] / scale
+        z[c[4]:c[5]] = args["lbg"]
+        z[c[5]:c[6]] = args["ubg"]
+        lam_x0, lam_g0 = args.get("lam_x0"), args.get("lam_g0")
+        z[c[6]:c[7]] = 0.0 if lam_x0 is None else lam_x0 * scale
+        z[c[7]:c[8]] = 0.0 if lam_g0 is None else lam_g0
         try:
-            raw = self._solver(packed).full().ravel()
-            stats = self._solver.stats()
+            raw, stats = self._evaluate(z)
         except RuntimeError as err:  # a solver-internal error is a failed attempt, never a crash
-            raw = np.full(2 * n_w + 2 * n_g + 1, np.nan)
+            raw = np.full(int(self._out_cuts[-1]), np.nan)
             stats = {"return_status": f"solver error: {str(err).splitlines()[-1][:120]}", "iter_count": 0}
-        x, f, g, lam_x, lam_g = np.split(raw, np.cumsum([n_w, 1, n_g, n_w]))
-        sol = {"x": x * scale, "g": g, "lam_x": lam_x / scale, "lam_g": lam_g, "f": float(f[0])}
+        o = self._out_cuts
+        sol = {"x": raw[o[0]:o[1]] * scale, "f": float(raw[o[1]]), "g": raw[o[2]:o[3]],
+               "lam_x": raw[o[3]:o[4]] / scale, "lam_g": raw[o[4]:o[5]],
+               "speeds": raw[o[5]:o[6]], "energies": raw[o[6]:o[7]]}
         feasible = _feasible(sol, args)
         return sol, stats, stats.get("return_status") in CONVERGED and feasible, feasible
+
+    def _evaluate(self, packed: np.ndarray) -> tuple[np.ndarray, dict]:
+        """The packed solver's output (a fresh array) and its statistics."""
+        if self._solver is not self._solver_built:   # replaced (tests): the plain call
+            return np.asarray(self._solver(packed).full(), dtype=float).ravel(), self._solver.stats()
+        if self._buffer is None:
+            buffer, evaluate = self._solver.buffer()
+            buffer.set_arg(0, memoryview(self._packed_in))
+            buffer.set_res(0, memoryview(self._packed_out))
+            self._buffer = (buffer, evaluate)
+        if packed is not self._packed_in:
+            self._packed_in[:] = packed
+        buffer, evaluate = self._buffer
+        evaluate()
+        return self._packed_out.copy(), buffer.stats()
 
     def _finish(self, sol, p, lbx, ubx, outcome: str, stats: dict, elapsed: float) -> NmpcStep:
         n, hist = self.horizon_steps, self._history
@@ -522,7 +573,10 @@ class NmpcController:
             status = f"{status} (feasible iterate applied)"
         elif not usable:
             status = f"{status} (shifted previous plan applied)"
-        speeds, energies = (np.asarray(a).reshape(-1) for a in self._trajectory(torque, p))
+        if usable:   # the prediction of the applied plan was evaluated with the solve
+            speeds, energies = sol["speeds"], sol["energies"]
+        else:
+            speeds, energies = (np.asarray(a).reshape(-1) for a in self._trajectory(torque, p))
         self._plan = w if usable else np.concatenate([torque, speeds[1:]])
         self._last_torque = float(torque[0])
         return NmpcStep(
@@ -558,32 +612,44 @@ class NmpcController:
 def _check_inputs(state, speed_ref_mps, beta2, grade_pct, n: int):
     """Validated ``state (3,)``, ``v_ref (N,)``, ``grade (N,)``; InputError names what is wrong."""
     state = np.asarray(state, dtype=float).reshape(-1)
-    if state.size != 3 or not np.all(np.isfinite(state)):
+    if state.size != 3 or not np.isfinite(state).all():
         raise InputError(f"NMPC state must be 3 finite numbers [distance_m, speed_mps, energy_ws], got {state}")
     try:
-        vref = np.broadcast_to(np.asarray(speed_ref_mps, dtype=float).reshape(-1), (n,))
-        grade = np.broadcast_to(np.asarray(grade_pct, dtype=float).reshape(-1), (n,))
+        vref, grade = (_horizon_values(x, n) for x in (speed_ref_mps, grade_pct))
     except ValueError:
         raise InputError(f"NMPC speed reference and grade must have {n} values (one per horizon step)") from None
-    if not (np.all(np.isfinite(vref)) and np.all(np.isfinite(grade)) and np.isfinite(beta2) and beta2 >= 0):
+    if not (np.isfinite(vref).all() and np.isfinite(grade).all() and math.isfinite(beta2) and beta2 >= 0):
         raise InputError("NMPC speed reference, grade and beta2 must be finite (beta2 >= 0)")
     return state, vref, grade
 
 
-def _packed(solver: ca.Function) -> ca.Function:
+def _horizon_values(values, n: int) -> np.ndarray:
+    """``(N,)`` floats from a scalar or an ``(N,)`` / ``(1,)`` array (``ValueError`` otherwise)."""
+    if isinstance(values, (int, float)):
+        return np.full(n, float(values))
+    values = np.asarray(values, dtype=float).reshape(-1)
+    return values if values.size == n else np.broadcast_to(values, (n,))
+
+
+def _packed(solver: ca.Function, trajectory: ca.Function, n: int, torque_scale: float) -> ca.Function:
     """``solver`` behind one packed input and output vector.
 
     The Python binding spends ~100 us converting eight inputs and six outputs of an nlpsol call,
     twice the solve itself; one vector each way costs ~10 us. The wrapper's ``stats()`` are those of
     the inner solve. Input: ``[x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0]``; output:
-    ``[x, f, g, lam_x, lam_g]``.
+    ``[x, f, g, lam_x, lam_g, speeds, energies]``, the last two the ``trajectory`` (N + 1 values
+    each) of the solution's torque plan ``x[:n] * torque_scale``, so that the applied plan's
+    prediction needs no second call.
     """
     names = ["x0", "p", "lbx", "ubx", "lbg", "ubg", "lam_x0", "lam_g0"]
     sizes = [solver.sparsity_in(name).numel() for name in names]
     z = ca.MX.sym("z", sum(sizes))
     parts = ca.vertsplit(z, [int(i) for i in np.cumsum([0, *sizes])])
-    out = solver(**dict(zip(names, parts)))
-    return ca.Function("nmpc_packed", [z], [ca.vertcat(out["x"], out["f"], out["g"], out["lam_x"], out["lam_g"])])
+    args = dict(zip(names, parts))
+    out = solver(**args)
+    speeds, energies = trajectory(out["x"][:n] * torque_scale, args["p"])
+    return ca.Function("nmpc_packed", [z], [ca.vertcat(out["x"], out["f"], out["g"], out["lam_x"], out["lam_g"],
+                                                       speeds, energies)])
 
 
 def _compile_wanted() -> bool:
@@ -645,8 +711,23 @@ def _pick(attempts: list) -> tuple[dict, dict, str]:
 def _feasible(sol: dict, args: dict, tol: float = 1e-5) -> bool:
     """The returned plan is finite and meets the bounds and constraints (within ``tol``)."""
     x, g = sol["x"], sol["g"]
-    worst = max(np.max(args["lbx"] - x), np.max(x - args["ubx"]), np.max(args["lbg"] - g), np.max(g - args["ubg"]))
+    worst = max((args["lbx"] - x).max(), (x - args["ubx"]).max(), (args["lbg"] - g).max(), (g - args["ubg"]).max())
     return bool(worst <= tol)  # NaN compares False
+
+
+def _shift_index(chunks) -> np.ndarray:
+    """Indices that shift each consecutive chunk of a vector like :func:`_shift` (empty chunks skipped)."""
+    parts, start = [], 0
+    for size in chunks:
+        if size:
+            parts.append(start + np.minimum(np.arange(1, size + 1), size - 1))
+        start += size
+    return np.concatenate(parts) if parts else np.zeros(0, dtype=int)
+
+
+def _frozen(values: np.ndarray) -> np.ndarray:
+    values.flags.writeable = False
+    return values
 
 
 def _shift(values: np.ndarray) -> np.ndarray:
