@@ -69,11 +69,22 @@ def rotor_blocking() -> list[dict]:
     }]
 
 
-#: copper / iron / friction losses of the 1.2 kW bench motor (chosen, not published: the fitted
-#: paraboloid of the feasible map lands at B0 ~ 92.6 %, see datasets/bench/README.md)
-BENCH_MOTOR_LOSSES = {"copper_w_per_nm2": 0.025, "iron_w_per_rpm1p5": 0.01, "friction_w_per_rpm": 0.02,
+#: the test-bench preset's wheel (rpm axis <-> Table 5.2 m/s lines): 0.21 m from §5.2.6
+#: (4.5 m/s = 204.6 rpm) and Table 5.1
+BENCH_WHEEL_RADIUS_M = 0.21
+#: base speed of the field-weakening loss: the knee of the Table 5.2 envelope, where line 5 meets
+#: the 98 Nm limit (3.55 m/s = 161.4 rpm with the 0.21 m wheel); above it the 36 V drive is
+#: voltage limited and the torque falls
+BENCH_BASE_SPEED_RPM = 161.4
+#: copper / iron / friction / field-weakening losses of the 1.2 kW bench motor (chosen, not
+#: published): solved so that the map's efficiency maximum is Table 5.3's B0 = 92.6 % at its
+#: centre (225 rpm, 32.6 Nm), which §5.2.4 says the representation was displaced to agree with
+#: (friction fixed at 0.02 W/rpm; copper = speed losses and d/dn = 0 there give the other two)
+BENCH_MOTOR_LOSSES = {"copper_w_per_nm2": 0.0289, "iron_w_per_rpm1p5": 0.00683, "friction_w_per_rpm": 0.02,
+                      "field_weakening_w_per_rpm2": 7.8e-4, "base_speed_rpm": BENCH_BASE_SPEED_RPM,
                       "power_max_w": 1.0e9, "torque_max_nm": 98.0}
-BENCH_WHEEL_RADIUS_M = 0.34  # the test-bench preset's wheel (rpm axis <-> Table 5.2 m/s lines)
+#: map speed axis: past the envelope's zero-torque speed (13.99 m/s = 636 rpm)
+BENCH_MAP_SPEED_MAX_RPM = 650.0
 
 
 class _BenchLossMap:
@@ -106,25 +117,27 @@ def efficiency_map() -> list[dict]:
     from ecobench.synth.map_image import MapImageSpec, render_map_image
 
     seed, noise = 57, 0.2
-    frame = loss_model_map(seed, losses=BENCH_MOTOR_LOSSES, speed_max_rpm=400.0, n_speed=41, n_torque=50,
-                           noise_pct=noise)
+    n_speed = int(round(BENCH_MAP_SPEED_MAX_RPM / 10.0)) + 1
+    frame = loss_model_map(seed, losses=BENCH_MOTOR_LOSSES, speed_max_rpm=BENCH_MAP_SPEED_MAX_RPM, n_speed=n_speed,
+                           n_torque=50, noise_pct=noise)
     limit = _BenchLossMap().torque_limit_nm(frame["speed_rpm"].to_numpy())
     frame.loc[frame["torque_nm"].to_numpy() > limit + 1e-9, "efficiency_pct"] = np.nan
     write_grid_csv(map_from_samples(frame, source="synthetic", fmt="grid"), HERE / "efficiency_map_grid.csv", rows="torque")
-    spec = MapImageSpec(cmap="jet", style="continuous", width_px=1000, height_px=800, speed_range=(0.0, 400.0),
+    spec = MapImageSpec(cmap="jet", style="continuous", width_px=1000, height_px=800, speed_range=(0.0, 700.0),
                         torque_range=(0.0, 100.0), colorbar_range=(40.0, 96.0),
                         title="1.2 kW bench motor efficiency map (synthetic, ANSYS-like)")
     render_map_image(HERE / "efficiency_map.png", spec, seed=seed, known=_BenchLossMap())
     losses = ", ".join(f"{k} {v:g}" for k, v in BENCH_MOTOR_LOSSES.items() if k != "power_max_w")
-    model = (f"loss model P_loss = k_cu T^2 + k_fe n^1.5 + k_fr n ({losses}); cells above the Table 5.2 envelope "
+    model = (f"loss model P_loss = k_cu T^2 + k_fe n^1.5 + k_fr n + k_fw max(0, n - n_b)^2 ({losses}); maximum "
+             f"92.6 % at 225 rpm, 32.6 Nm (Table 5.3); cells above the Table 5.2 envelope "
              f"(wheel radius {BENCH_WHEEL_RADIUS_M} m) blank")
     return [
         {"file": "efficiency_map_grid.csv", "description": "bench motor efficiency map, wide grid (torque_nm down, speed_rpm across, percent)",
          "generator": "ecobench.synth.efficiency_map.loss_model_map", "seed": seed,
-         "parameters": f"{model}; 10-400 rpm by 10, 2-98 Nm by 2, noise {noise} % (1 sigma)"},
+         "parameters": f"{model}; 10-{BENCH_MAP_SPEED_MAX_RPM:g} rpm by 10, 2-98 Nm by 2, noise {noise} % (1 sigma)"},
         {"file": "efficiency_map.png", "description": "the same loss model drawn as a datasheet picture with a colour bar",
          "generator": "ecobench.synth.map_image.render_map_image", "seed": seed,
-         "parameters": f"{model}; jet, continuous, 1000x800 px, axes 0-400 rpm x 0-100 Nm, colour bar 40-96 %, no noise"},
+         "parameters": f"{model}; jet, continuous, 1000x800 px, axes 0-700 rpm x 0-100 Nm, colour bar 40-96 %, no noise"},
     ]
 
 

@@ -38,13 +38,13 @@ jobs:
         run: |
           ecobench calibrate-throttle bench-logs/throttle_sweep.csv --params bench.params.toml --max-rms 0.5 --plot artefacts/throttle.png --json > artefacts/throttle.json
           ecobench fit-torque-limit bench-logs/rotor_blocking.csv --params bench.params.toml --torque-max-nm 98 --plot artefacts/torque_limit.png --json > artefacts/torque_limit.json
-          ecobench fit-efficiency bench-logs/efficiency_map_grid.csv --params bench.params.toml --max-rms 9 --plot artefacts/efficiency.png --json > artefacts/efficiency.json
+          ecobench fit-efficiency bench-logs/efficiency_map_grid.csv --params bench.params.toml --max-rms 10 --plot artefacts/efficiency.png --json > artefacts/efficiency.json
           ecobench fit-thermal bench-logs/inverter_temperature.csv --component inverter --params bench.params.toml --validate bench-logs/inverter_temperature_validation.csv --plot artefacts/thermal_inverter.png --json > artefacts/thermal_inverter.json
           ecobench fit-thermal bench-logs/battery_temperature.csv --component battery --params bench.params.toml --validate bench-logs/battery_temperature_validation.csv --plot artefacts/thermal_battery.png --json > artefacts/thermal_battery.json
           ecobench params validate bench.params.toml
       - name: Trip check (exit 1 when the distance error is above 1.5 %)
         run: |
-          ecobench run-trip --params bench.params.toml --cycle bench-logs/wltc-class-1-bench.csv --soc 0.05 --beta2 0 --distance-km 9.1 --check-error-pct 1.5 --plot artefacts/trip.png --trace-out artefacts/trip_trace.csv --json > artefacts/trip.json
+          ecobench run-trip --params bench.params.toml --cycle bench-logs/wltc-class-1-bench.csv --soc 0.05 --beta2 0 --distance-km 8.85 --check-error-pct 1.5 --plot artefacts/trip.png --trace-out artefacts/trip_trace.csv --json > artefacts/trip.json
           cp bench.params.toml artefacts/
       - name: Keep results and plots
         if: always()

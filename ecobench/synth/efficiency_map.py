@@ -5,9 +5,18 @@ Two kinds:
 * :func:`paraboloid_map`: the paraboloid of SPEC §3 itself on a grid, plus seeded Gaussian noise
   (the fit must give the parameters back).
 * :func:`loss_model_map`: a map from a physical loss model of a hub motor, copper losses
-  ``k_cu T^2``, iron losses ``k_fe n^1.5``, friction ``k_fr n``; cells above the torque limit
-  ``min(T_max, P_max / omega)`` are NaN, as an FEA export leaves them blank. It is not a
-  paraboloid, so a fit can only be judged against the least-squares optimum.
+  ``k_cu T^2``, iron losses ``k_fe n^1.5``, friction ``k_fr n`` and, optionally, the copper
+  losses of field weakening ``k_fw (n - n_b)^2`` above a base speed ``n_b``; cells above the
+  torque limit ``min(T_max, P_max / omega)`` are NaN, as an FEA export leaves them blank. It is
+  not a paraboloid, so a fit can only be judged against the least-squares optimum.
+
+Why the field-weakening term: with copper, iron and friction only (or with any speed loss
+growing no faster than ``n^2``, e.g. eddy currents at constant flux) the map has no interior
+efficiency maximum. The maximum over torque at speed ``n`` lies where the copper loss equals the
+speed losses ``F(n)``, and along that ridge the efficiency keeps rising with speed unless
+``n F'(n) > 2 F(n)`` somewhere; the island then sits against the torque limit. Above the base
+speed a voltage-limited drive injects demagnetising (d-axis) current growing with the speed, a
+copper loss that grows faster than ``n^2`` relative to its onset, which closes the island.
 
 Both return a tidy frame (``speed_rpm``, ``torque_nm``, ``efficiency_pct``) of every grid node.
 """
@@ -30,6 +39,10 @@ HUB_MOTOR_LOSSES = {
     "copper_w_per_nm2": 0.016, "iron_w_per_rpm1p5": 0.014, "friction_w_per_rpm": 0.10,
     "power_max_w": 3000.0, "torque_max_nm": 185.0,
 }
+
+#: optional loss-model keys and their defaults (off): field-weakening copper loss
+#: ``field_weakening_w_per_rpm2 * max(0, n - base_speed_rpm)^2``
+FIELD_WEAKENING_DEFAULTS = {"field_weakening_w_per_rpm2": 0.0, "base_speed_rpm": 0.0}
 
 
 def _grid(speed_max_rpm: float, torque_min_nm: float, torque_max_nm: float, n_speed: int, n_torque: int,
@@ -70,14 +83,24 @@ def paraboloid_map(
                          "efficiency_pct": np.clip(eta, 0.0, 100.0).ravel()})
 
 
+def loss_model_loss_w(speed_rpm: np.ndarray, torque_nm: np.ndarray, losses: dict | None = None) -> np.ndarray:
+    """Loss power (W) of the loss model: ``k_cu T^2 + k_fe n^1.5 + k_fr n + k_fw max(0, n - n_b)^2``
+    (the last term only when ``losses`` gives ``field_weakening_w_per_rpm2``)."""
+    c = FIELD_WEAKENING_DEFAULTS | dict(HUB_MOTOR_LOSSES if losses is None else losses)
+    n = np.abs(np.asarray(speed_rpm, dtype=float))
+    t = np.asarray(torque_nm, dtype=float)
+    above_base = np.maximum(n - c["base_speed_rpm"], 0.0)
+    return (c["copper_w_per_nm2"] * t**2 + c["iron_w_per_rpm1p5"] * n**1.5 + c["friction_w_per_rpm"] * n
+            + c["field_weakening_w_per_rpm2"] * above_base**2)
+
+
 def loss_model_efficiency_pct(speed_rpm: np.ndarray, torque_nm: np.ndarray, losses: dict | None = None) -> np.ndarray:
     """Efficiency (percent) of the loss model; motoring P_mech / (P_mech + P_loss), generating
     (P_mech < 0) (|P_mech| - P_loss) / |P_mech| (floored at 0). Zero at zero speed or torque."""
-    c = dict(HUB_MOTOR_LOSSES if losses is None else losses)
     n = np.abs(np.asarray(speed_rpm, dtype=float))
     t = np.asarray(torque_nm, dtype=float)
     p_mech = t * n * RAD_S_PER_RPM
-    p_loss = c["copper_w_per_nm2"] * t**2 + c["iron_w_per_rpm1p5"] * n**1.5 + c["friction_w_per_rpm"] * n
+    p_loss = loss_model_loss_w(n, t, losses)
     with np.errstate(invalid="ignore", divide="ignore"):
         motoring = p_mech / (p_mech + p_loss)
         generating = (np.abs(p_mech) - p_loss) / np.abs(p_mech)
@@ -104,7 +127,8 @@ def loss_model_map(
     noise_pct: float = 0.0,
     zero_axes: bool = False,
 ) -> pd.DataFrame:
-    """A map from the copper/iron/friction loss model with a torque-limit boundary.
+    """A map from the copper/iron/friction (optionally field-weakening) loss model with a
+    torque-limit boundary.
 
     Parameters
     ----------

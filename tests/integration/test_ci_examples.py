@@ -96,7 +96,7 @@ def test_every_pipeline_command_runs_with_its_documented_exit_code(cli, tmp_path
 
     # exit 1: the same refit with a threshold the map cannot meet
     efficiency = next(line for line in lines if line.startswith("ecobench fit-efficiency"))
-    code, _, err = run_line(cli, efficiency.replace("--max-rms 9", "--max-rms 0.5"), tmp_path)
+    code, _, err = run_line(cli, efficiency.replace("--max-rms 10", "--max-rms 0.5"), tmp_path)
     assert code == 1, err
 
     # exit 2: a bench log that is not there, one line naming it

@@ -6,6 +6,14 @@ Sources: Table 5.1 (motor 1200 W nominal / 1365 W max, 98 Nm, 40 km/h), §5.2.1 
 load with a brake generator; the thesis gives no vehicle mass or drag for it, so those are
 "assumed" (a bicycle with rider) and marked in ``sources``. The battery energy is inferred from
 Table 5.6 with Table 5.5: 79.7 km at ~63 Ws/m is ~5.0 MJ, i.e. about 38.5 Ah at 36 V.
+
+Wheel radius 0.21 m, from the thesis's own speed conversion (§5.2.6: "4.5 m/s which can be
+translated to 204.6 RPM", 4.5 / (204.6 x 2 pi / 60) = 0.210 m) and Table 5.1's "Wheel [cm] 21"
+(labelled a diameter, but a 21 cm diameter would make 4.5 m/s 409 rpm). With it the Table 5.3
+centre (225 rpm = 4.95 m/s, 32.6 Nm) lies inside the Table 5.2 envelope (41.1 Nm there); with a
+26 inch wheel (0.34 m, the smallest the roller takes, §5.2.1) 225 rpm would be 8.0 m/s, where the
+envelope allows only 17.5 Nm. The thesis's figures disagree with the roller's 26-28 inch range;
+its numbers are followed here.
 """
 
 from __future__ import annotations
@@ -27,14 +35,14 @@ def build() -> dict:
         "vehicle": {
             "name": "reduced-scale test bench (roller)",
             "mass_kg": 100.0, "frontal_area_m2": 0.5, "drag_coefficient": 0.9,
-            "air_density_kg_m3": 1.2, "wheel_radius_m": 0.34, "gravity_mps2": 9.81,
+            "air_density_kg_m3": 1.2, "wheel_radius_m": 0.21, "gravity_mps2": 9.81,
             "rolling_mu0": 0.008, "rolling_mu1_s2_per_m2": 7e-6,
             "torque_min_nm": -40.0, "torque_max_nm": 98.0,
             "speed_min_mps": 0.0, "speed_max_mps": 12.0,
             "sources": {
                 "mass_kg": "assumed: bicycle with rider emulated by the roller load (not published)",
                 "frontal_area_m2": "assumed: upright cyclist", "drag_coefficient": "assumed: upright cyclist",
-                "air_density_kg_m3": "assumed: ISA sea level", "wheel_radius_m": "assumed: 26 inch wheel (§5.2.1 roller takes 26-28 inch)",
+                "air_density_kg_m3": "assumed: ISA sea level", "wheel_radius_m": "§5.2.6 (4.5 m/s = 204.6 rpm -> 0.210 m) and Table 5.1 (wheel 21 cm)",
                 "rolling_mu0": "Table 3.7", "rolling_mu1_s2_per_m2": "Table 3.7",
                 "torque_max_nm": "Table 5.1 (98 Nm)", "gravity_mps2": "Table 4.3", "speed_min_mps": "Table 4.5",
                 "torque_min_nm": "assumed: regeneration limited by the 300 W brake generator (§5.2.1)",
