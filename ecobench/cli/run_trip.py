@@ -41,6 +41,13 @@ Examples:
   ecobench run-trip --cycle wltc-class-1:urban --driven-cycle wltc-class-2:urban --route vail-to-golden --trace-out trip.csv --plot trip.png
 
   ecobench run-trip --beta2 2 --no-noise --json --check-error-pct 1.5
+
+Monte Carlo trials (each trial draws its noise, the cycle driven, the estimator-window phase,
+the ambient temperature and the parameters from their stored uncertainty, all from --seed):
+
+  ecobench run-trip --trials 1000 --seed 1 --distance-km 20 --results-out trials.parquet
+
+  ecobench run-trip --trials 200 --seed 1 --driven-cycles "wltc-class-1:0.8,wltc-class-2:urban:0.2" --ambient-range-c 15:35 --results-out trials.csv
 """
 
 
@@ -105,6 +112,9 @@ def command(
     scheduler: Annotated[str | None, typer.Option(help="Dask scheduler address for --trials (tcp://host:8786).")] = None,
     results_out: Annotated[Path | None, typer.Option(help="Stream the trials' rows to this CSV/Parquet file.")] = None,
     resume: Annotated[bool, typer.Option("--resume", help="Continue the trials in --results-out.")] = False,
+    driven_cycles: Annotated[str | None, typer.Option(help="With --trials: the cycle each trial drives, drawn from NAME:WEIGHT,NAME:WEIGHT (e.g. 'wltc-class-1:0.8,wltc-class-2:urban:0.2'; default: --driven-cycle or --cycle).")] = None,
+    ambient_range_c: Annotated[str | None, typer.Option(help="With --trials: the initial/ambient temperature, uniform in LOW:HIGH C (default: --ambient-c or 25 C, +-5 C).")] = None,
+    phase_max_s: Annotated[float | None, typer.Option(help="With --trials: the estimator-window phase (start offset in the cycle) is uniform in [0, this] s (default 100).")] = None,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
     debug: DebugOpt = False,
@@ -125,10 +135,14 @@ def command(
         if trials is not None:
             if trace_out is not None or check_error_pct is not None:
                 raise InputError("--trace-out and --check-error-pct are for one trip; with --trials use --results-out")
-            _trials(pset, config, trials, seed, workers, scheduler, results_out, resume, plot, json_out, quiet)
+            spec = _trial_spec(driven_cycle, driven_cycles, ambient_c, ambient_range_c, phase_max_s)
+            _trials(pset, config, trials, seed, workers, scheduler, results_out, resume, plot, json_out, quiet, spec)
             return
-        if (workers, scheduler, results_out, resume) != (None, None, None, False):
-            raise InputError("--workers, --scheduler, --results-out and --resume go with --trials N")
+        trial_only = {"--workers": workers, "--scheduler": scheduler, "--results-out": results_out, "--resume": resume,
+                      "--driven-cycles": driven_cycles, "--ambient-range-c": ambient_range_c, "--phase-max-s": phase_max_s}
+        given = [name for name, value in trial_only.items() if value not in (None, False)]
+        if given:
+            raise InputError(f"{', '.join(given)}: only go with --trials N (Monte Carlo trials), not with one trip")
         result = _run(pset, config, quiet or json_out)
         summary = result.summary()
         if trace_out is not None:
@@ -162,12 +176,30 @@ def _run(pset, config, quiet: bool):
         return run_trip(pset, config, progress=advance)
 
 
-def _trials(pset, config, trials, seed, workers, scheduler, results_out, resume, plot, json_out, quiet) -> None:
+def _trial_spec(driven_cycle, driven_cycles, ambient_c, ambient_range_c, phase_max_s):
+    """The :class:`~ecobench.sim.trials.TrialSpec` of the --trials options."""
+    from ecobench.sim.trials import TrialSpec, parse_range, parse_weighted
+
+    if driven_cycles is not None and driven_cycle is not None:
+        raise InputError("give either --driven-cycle (every trial) or --driven-cycles (drawn per trial), not both")
+    if ambient_range_c is not None and ambient_c is not None:
+        raise InputError("give either --ambient-c (centre of +-5 C) or --ambient-range-c LOW:HIGH, not both")
+    options = {}
+    if driven_cycles is not None:
+        options["driven_cycles"] = parse_weighted(driven_cycles)
+    if ambient_range_c is not None:
+        options["ambient_c_range"] = parse_range(ambient_range_c, "--ambient-range-c")
+    if phase_max_s is not None:
+        options["phase_max_s"] = phase_max_s
+    return TrialSpec(**options)
+
+
+def _trials(pset, config, trials, seed, workers, scheduler, results_out, resume, plot, json_out, quiet, spec=None) -> None:
     from ecobench.sim.trials import run_trip_trials
 
     with _native_stdout_to_stderr(), progress("trials", trials, quiet or json_out, unit="trials") as advance:
         result = run_trip_trials(pset, config, trials=trials, seed=seed, workers=workers, scheduler=scheduler,
-                                 results_path=results_out, resume=resume, progress=advance)
+                                 results_path=results_out, resume=resume, progress=advance, spec=spec)
     summary = result.summary()
     if plot is not None:
         result.plot(plot)

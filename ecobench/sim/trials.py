@@ -40,7 +40,7 @@ from ecobench.params.schema import ParameterSet
 from ecobench.sim.sweep import ResultsJournal, check_seed, iter_seeded, resolve_workers, wilson_interval
 
 __all__ = ["TrialSpec", "TrialsResult", "run_trip_trials", "perturb_params", "draw_trial", "trip_row",
-           "wilson_interval", "THESIS_COMPLETION"]
+           "parse_weighted", "parse_range", "wilson_interval", "THESIS_COMPLETION"]
 
 #: the thesis's headline probabilities (§5.3.3): trip completed with < 1.5% distance error
 THESIS_COMPLETION = {"style_estimated_correctly": 0.98, "style_estimate_wrong_no_fallback": 0.784}
@@ -90,7 +90,7 @@ class TrialSpec:
             if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
                 raise InputError(f"ambient temperature range must be finite with low <= high, got {self.ambient_c_range}")
         if not (np.isfinite(self.phase_max_s) and self.phase_max_s >= 0):
-            raise InputError(f"phase_max_s must be >= 0, got {self.phase_max_s}")
+            raise InputError(f"estimator-window phase range (phase_max_s, --phase-max-s) must be >= 0 s, got {self.phase_max_s}")
         if not (np.isfinite(self.tolerance_pct) and self.tolerance_pct >= 0):
             raise InputError(f"tolerance must be >= 0 %, got {self.tolerance_pct}")
 
@@ -114,6 +114,36 @@ def parse_weighted(text: str) -> dict[str, float]:
         raise InputError(f"no cycles in '{text}' (expected name:weight,name:weight)")
     TrialSpec(driven_cycles=out)
     return out
+
+
+def parse_range(text: str, what: str = "range") -> tuple[float, float]:
+    """``"15:35"`` -> ``(15.0, 35.0)`` (``LOW:HIGH``, low <= high; negative values allowed).
+
+    >>> parse_range("-5:30")
+    (-5.0, 30.0)
+    """
+    parts = str(text).strip().split(":")
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        lo, hi = (float(x) for x in parts)
+    except ValueError:
+        raise InputError(f"{what} '{text}': expected LOW:HIGH, e.g. 15:35") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+        raise InputError(f"{what} '{text}': expected finite LOW <= HIGH")
+    return lo, hi
+
+
+def check_driven_cycles(spec: TrialSpec) -> None:
+    """Load every cycle of ``spec.driven_cycles`` once, so an unknown name stops the run before any
+    trial starts (one line naming the cycle) instead of failing inside the workers."""
+    from ecobench.sim.studies import load_profile
+
+    for name in spec.driven_cycles or {}:
+        try:
+            load_profile(name)
+        except InputError as exc:
+            raise InputError(f"driven cycles: {exc}") from None
 
 
 # ------------------------------------------------------------------ parameter uncertainty
@@ -501,6 +531,8 @@ def run_trip_trials(params: ParameterSet, config: Any, *, trials: int, seed: int
     spec = spec or TrialSpec()
     spec = dataclasses.replace(spec, tolerance_pct=float(getattr(config, "tolerance_pct", spec.tolerance_pct)))
     trip_fn = trip_fn or _default_trip_fn
+    if trip_fn is _default_trip_fn:
+        check_driven_cycles(spec)
     if scheduler is None:
         n_workers = resolve_workers(workers)
     elif workers is not None:

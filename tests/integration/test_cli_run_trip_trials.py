@@ -32,6 +32,17 @@ def _one_line_error(code, err, match):
     (["--trials", "2", "--resume"], "--results-out"),
     (["--trials", "2", "--scheduler", "localhost"], "tcp://"),
     (["--workers", "2"], "--trials"),
+    (["--driven-cycles", "wltc-class-1:1"], "--trials"),
+    (["--ambient-range-c", "15:35"], "--trials"),
+    (["--trials", "2", "--driven-cycles", ""], "no cycles"),
+    (["--trials", "2", "--driven-cycles", "wltc-class-1:-1"], "weights"),
+    (["--trials", "2", "--driven-cycles", "wltc-class-1:0,wltc-class-2:0"], "positive sum"),
+    (["--trials", "2", "--driven-cycles", "no-such-cycle:1"], "unknown cycle 'no-such-cycle'"),
+    (["--trials", "2", "--driven-cycles", "wltc-class-1:1", "--driven-cycle", "wltc-class-2"], "either"),
+    (["--trials", "2", "--ambient-range-c", "35:15"], "LOW <= HIGH"),
+    (["--trials", "2", "--ambient-range-c", "warm"], "LOW:HIGH"),
+    (["--trials", "2", "--ambient-range-c", "15:35", "--ambient-c", "20"], "either"),
+    (["--trials", "2", "--phase-max-s", "-1"], "phase"),
 ])
 def test_bad_trial_options_exit_2(cli, args, match):
     code, _, err = cli("run-trip", *args)
@@ -68,3 +79,25 @@ def test_json_equals_library_summary(cli, short_cycle, tmp_path):
     assert lib["resumed_trials"] == 2
     strip = lambda d: {k: v for k, v in d.items() if k not in TIMING + ("plot_file",)}  # noqa: E731
     assert strip(data) == strip(lib)
+
+
+def _fake_trip(params, config, nominal=None) -> dict:
+    """Stands in for the real trip (fast): reports the drawn inputs back through the outcome."""
+    return {"required_km": config.distance_km, "obtained_km": config.distance_km, "distance_error_pct": 0.0,
+            "completed": True, "final_soc": 0.0, "outcome": "completed", "nmpc": {}}
+
+
+def test_trial_draw_options_reach_every_trial(cli, tmp_path, monkeypatch):
+    import ecobench.sim.trials as trials
+
+    monkeypatch.setattr(trials, "_default_trip_fn", _fake_trip)
+    out = tmp_path / "t.csv"
+    data = cli.json("run-trip", "--trials", "60", "--seed", "4", "--workers", "1", "--distance-km", "20",
+                    "--driven-cycles", "wltc-class-1:0.8,wltc-class-2:urban:0.2", "--ambient-range-c", "-5:0",
+                    "--phase-max-s", "50", "--results-out", out)
+    t = pd.read_csv(out)
+    assert data["trials"] == 60 and len(t) == 60
+    assert set(t["driven_cycle"]) == {"wltc-class-1", "wltc-class-2:urban"}
+    assert 0.6 < (t["driven_cycle"] == "wltc-class-1").mean() < 0.95
+    assert t["ambient_c"].between(-5.0, 0.0).all() and t["phase_s"].between(0.0, 50.0).all()
+    assert t["phase_s"].nunique() == 60

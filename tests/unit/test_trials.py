@@ -21,7 +21,8 @@ from ecobench.params.presets import load_preset
 from ecobench.params.schema import Thermal
 from ecobench.sim import sweep
 from ecobench.sim.sweep import map_seeded, seed_sequence, wilson_interval
-from ecobench.sim.trials import TrialSpec, parse_weighted, perturb_params, run_trip_trials, trip_row
+from ecobench.sim.trials import (TrialSpec, draw_trial, parse_range, parse_weighted, perturb_params, run_trip_trials,
+                                  trip_row)
 
 EFF_KEYS = ("b0_pct", "b1_per_rpm2", "b2_per_nm2", "speed_center_rpm", "torque_center_nm")
 STDERR = {"b0_pct": 0.6, "b1_per_rpm2": 1.5e-5, "b2_per_nm2": 1.2e-4, "speed_center_rpm": 6.0, "torque_center_nm": 3.0}
@@ -370,6 +371,37 @@ def test_parse_weighted_and_spec_validation():
             parse_weighted(bad)
     with pytest.raises(InputError):
         TrialSpec(ambient_c_range=(30.0, 10.0))
+
+
+def test_parse_range():
+    assert parse_range("15:35") == (15.0, 35.0)
+    assert parse_range(" -10:-2 ") == (-10.0, -2.0)
+    for bad in ("15", "a:b", "35:15", "1:2:3", "nan:3", ""):
+        with pytest.raises(InputError, match="LOW"):
+            parse_range(bad, "--ambient-range-c")
+
+
+def test_estimator_phase_drawn_into_the_real_trip_config(params):
+    """The real TripConfig has ``start_offset_s``: each trial's phase is drawn from its own seed."""
+    from ecobench.sim.trip import TripConfig
+
+    spec = TrialSpec(phase_max_s=300.0)
+    draws = [draw_trial(params, TripConfig(), spec, seed_sequence(9, i)) for i in range(40)]
+    phases = np.array([config.start_offset_s for _, config, _ in draws])
+    assert all(config.start_offset_s == record["phase_s"] for _, config, record in draws)
+    assert ((phases >= 0.0) & (phases <= 300.0)).all() and phases.std() > 50.0 and len(set(phases)) == 40
+    again = draw_trial(params, TripConfig(), spec, seed_sequence(9, 7))[1]
+    assert again == draws[7][1]                     # same seed and index: same draw
+    assert TripConfig().start_offset_s == 0.0       # the nominal config is left alone
+    fixed = draw_trial(params, TripConfig(), TrialSpec(phase_max_s=0.0), seed_sequence(9, 0))[1]
+    assert fixed.start_offset_s == 0.0
+
+
+def test_unknown_driven_cycle_stops_before_any_trial(params):
+    spec = TrialSpec(driven_cycles={"wltc-class-1": 1.0, "no-such-cycle": 1.0})
+    with pytest.raises(InputError, match="no-such-cycle"):
+        run_trip_trials(params, FakeConfig(), trials=2, seed=1, workers=1, spec=spec)
+    assert CALLS["n"] == 0
 
 
 def test_histogram_plot(params, tmp_path):
