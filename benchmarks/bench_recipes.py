@@ -10,22 +10,19 @@ Usage::
 
 Prints the wall time of each run, the time of every step, and for each ``trip-*`` step the
 required and obtained distance, the signed distance error and whether the issue's criterion
-applies (required distance <= 90 % of the estimator's autonomy at the largest beta2, read from the
-step's own xi curve) and holds (|error| <= 1.5 %).
+applies (required distance <= 90 % of the estimator's autonomy at the largest beta2, from
+:func:`ecobench.sim.trip.estimated_distance_km` on the run's parameter set and the step's trip
+config, the same estimate ``run-trip --distance-of-estimate`` uses) and holds (|error| <= 1.5 %).
 
-``--distances PARAMS`` instead prints the required distances of a Table 5.6 / 4.10 grid the way the
-recipes choose them: a short ``ecobench run-trip ... --json`` per SoC, the estimator's autonomy
-``usable_energy_wh x 3.6 / xi(beta2)`` from the trip's xi curve, the max-beta2 row at 90 % of the
-largest beta2's value, the middle row at --middle-beta2, the min row at beta2 = 0. Rerun it
-whenever the controller or the plant changes: the recipes' distances are constants.
+``--distances PARAMS`` instead prints the estimator's autonomy per SoC at beta2 = 0, --middle-beta2
+and beta2_max, and the grid distances the recipes ask ``run-trip --distance-of-estimate`` for (the
+max-beta2 row at 90 % of the largest beta2's value, the middle row at --middle-beta2, the min row
+at beta2 = 0).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -35,21 +32,35 @@ from ecobench.recipe import run_recipe
 REPO = Path(__file__).resolve().parents[1]
 
 
-def best_autonomy_km(result: dict) -> float:
-    """The estimator's autonomy at the largest beta2 of the trip's own cycle curve (km)."""
-    curve = result["xi_curves"][result["cycle"]]
-    return result["usable_energy_wh"] * 3.6 / curve["xi_ws_per_m"][curve["beta2"].index(max(curve["beta2"]))]
+def estimator_km(params, config: dict | None, beta2: float | None = None) -> float:
+    """The estimator's expected autonomy (km) at ``beta2`` (default beta2_max) for a trip config
+    (a step's ``config`` dict, or ``None`` for the defaults)."""
+    from dataclasses import fields
+
+    from ecobench.sim.studies import controller_section
+    from ecobench.sim.trip import TripConfig, estimated_distance_km
+
+    known = {f.name for f in fields(TripConfig)}
+    cfg = TripConfig(**{k: v for k, v in (config or {}).items() if k in known})
+    b = controller_section(params).beta2_max if beta2 is None else beta2
+    return estimated_distance_km(params, cfg, b)
 
 
 def report_run(run) -> None:
+    from ecobench.params.io import load_params
+
     for step in run.steps:
         print(f"  {step.name:<24} {step.seconds:7.2f} s  exit {step.exit_code}")
     print("  cell                     required  obtained   error   best(beta2 max)  criterion")
+    params, best_by_soc = load_params(run.params_path), {}
     for step in run.steps:
         r = step.result or {}
         if not step.name.startswith("trip-") or "distance_error_pct" not in r:
             continue
-        best = best_autonomy_km(r)
+        key = (r["config"]["initial_soc"], r["config"]["cycle"])
+        if key not in best_by_soc:
+            best_by_soc[key] = estimator_km(params, r["config"])
+        best = best_by_soc[key]
         applies = r["required_km"] <= 0.9 * best + 1e-6
         verdict = ("PASS" if abs(r["distance_error_pct"]) <= 1.5 else "FAIL") if applies else "n/a"
         print(f"  {step.name:<24} {r['required_km']:8.3f} {r['obtained_km']:9.3f} {r['distance_error_pct']:+7.2f} %"
@@ -57,18 +68,15 @@ def report_run(run) -> None:
 
 
 def suggest_distances(params: str, cycle: str, socs: list[float], middle_beta2: float) -> None:
-    """Print the grid's required distances from the estimator (see the module docstring)."""
-    import numpy as np
+    """Print the estimator's autonomy and the grid's required distances (see the module docstring)."""
+    from ecobench.params.io import load_params
+    from ecobench.sim.studies import controller_section
 
-    exe = str(Path(sys.executable).with_name("ecobench"))
+    pset = load_params(params)
+    b_max = controller_section(pset).beta2_max
     for soc in socs:
-        out = subprocess.run([exe, "run-trip", "--params", params, "--cycle", cycle, "--soc", str(soc),
-                              "--distance-km", "0.3", "--json"], capture_output=True, text=True, check=True).stdout
-        r = json.loads(out)
-        curve = r["xi_curves"][r["cycle"]]
-        km = {b: r["usable_energy_wh"] * 3.6 / float(np.interp(b, curve["beta2"], curve["xi_ws_per_m"]))
-              for b in (0.0, middle_beta2, max(curve["beta2"]))}
-        b_max = max(curve["beta2"])
+        config = {"cycle": cycle, "initial_soc": soc}
+        km = {b: estimator_km(pset, config, b) for b in (0.0, middle_beta2, b_max)}
         print(f"SoC {soc:g}: beta2 0 -> {km[0.0]:.3f} km, {middle_beta2:g} -> {km[middle_beta2]:.3f} km, "
               f"{b_max:g} -> {km[b_max]:.3f} km; distances max {0.9 * km[b_max]:.3f}, middle {km[middle_beta2]:.3f}, "
               f"min {km[0.0]:.3f}")
