@@ -61,7 +61,7 @@ def report_run(run) -> None:
         if key not in best_by_soc:
             best_by_soc[key] = estimator_km(params, r["config"])
         best = best_by_soc[key]
-        applies = r["required_km"] <= 0.9 * best + 1e-6
+        applies = r["required_km"] <= 0.9 * best * (1 + 1e-4)  # the max row is 0.9 x best up to rounding
         verdict = ("PASS" if abs(r["distance_error_pct"]) <= 1.5 else "FAIL") if applies else "n/a"
         print(f"  {step.name:<24} {r['required_km']:8.3f} {r['obtained_km']:9.3f} {r['distance_error_pct']:+7.2f} %"
               f" {best:10.3f}       {verdict} ({r['outcome']})")
