@@ -48,6 +48,8 @@ class XiCurve:
     beta2: np.ndarray
     xi_ws_per_m: np.ndarray
     profile: str = ""
+    #: mean speed of the open-loop run at each beta2 (m/s), when known: the road forecast needs it
+    speed_mps: np.ndarray | None = None
     repaired: bool = field(default=False, init=False)
     max_violation_ws_per_m: float = field(default=0.0, init=False)
 
@@ -62,6 +64,11 @@ class XiCurve:
             raise InputError(f"xi curve{self._label()}: xi must be > 0 Ws/m, got min {xi.min():g}")
         order = np.argsort(b, kind="stable")
         b, xi = b[order], xi[order]
+        if self.speed_mps is not None:
+            speed = np.asarray(self.speed_mps, dtype=float).ravel()
+            if speed.shape != b.shape or not (np.isfinite(speed).all() and (speed > 0).all()):
+                raise InputError(f"xi curve{self._label()}: speed_mps must be finite, > 0 and match beta2")
+            object.__setattr__(self, "speed_mps", speed[order])
         if (np.diff(b) <= 0).any():
             raise InputError(f"xi curve{self._label()}: beta2 values must be distinct")
         monotone = np.minimum.accumulate(xi)
@@ -78,6 +85,10 @@ class XiCurve:
         """Predicted xi at ``beta2`` (linear interpolation; held constant beyond the grid)."""
         return float(np.interp(beta2, self.beta2, self.xi_ws_per_m))
 
+    def scaled(self, factor: float) -> XiCurve:
+        """This curve with every xi multiplied by ``factor`` (a calibration); speeds unchanged."""
+        return XiCurve(self.beta2, self.xi_ws_per_m * factor, profile=self.profile, speed_mps=self.speed_mps)
+
     def smallest_beta2_meeting(self, xi_required_ws_per_m: float) -> float:
         """The smallest beta2 with xi(beta2) <= the requirement; the grid ends when none/all do."""
         b, xi, req = self.beta2, self.xi_ws_per_m, float(xi_required_ws_per_m)
@@ -92,8 +103,11 @@ class XiCurve:
         return float(b[i - 1] + frac * (b[i] - b[i - 1]))
 
     def summary(self) -> dict:
-        return {"profile": self.profile, "beta2": self.beta2.tolist(), "xi_ws_per_m": self.xi_ws_per_m.tolist(),
-                "repaired": self.repaired, "max_violation_ws_per_m": self.max_violation_ws_per_m}
+        out = {"profile": self.profile, "beta2": self.beta2.tolist(), "xi_ws_per_m": self.xi_ws_per_m.tolist(),
+               "repaired": self.repaired, "max_violation_ws_per_m": self.max_violation_ws_per_m}
+        if self.speed_mps is not None:
+            out["speed_mps"] = self.speed_mps.tolist()
+        return out
 
 
 class EnergyLoop:

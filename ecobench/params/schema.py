@@ -296,7 +296,18 @@ class Controller(Section):
     #: shortest update period near the end of a trip (the loop refines when fewer than three
     #: periods of driving remain); equal to energy_loop_period_s to keep the thesis's fixed period
     energy_loop_min_period_s: Positive = 100.0
-    energy_loop_gain: NonNegative = 1.0
+    #: extra tightening of the loop's target on over-spending (the thesis's asymmetric proportional
+    #: term, doubled when measured xi > required). 0 by default: the per-road calibration already
+    #: corrects the estimate by the measured/predicted energy, and the two together over-save
+    #: (Table 4.10 beta2 = 0 cells +1.8 % vs +1.2 % mean surplus, docs/method.md)
+    energy_loop_gain: NonNegative = 0.0
+    #: disturbance amplitudes of a trial (SPEC §8: 15 % of T_max, 5 % of v_max), which the xi
+    #: estimate also expects
+    torque_noise_fraction: Annotated[float, Field(ge=0.0, le=1.0)] = 0.15
+    speed_noise_fraction: Annotated[float, Field(ge=0.0, le=1.0)] = 0.05
+    #: noisy driving (s) behind each point of the xi(beta2) estimate: open-loop passes of the profile
+    #: with the SPEC §8 disturbances (fixed seeds), energy-averaged; 0 = one noise-free pass
+    xi_estimate_noise_s: NonNegative = 6000.0
     style_window_s: Positive = 100.0
     torque_rate_weight: NonNegative = 0.0
     torque_effort_weight: NonNegative = 1e-3

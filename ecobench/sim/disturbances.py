@@ -72,8 +72,20 @@ class IntegratedUniformNoise:
         return x
 
 
-def trip_noises(torque_max_nm: float, speed_max_mps: float, seed: int, enabled: bool = True):
-    """The actuator and speed-sensor noise of SPEC §8 from one seed (independent streams).
+def params_noises(params, seed: int, enabled: bool = True):
+    """:func:`trip_noises` of a parameter set: its vehicle's bounds and ``[controller]`` amplitudes."""
+    from ecobench.params.schema import Controller
+
+    c = params.controller or Controller()
+    vh = params.vehicle
+    return trip_noises(vh.torque_max_nm, vh.speed_max_mps, seed, enabled,
+                       torque_fraction=c.torque_noise_fraction, speed_fraction=c.speed_noise_fraction)
+
+
+def trip_noises(torque_max_nm: float, speed_max_mps: float, seed: int, enabled: bool = True, *,
+                torque_fraction: float = TORQUE_NOISE_FRACTION, speed_fraction: float = SPEED_NOISE_FRACTION):
+    """The actuator and speed-sensor noise of SPEC §8 from one seed (independent streams), with
+    amplitudes ``torque_fraction * torque_max_nm`` and ``speed_fraction * speed_max_mps``.
 
     Returns
     -------
@@ -82,5 +94,5 @@ def trip_noises(torque_max_nm: float, speed_max_mps: float, seed: int, enabled: 
     """
     torque_rng, speed_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
     k = 1.0 if enabled else 0.0
-    return (IntegratedUniformNoise(k * TORQUE_NOISE_FRACTION * torque_max_nm, seed=torque_rng),
-            IntegratedUniformNoise(k * SPEED_NOISE_FRACTION * speed_max_mps, seed=speed_rng))
+    return (IntegratedUniformNoise(k * torque_fraction * torque_max_nm, seed=torque_rng),
+            IntegratedUniformNoise(k * speed_fraction * speed_max_mps, seed=speed_rng))

@@ -2,8 +2,10 @@
 
 The energy loop (SPEC §8, thesis §4.5.2) needs, for the estimated speed profile, the energy
 coefficient xi (Ws/m) the controller reaches at each beta2. :func:`xi_curve` computes it as the
-thesis does, by open-loop runs: the NMPC drives the nominal plant (no noise, flat road) over one
-pass of the profile for every beta2 of a grid, and xi = energy drawn / distance covered.
+thesis does, by open-loop runs: the NMPC drives the nominal plant (flat road) over passes of the
+profile for every beta2 of a grid, and xi = energy drawn / distance covered. The passes carry the
+trip's disturbances (SPEC §8, the estimator's own seeds, ``[controller] xi_estimate_noise_s`` of
+driving per point) and the curve is anchored at the noise-free first point (see :func:`_anchored`).
 
 Curves are cached in memory, keyed by the parameter set's hash, the profile, the grid, the SoC
 and the substep, so a trip (or many trials in one process) computes each profile once. They are
@@ -31,6 +33,7 @@ from ecobench.control.energy_loop import XiCurve
 from ecobench.data.cycles import Cycle, load_cycle
 from ecobench.errors import InputError
 from ecobench.params.schema import Controller, ParameterSet
+from ecobench.sim.disturbances import params_noises
 from ecobench.sim.plant import Plant
 
 #: modules whose source decides an open-loop xi (fingerprinted into the disk-cache key)
@@ -46,6 +49,9 @@ GRID_FRACTIONS = (0.0, 0.1, 0.25, 0.5, 1.0)
 MIN_COVERAGE = 0.25
 #: SoC granularity of the cache key (battery losses, hence xi, move ~1 % per 10 % of SoC)
 SOC_STEP = 0.1
+
+#: first noise seed of the xi estimate's passes (far from the small seeds trips use)
+ESTIMATE_SEED_BASE = 1 << 40
 
 _CACHE: dict[tuple, XiCurve] = {}
 
@@ -107,10 +113,12 @@ class OpenLoopRun:
 
 
 def open_loop_run(params: ParameterSet, profile: str | Cycle, beta2: float, *, initial_soc: float = 0.6,
-                  substep_s: float = 0.1, controller_factory: Callable | None = None) -> OpenLoopRun:
+                  substep_s: float = 0.1, controller_factory: Callable | None = None,
+                  noise_seed: int | None = None) -> OpenLoopRun:
     """Drive one pass of ``profile`` with the NMPC at a fixed ``beta2`` on the nominal plant.
 
-    No noise, flat road, the cycle's own speed as reference (previewed over the horizon).
+    Flat road, the cycle's own speed as reference (previewed over the horizon). No noise, or with
+    ``noise_seed`` the actuator and speed-sensor disturbances of a trip (SPEC §8) from that seed.
     """
     cycle = load_profile(profile)
     ctrl = _make_controller(params, controller_factory)
@@ -119,14 +127,16 @@ def open_loop_run(params: ParameterSet, profile: str | Cycle, beta2: float, *, i
     plant = Plant(params, initial_soc=initial_soc, substep_s=substep_s)
     if hasattr(ctrl, "energy_budget_ws"):
         ctrl.energy_budget_ws = plant.usable_energy_ws
+    torque_noise, speed_noise = params_noises(params, noise_seed or 0, noise_seed is not None)
     n = getattr(ctrl, "horizon_steps", 10)
     steps = len(ref)
     sq = 0.0
     for k in range(steps):
         s = plant.state
         preview = ref[(k + 1 + np.arange(n)) % steps]
-        step = ctrl.make_step(np.array([s.distance_m, s.speed_mps, s.energy_drawn_ws]), preview, beta2)
-        s = plant.make_step(step.torque_nm, ts)
+        v_seen = s.speed_mps + speed_noise.make_step(s.time_s)
+        step = ctrl.make_step(np.array([s.distance_m, v_seen, s.energy_drawn_ws]), preview, beta2)
+        s = plant.make_step(step.torque_nm + torque_noise.make_step(s.time_s), ts)
         sq += (s.speed_mps - ref[(k + 1) % steps]) ** 2
         if s.depleted:
             break
@@ -142,8 +152,20 @@ def reference_period(cycle: Cycle, sample_time_s: float) -> np.ndarray:
     return np.asarray(cycle.speed_at(t + cycle.time_s[0]), dtype=float)
 
 
+def estimate_seeds(params: ParameterSet, cycle: Cycle, noise: bool = True) -> tuple[int | None, ...]:
+    """Noise seeds of the open-loop passes behind each xi estimate: ``(None,)`` (one noise-free pass)
+    without noise, else enough passes of the profile for ``[controller] xi_estimate_noise_s`` of
+    noisy driving. The seeds are the estimator's own (far from any trip's), the same for every beta2
+    (common random numbers keep the curve smooth in beta2)."""
+    total_s = controller_section(params).xi_estimate_noise_s if noise else 0.0
+    if total_s <= 0:
+        return (None,)
+    passes = max(1, int(np.ceil(total_s / max(cycle.duration_s, 1.0))))
+    return tuple(ESTIMATE_SEED_BASE + j for j in range(passes))
+
+
 def xi_curve(params: ParameterSet, profile: str, grid: Sequence[float] | None = None, *, initial_soc: float = 0.6,
-             substep_s: float = 0.1, controller_factory: Callable | None = None) -> XiCurve:
+             substep_s: float = 0.1, controller_factory: Callable | None = None, noise: bool = True) -> XiCurve:
     """xi(beta2) of ``profile`` by open-loop runs, cached in memory (see the module docstring).
 
     Parameters
@@ -157,36 +179,75 @@ def xi_curve(params: ParameterSet, profile: str, grid: Sequence[float] | None = 
     initial_soc
         SoC of the open-loop runs (rounded to :data:`SOC_STEP`); the trip passes the middle of
         its SoC range so battery losses match the trip on average.
+    noise
+        Estimate what the controller reaches under the trip's disturbances (SPEC §8): each point
+        is the energy-weighted average of the noisy passes of :func:`estimate_seeds`. ``False``: one
+        noise-free pass per point (the thesis's plain estimate; a trip without noise uses it).
 
     Returns
     -------
     XiCurve
-        Monotone non-increasing (repaired, and flagged, if an open-loop run broke that).
+        Monotone non-increasing (repaired, and flagged, if an open-loop run broke that), with the
+        mean speed at each beta2.
     """
     grid = tuple(float(b) for b in (grid if grid is not None else default_beta2_grid(params)))
     soc = round(min(1.0, max(SOC_STEP, round(initial_soc / SOC_STEP) * SOC_STEP)), 4)
+    cycle = load_profile(profile)
+    seeds = estimate_seeds(params, cycle, noise)
+
+    def run(beta2: float, seed: int | None) -> OpenLoopRun:
+        return open_loop_run(params, cycle, beta2, initial_soc=soc, substep_s=substep_s,
+                             controller_factory=controller_factory, noise_seed=seed)
+
+    def compute() -> list[tuple[float, float, float]]:
+        points = [_point([run(b, seed) for seed in seeds], cycle) for b in grid]
+        if seeds != (None,):
+            # anchored at the noise-free first point: see :func:`_anchored`
+            points = _anchored(points, _point([run(grid[0], None)], cycle)[0])
+        return points
+
     if controller_factory is not None:  # a caller's controller: never cached
-        cycle = load_profile(profile)
-        runs = [open_loop_run(params, cycle, b, initial_soc=soc, substep_s=substep_s,
-                              controller_factory=controller_factory) for b in grid]
-        return _curve_from_points(grid, [(r.xi_ws_per_m, r.distance_m / cycle.distance_m) for r in runs], str(profile))
-    key = (params_hash(params), str(profile), grid, soc, float(substep_s))
+        return _curve_from_points(grid, compute(), str(profile))
+    key = (params_hash(params), str(profile), grid, soc, float(substep_s), seeds)
     cached = _CACHE.get(key)
     if cached is not None:
         return cached
     path = _disk_path(key)
     points = _read_disk(path, grid)
     if points is None:
-        cycle = load_profile(profile)
-        runs = [open_loop_run(params, cycle, b, initial_soc=soc, substep_s=substep_s) for b in grid]
-        points = [(r.xi_ws_per_m, r.distance_m / cycle.distance_m) for r in runs]
+        points = compute()
         _write_disk(path, key, points)
     curve = _curve_from_points(grid, points, str(profile))
     _CACHE[key] = curve
     return curve
 
 
-def _curve_from_points(grid: tuple, points: list[tuple[float, float]], profile: str) -> XiCurve:
+def _point(runs: Sequence[OpenLoopRun], cycle: Cycle) -> tuple[float, float, float]:
+    """(xi, share of the profile's distance covered, mean speed) of the passes behind one estimate."""
+    distance = sum(r.distance_m for r in runs)
+    energy = sum(r.energy_ws for r in runs)
+    duration = sum(r.duration_s for r in runs)
+    xi = energy / distance if distance > 0 else float("inf")
+    return xi, distance / (len(runs) * cycle.distance_m), distance / duration if duration > 0 else 0.0
+
+
+def _anchored(points: list[tuple[float, float, float]], xi_clean_first: float) -> list[tuple[float, float, float]]:
+    """Noisy points rescaled so the first equals the noise-free xi there.
+
+    At the bottom of the grid (beta2 = 0, pure tracking) the disturbances change xi little and
+    without bias (closed-loop trips at beta2 = 0 averaged 0.6 +- 1 % above the noise-free value),
+    while one estimate's noisy passes scatter by 1-3 % (a 433 s rural pass alone by 5 %). The
+    ratio of two noisy points driven with the same seeds is far more precise (common random
+    numbers), so the curve is ``xi_clean(first) * xi_noisy(beta2) / xi_noisy(first)``: the
+    noise-free level, with the efficiency the disturbances take away at larger beta2.
+    """
+    base = points[0][0]
+    if not (np.isfinite(base) and base > 0 and np.isfinite(xi_clean_first)):
+        return points
+    return [(xi * xi_clean_first / base, coverage, speed) for xi, coverage, speed in points]
+
+
+def _curve_from_points(grid: tuple, points: list[tuple[float, float, float]], profile: str) -> XiCurve:
     """The curve over the beta2 values up to the first run that did not follow the profile.
 
     A run that covers less than :data:`MIN_COVERAGE` of the profile's distance (the controller
@@ -194,14 +255,15 @@ def _curve_from_points(grid: tuple, points: list[tuple[float, float]], profile: 
     so the energy loop never picks such a beta2 (its search is clipped to the grid).
     """
     keep = 0
-    for xi, coverage in points:
+    for xi, coverage, _ in points:
         if not (np.isfinite(xi) and xi > 0 and coverage >= MIN_COVERAGE):
             break
         keep += 1
     if keep == 0:
         raise InputError(f"the controller does not follow the profile '{profile}' in open loop even at beta2 = "
                          f"{grid[0]:g} (covers {points[0][1]:.0%} of its distance); no xi(beta2) curve")
-    return XiCurve(np.array(grid[:keep]), np.array([p[0] for p in points[:keep]]), profile=profile)
+    return XiCurve(np.array(grid[:keep]), np.array([p[0] for p in points[:keep]]), profile=profile,
+                   speed_mps=np.array([p[2] for p in points[:keep]]))
 
 
 def clear_cache() -> None:
@@ -244,30 +306,32 @@ def _disk_path(key: tuple) -> Path | None:
     return folder / f"{digest}.json"
 
 
-def _read_disk(path: Path | None, grid: tuple) -> list[tuple[float, float]] | None:
+def _read_disk(path: Path | None, grid: tuple) -> list[tuple[float, float, float]] | None:
     if path is None or not path.is_file():
         return None
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
         xi = [float("inf") if x is None else float(x) for x in data["xi_ws_per_m"]]
         coverage = [float(c) for c in data["coverage"]]
-        if tuple(float(b) for b in data["beta2"]) != grid or len(xi) != len(grid) or len(coverage) != len(grid):
+        speed = [float(v) for v in data["speed_mps"]]
+        if tuple(float(b) for b in data["beta2"]) != grid or not len(xi) == len(coverage) == len(speed) == len(grid):
             return None
-        return list(zip(xi, coverage))
+        return list(zip(xi, coverage, speed))
     except (OSError, ValueError, KeyError, TypeError):
         return None   # a damaged cache file is recomputed (and rewritten)
 
 
-def _write_disk(path: Path | None, key: tuple, points: list[tuple[float, float]]) -> None:
+def _write_disk(path: Path | None, key: tuple, points: list[tuple[float, float, float]]) -> None:
     if path is None:
         return
     from ecobench.data.files import atomic_write_text
 
-    xi = [float(x) if np.isfinite(x) else None for x, _ in points]
+    xi = [float(x) if np.isfinite(x) else None for x, _, _ in points]
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(path, json.dumps({"key": repr(key), "beta2": list(key[2]), "xi_ws_per_m": xi,
-                                            "coverage": [float(c) for _, c in points]}))
+                                            "coverage": [float(c) for _, c, _ in points],
+                                            "speed_mps": [float(v) for _, _, v in points]}))
     except OSError:
         pass      # a read-only home: the cache is an optimisation, never a failure
 

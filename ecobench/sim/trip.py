@@ -16,22 +16,23 @@ required distance by more than the tolerance with energy left cannot be complete
 is stopped there (``outcome = "surplus"``) and its autonomy extrapolated from the measured xi,
 unless ``run_to_empty`` asks for the full protocol.
 
-The energy loop chooses beta2 from the xi(beta2) curve of the estimated profile
-(:func:`ecobench.sim.studies.xi_curve`). The profile starts as ``TripConfig.cycle`` and follows
-the style estimator: at each energy-loop update the most frequent profile of the windows since
-the previous update is used (one noisy window does not swap the curve). At each update after the
-first, when the curve's xi for the beta2 in use differs from the xi measured over the last period
-by more than 10 Ws/m, the estimator's urban/rural guess is replaced by the road category of the
-route (the driven cycle's part, or ``TripConfig.road_category``).
+The energy loop chooses beta2 from a forecast of xi(beta2) over the rest of the trip
+(:mod:`ecobench.control.road_forecast`): the road categories ahead (the driven cycle's urban and
+rural parts, or ``TripConfig.road_category``) walked with one curve per category, the estimated
+cycle's part of that category (:func:`ecobench.sim.studies.xi_curve`, open-loop runs with the
+trip's disturbances). The profile starts as ``TripConfig.cycle`` and follows the style
+estimator: window estimates are counted by cycle over the trip, and the curves change only when
+another cycle leads. At each update after the first, when the curves' xi for the beta2 in use
+differs from the xi measured over the last period by more than 10 Ws/m, the estimator's
+urban/rural guess is replaced by the road category of the route (thesis §4.4.1).
 
-Curve calibration (``calibrate_curve``, on by default): beta2 is constant between two updates, so
-each finished period is a measurement of the real xi at its beta2. At each update the open-loop
-curve of the current profile is scaled by ``energy drawn so far / sum over the periods of
-xi_open_loop(beta2_p) * distance_p`` (cumulative, so the urban and rural phases of the cycle that
-fall into different periods average out) before the loop's 1-D search. The open-loop curve gives the shape; the measurement removes
-its bias (a wrongly estimated style, a grade, noise, temperature), which the proportional
-correction alone does not remove. The road-category check compares the *uncalibrated* curve
-with the measurement, as the thesis does.
+Calibration (``calibrate_curve``, on by default): beta2 is constant between two updates, so each
+finished period measures the real energy per road category at its beta2. At each update every
+road's curve is scaled by its ``energy measured / energy predicted`` over the finished periods
+(cumulative; a category with little driving yet takes the overall factor) before the forecast and
+the loop's 1-D search. The curves give the shape; the measurement removes their bias (a wrongly
+estimated style, a grade, noise, temperature). ``road_forecast=False`` uses one curve of the
+estimated profile for every road (the thesis's loop).
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ import math
 import os
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -51,11 +52,13 @@ from ecobench.errors import InputError
 from ecobench.models.torque_limit import torque_limit_nm
 from ecobench.models.vehicle import wheel_torque_for_nm
 from ecobench.params.schema import ParameterSet
-from ecobench.sim.disturbances import trip_noises
+from ecobench.sim.disturbances import params_noises
 from ecobench.sim.plant import Plant, check_plant_params
 from ecobench.sim.studies import controller_section, default_beta2_grid, load_profile, reference_period, xi_curve
 
 DEFAULT_TOLERANCE_PCT = 1.5
+#: the forecast's single road category when the road forecast is off
+ALL_ROADS = "all"
 #: margin (fraction of the limit, plus 1 Nm) before a cycle's torque demand is called infeasible
 FEASIBILITY_MARGIN = 0.02
 #: summary keys (inside ``"nmpc"``) that measure the machine, not the trip
@@ -84,7 +87,8 @@ class TripConfig:
     run_to_empty: bool = False           # keep driving after a surplus is certain
     estimate_autonomy: bool = True       # with a fixed beta2, still compute xi(beta2) for the expected autonomy
     start_offset_s: float = 0.0          # where in the driven cycle the trip starts (phase of the style windows)
-    calibrate_curve: bool = True         # scale xi(beta2) to the xi measured over the last energy-loop period
+    calibrate_curve: bool = True         # scale xi(beta2) by the energy measured / predicted over the finished periods
+    road_forecast: bool = True           # forecast xi over the road categories ahead (False: one profile curve)
 
 
 @dataclass
@@ -117,13 +121,6 @@ class TripResult:
 # ------------------------------------------------------------------------------------------------
 # Validation
 # ------------------------------------------------------------------------------------------------
-
-def scaled_curve(curve, factor: float):
-    """``curve`` with every xi multiplied by ``factor`` (same beta2 grid and profile)."""
-    from ecobench.control.energy_loop import XiCurve
-
-    return XiCurve(curve.beta2, curve.xi_ws_per_m * factor, profile=curve.profile)
-
 
 def check_config(config: TripConfig) -> None:
     """Refuse impossible trip settings with one line naming the value."""
@@ -219,8 +216,9 @@ def _prepare(params: ParameterSet, config: TripConfig) -> _Setup:
 
 def estimated_distance_km(params: ParameterSet, config: TripConfig, beta2: float, fraction: float = 1.0) -> float:
     """The required distance of the thesis's trial protocol (Tables 4.10 and 5.6): ``fraction`` of
-    the estimator's expected autonomy at ``beta2``, i.e. usable energy / xi(beta2) of the trip's
-    estimated profile, computed as the trip's energy loop will see it (same curve, same SoC).
+    the estimator's expected autonomy at ``beta2``, computed as the trip's energy loop sees it at
+    its first update: usable energy / xi(beta2) forecast over the trip's road ahead (same curves,
+    same SoC), the distance and the forecast solved together.
 
     Example
     -------
@@ -231,12 +229,18 @@ def estimated_distance_km(params: ParameterSet, config: TripConfig, beta2: float
         raise InputError(f"distance fraction {fraction:g}: expected a value in (0, 10]")
     if beta2 < 0:
         raise InputError(f"beta2 {beta2:g}: must be >= 0")
-    check_plant_params(params)
-    plant = Plant(params, initial_soc=config.initial_soc, ambient_c=config.ambient_c)
-    grid = tuple(config.beta2_grid) if config.beta2_grid else default_beta2_grid(params)
-    curve = xi_curve(params, config.cycle, grid, initial_soc=0.5 * (config.initial_soc + plant.soc_min),
-                     substep_s=config.substep_s)
-    return fraction * plant.usable_energy_ws / curve.xi_at(beta2) / 1000.0
+    config = replace(config, beta2=None)
+    run = _TripLoop(params, config, _prepare(params, config), None, None)
+    usable = run.plant.usable_energy_ws
+    # the forecast depends on the distance (where the trip ends): fixed point, started from the
+    # long-trip average so the answer does not depend on the config's own distance
+    distance = usable / run.forecast.curve_ahead(0.0, 1e12).xi_at(beta2)
+    for _ in range(100):
+        new = usable / run.forecast.curve_ahead(0.0, distance).xi_at(beta2)
+        if abs(new - distance) <= 1e-12 * distance:
+            break
+        distance = new
+    return fraction * distance / 1000.0
 
 
 def run_trip(params: ParameterSet, config: TripConfig, progress: Callable[[float], None] | None = None, *,
@@ -302,13 +306,13 @@ class _TripLoop:
         self.ref = np.roll(self.ref, -shift)
         self.driven_road = list(np.roll(setup.driven.road_at(np.arange(len(self.ref)) * self.ts + setup.driven.time_s[0]), -shift))
         self.est_road = list(setup.estimated.road_at(np.arange(len(self.ref)) * self.ts + setup.estimated.time_s[0]))
-        vh = params.vehicle
-        self.torque_noise, self.speed_noise = trip_noises(vh.torque_max_nm, vh.speed_max_mps, config.seed, config.noise)
+        self.torque_noise, self.speed_noise = params_noises(params, config.seed, config.noise)
         self._init_outer_loops(csec)
 
     # -- outer loops ---------------------------------------------------------------------------
     def _init_outer_loops(self, csec) -> None:
         from ecobench.control.energy_loop import EnergyLoop
+        from ecobench.control.road_forecast import road_segments
         from ecobench.control.style_estimator import StyleEstimator
 
         cfg = self.config
@@ -320,17 +324,28 @@ class _TripLoop:
         self.window_profiles: list[str] = []
         self.loop = None
         self.curve = None
+        self.forecast = None
         self.calibrations: list[dict] = []
-        self.periods: list[tuple[float, float]] = []   # (beta2, distance) of each finished period
-        self.periods_start_ws = 0.0
+        self.factor = 1.0
+        # finished energy-loop periods: (beta2, distance and energy on each road category)
+        self.periods: list[tuple[float, dict[str, float], dict[str, float]]] = []
+        self.period_road_m: dict[str, float] = {}
+        self.period_road_ws: dict[str, float] = {}
+        self.family_counts: Counter = Counter()   # window profiles seen so far, by cycle
+        self._last_step = (0.0, 0.0, 0.0)   # time, distance and energy of the previous control step
+        if cfg.road_forecast:
+            roads = [cfg.road_category] * len(self.driven_road) if cfg.road_category else self.driven_road
+        else:
+            roads = [ALL_ROADS] * len(self.driven_road)
+        self.segments = road_segments(roads, self.ts)
         if cfg.beta2 is None:
-            self.curve = self.base_curve = self._curve(self.profile)
+            self.forecast = self._forecast(self.profile, required=True)
+            self.curve = self.forecast.curve_ahead(0.0, self.required_m, profile=self.profile)
             self.loop = EnergyLoop(self.curve, period_s=csec.energy_loop_period_s, gain=csec.energy_loop_gain,
                                    beta2_min=csec.beta2_min, beta2_max=csec.beta2_max,
                                    min_period_s=csec.energy_loop_min_period_s)
         elif cfg.estimate_autonomy:
             self.curve = self._curve(self.profile, grid=(float(cfg.beta2),), required=False)
-        self.period_s = csec.energy_loop_period_s
         self.next_update_s = 0.0
         self.last_update = (0.0, 0.0, 0.0)  # time, energy, distance at the previous update
 
@@ -338,8 +353,8 @@ class _TripLoop:
         """xi(beta2) of a profile; ``None`` (and a note) when it cannot be had and is not ``required``."""
         grid = tuple(grid or self.grid)
         try:
-            curve = xi_curve(self.model, profile, grid, initial_soc=self.curve_soc,
-                             substep_s=self.config.substep_s, controller_factory=self.factory)
+            curve = xi_curve(self.model, profile, grid, initial_soc=self.curve_soc, substep_s=self.config.substep_s,
+                             controller_factory=self.factory, noise=self.config.noise)
         except InputError as exc:
             if required:
                 raise
@@ -351,9 +366,46 @@ class _TripLoop:
                                     "controller does not follow the profile at larger beta2, so the energy loop stays below it")
         return curve
 
+    def road_profiles(self, profile: str) -> dict[str, str]:
+        """Road category -> the profile whose xi curve forecasts it: the part of ``profile``'s cycle
+        on that road when the cycle has one, else ``profile`` itself (one curve for every road
+        without the road forecast)."""
+        roads = {r for r, _ in self.segments}
+        if not self.config.road_forecast:
+            return {ALL_ROADS: profile}
+        from ecobench.control.style_estimator import split_profile
+
+        name, _ = split_profile(profile)
+        has = {p.road for p in load_profile(name).parts}
+        return {r: (f"{name}:{r}" if r in has else profile) for r in sorted(roads)}
+
+    def _forecast(self, profile: str, required: bool = False):
+        """The road forecast of a profile (``None`` when a curve cannot be had and is not required)."""
+        from ecobench.control.road_forecast import RoadForecast
+
+        curves = {}
+        for road, prof in self.road_profiles(profile).items():
+            curve = self._curve(prof, required=required)
+            if curve is None:
+                return None
+            curves[road] = curve
+        return RoadForecast(curves, self.segments)
+
+    def _road_key(self, time_s: float) -> str:
+        """The forecast's road category of the step starting at ``time_s``."""
+        if not self.config.road_forecast:
+            return ALL_ROADS
+        return self.config.road_category or self._road_now(time_s)
+
     def _beta2(self, s) -> float:
         if self.loop is None:
             return float(self.config.beta2)
+        t_prev, d_prev, e_prev = self._last_step
+        if s.time_s > 0:
+            road = self._road_key(t_prev)
+            self.period_road_m[road] = self.period_road_m.get(road, 0.0) + s.distance_m - d_prev
+            self.period_road_ws[road] = self.period_road_ws.get(road, 0.0) + s.energy_drawn_ws - e_prev
+        self._last_step = (s.time_s, s.distance_m, s.energy_drawn_ws)
         if s.time_s >= self.next_update_s - 1e-9:
             self._outer_update(s)
         beta2 = self.loop.make_step(s.time_s, s.energy_drawn_ws, s.distance_m, self.plant.remaining_energy_ws(),
@@ -362,37 +414,66 @@ class _TripLoop:
         return beta2
 
     def _outer_update(self, s) -> None:
-        """At an energy-loop update: road fallback check, profile of the recent windows, calibration."""
+        """At an energy-loop update: road fallback check, profile of the recent windows, calibration,
+        and the forecast of the rest of the trip handed to the loop."""
         t0, e0, d0 = self.last_update
-        xi_period = float("nan")
         beta2_used = self.loop.beta2
+        xi_period = float("nan")
         if s.time_s > 0 and s.distance_m - d0 > 1.0 and beta2_used is not None:
             xi_period = (s.energy_drawn_ws - e0) / (s.distance_m - d0)
             road = self.config.road_category or self._road_now(s.time_s)
-            xi_open_loop = self.base_curve.xi_at(beta2_used)
+            xi_open_loop = sum(self.forecast.energy_ws(self.period_road_m, beta2_used).values()) / (s.distance_m - d0)
             if not self.style.road_fallback and self.style.apply_road_fallback(xi_open_loop, xi_period, road):
                 self.window_profiles.append(self.style.profile)
+            self.periods.append((beta2_used, dict(self.period_road_m), dict(self.period_road_ws)))
         if self.window_profiles:
-            counts = Counter(self.window_profiles)
-            best = max(counts.values())
-            # most frequent; ties go to the most recent of the tied profiles
-            profile = next(p for p in reversed(self.window_profiles) if counts[p] == best)
-            if profile != self.profile:
-                curve = self._curve(profile, required=False)
-                if curve is not None:
-                    self.profile, self.base_curve = profile, curve
-        if math.isfinite(xi_period):
-            self.periods.append((beta2_used, s.distance_m - d0))
-        self.curve = self.base_curve
+            self._follow_style()
         if self.config.calibrate_curve and self.periods:
-            predicted = sum(self.base_curve.xi_at(b) * dist for b, dist in self.periods)
-            factor = (s.energy_drawn_ws - self.periods_start_ws) / predicted
-            self.curve = scaled_curve(self.base_curve, factor)
+            self.factor = self._calibration()
             self.calibrations.append({"time_s": s.time_s, "profile": self.profile, "beta2": beta2_used,
-                                      "xi_period_ws_per_m": xi_period, "factor": factor})
+                                      "xi_period_ws_per_m": xi_period, "factor": dict(self.factor)})
+        remaining_m = max(self.required_m - s.distance_m, 0.0)
+        self.curve = self.forecast.curve_ahead(s.time_s, remaining_m, self.factor, profile=self.profile)
         self.loop.set_curve(self.curve)
         self.window_profiles = []
+        self.period_road_m, self.period_road_ws = {}, {}
         self.last_update = (s.time_s, s.energy_drawn_ws, s.distance_m)
+
+    def _follow_style(self) -> None:
+        """Take the profile the style windows point to, once their cycle is the most frequent so far.
+
+        Windows are counted by cycle over the whole trip (a single window is right ~72 % of the
+        time, ~500 s of evidence 88 %, thesis §4.4.1), so one period of odd windows does not swap the
+        curves; within the winning cycle the most frequent profile of the recent windows is taken
+        (ties go to the most recent).
+        """
+        from ecobench.control.style_estimator import split_profile
+
+        self.family_counts.update(split_profile(p)[0] for p in self.window_profiles)
+        current = split_profile(self.profile)[0]
+        best = max(self.family_counts.values())
+        if self.family_counts.get(current, 0) == best:
+            return
+        family = next(f for f, n in self.family_counts.most_common() if n == best)
+        recent = [p for p in self.window_profiles if split_profile(p)[0] == family] or [family]
+        counts = Counter(recent)
+        profile = next(p for p in reversed(recent) if counts[p] == max(counts.values()))
+        if self.road_profiles(profile) != self.road_profiles(self.profile):
+            forecast = self._forecast(profile)
+            if forecast is not None:
+                self.profile, self.forecast = profile, forecast
+
+    def _calibration(self) -> dict[str, float]:
+        """Per road category: energy measured / energy the curves predict over the finished periods."""
+        predicted: Counter = Counter()
+        measured: Counter = Counter()
+        for beta2, road_m, road_ws in self.periods:
+            predicted.update(self.forecast.energy_ws(road_m, beta2))
+            measured.update(road_ws)
+        total = sum(measured.values()) / sum(predicted.values()) if sum(predicted.values()) > 0 else 1.0
+        # a road with little driving yet (or with regeneration dominating) takes the overall factor
+        return {r: (measured[r] / predicted[r] if predicted[r] > 0.1 * sum(predicted.values()) and measured[r] > 0
+                    else total) for r in self.forecast.curves}
 
     def _road_now(self, time_s: float) -> str:
         return self.driven_road[int(round(time_s / self.ts)) % len(self.driven_road)]

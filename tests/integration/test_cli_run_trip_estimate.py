@@ -10,15 +10,18 @@ from ecobench.sim.trip import TripConfig, estimated_distance_km
 
 def test_required_distance_is_the_fraction_of_the_estimate(cli):
     pset = load_preset("forest-litio")
-    expected = estimated_distance_km(pset, TripConfig(initial_soc=0.03), 2.0, 0.9)
-    whole = estimated_distance_km(pset, TripConfig(initial_soc=0.03), 2.0)
+    quiet = TripConfig(initial_soc=0.03, noise=False)   # the estimate expects the trip's disturbances
+    expected = estimated_distance_km(pset, quiet, 2.0, 0.9)
+    whole = estimated_distance_km(pset, quiet, 2.0)
     assert expected == pytest.approx(0.9 * whole)
-    assert estimated_distance_km(pset, TripConfig(initial_soc=0.03), 0.0) < whole  # more beta2, more range
+    assert estimated_distance_km(pset, quiet, 0.0) < whole  # more beta2, more range
+    # under the SPEC §8 disturbances beta2 buys less: the noisy estimate is the smaller one
+    assert estimated_distance_km(pset, TripConfig(initial_soc=0.03), 2.0) < whole
     out = cli.json("run-trip", "--soc", "0.03", "--distance-of-estimate", "2", "--distance-fraction", "0.9",
                    "--no-noise", "--beta2", "2")
     assert out["required_km"] == pytest.approx(expected, rel=1e-12)
     out_max = cli.json("run-trip", "--soc", "0.03", "--distance-of-estimate", "max", "--no-noise", "--beta2", "5")
-    assert out_max["required_km"] == pytest.approx(estimated_distance_km(pset, TripConfig(initial_soc=0.03), 5.0))
+    assert out_max["required_km"] == pytest.approx(estimated_distance_km(pset, quiet, 5.0))
 
 
 @pytest.mark.parametrize(("args", "message"), [

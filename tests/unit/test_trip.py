@@ -105,9 +105,10 @@ def test_energy_loop_lands_the_trip_on_the_required_distance(pset):
     assert len(s["energy_loop_history"]) >= 10
     assert abs(s["distance_error_pct"]) <= 1.5, s["distance_error_pct"]
     assert 0.5 < s["beta2_mean"] < 4.5
-    curve = s["xi_curves"][s["cycle"]]
-    assert np.all(np.diff(curve["xi_ws_per_m"]) <= 0)
-    assert s["xi_curve_calibration"] and all(0.5 < c["factor"] < 2 for c in s["xi_curve_calibration"])
+    assert {"wltc-class-1:urban", "wltc-class-1:rural"} <= set(s["xi_curves"])   # one curve per road ahead
+    assert all(np.all(np.diff(c["xi_ws_per_m"]) <= 0) for c in s["xi_curves"].values())
+    factors = [f for c in s["xi_curve_calibration"] for f in c["factor"].values()]
+    assert factors and all(0.5 < f < 2 for f in factors)
 
 
 def test_driven_cycle_and_style_estimates(pset):
@@ -170,7 +171,7 @@ def test_reference_above_the_torque_limit_is_refused(pset, tmp_path):
 # -- Table 4.10 grid (NMPC, energy loop, noise): slow ------------------------------------------
 
 #: SoC levels of the grid: the thesis's 100/50/20 % scaled down so the ten NMPC trips (34-122 km)
-#: and their xi curves run in ~4-5 minutes on a shared 2-core machine; every trip stays above the
+#: and their xi curves run in ~3-4 minutes on a shared 2-core machine; every trip stays above the
 #: thesis's smallest required distance (16 km) and sees several energy-loop updates. Below ~10 %
 #: SoC the pack's steep OCV end makes the open-loop estimate optimistic. The protocol is the thesis's.
 TABLE_4_10_SOC = (0.30, 0.20, 0.15)
@@ -179,18 +180,16 @@ TABLE_4_10_BETA2 = (5.0, 2.0, 0.0)
 
 @pytest.mark.slow
 def test_table_4_10_grid(pset):
-    """Required distance = the estimator's autonomy for each beta2 region; every trip asking for less
-    than 90 % of the autonomy at the largest beta2 ends within 1.5 %; asking for more is reported short."""
-    from ecobench.sim.plant import Plant
-    from ecobench.sim.studies import xi_curve
+    """Required distance = the estimator's autonomy for each beta2 region (the trip's own estimate,
+    ``estimated_distance_km``); every trip asking for less than 90 % of the autonomy at the largest
+    beta2 ends within 1.5 % (beta2 = 0 region: see below); asking for more is reported short."""
+    from ecobench.sim.trip import estimated_distance_km
 
     rows = []
     for i, soc in enumerate(TABLE_4_10_SOC):
-        usable = Plant(pset, initial_soc=soc).usable_energy_ws
-        curve = xi_curve(pset, "wltc-class-1", initial_soc=0.5 * soc)
-        best_km = usable / curve.xi_at(pset.controller.beta2_max) / 1000
+        best_km = estimated_distance_km(pset, TripConfig(initial_soc=soc), pset.controller.beta2_max)
         for j, b in enumerate(TABLE_4_10_BETA2):
-            required_km = usable / curve.xi_at(b) / 1000
+            required_km = estimated_distance_km(pset, TripConfig(initial_soc=soc), b)
             s = run_trip(pset, TripConfig(initial_soc=soc, distance_km=required_km, seed=10 * i + j)).summary()
             rows.append((soc, b, required_km, best_km, s["obtained_km"], s["distance_error_pct"], s["outcome"]))
         if i == 0:   # a trip asking for 15 % more than the best the controller can do
@@ -203,19 +202,21 @@ def test_table_4_10_grid(pset):
     print("\n" + table)
     # the criterion needs a controller whose largest beta2 buys > 11 % of range over beta2 = 0
     # (the thesis's buys ~20-30 %); otherwise no trial would be held to it and the test proves nothing
-    assert any(r[2] < 0.9 * r[3] for r in rows), "xi(beta2) span too small for the criterion:\n" + table
     held = [r for r in rows if r[2] < 0.9 * r[3]]
+    assert len(held) == 6, "xi(beta2) span too small for the criterion:\n" + table
     # Where the loop can move beta2 both ways (the middle region) the trip ends within 1.5 %.
     for r in held:
-        if 0.0 < r[1] < pset.controller.beta2_max:
+        if r[1] > 0.0:
             assert abs(r[5]) <= 1.5, table
-    # In the beta2 = 0 region beta2 cannot go lower: the loop guarantees only that the trip is not
-    # short by more than 1.5 %. A surplus above 1.5 % is the estimator's bias at beta2 = 0 (measured
-    # +1.9 % and +3.8 % at 15 % and 20 % SoC, benchmarks/RESULTS.md), as in the thesis's Table 5.6
-    # minimum-beta2 row (+5.5 %); the issue's criterion is not met there and issue #8 says so.
+    # In the beta2 = 0 region beta2 cannot go lower: energy the loop saves against a forecast that
+    # turned out pessimistic cannot be spent again. No trip is short by more than 1.5 %; the surplus
+    # stays under 3 % (measured up to +2.6 %, benchmarks/RESULTS.md; the thesis's own
+    # minimum-beta2 rows end +5.5 % on the bench, Table 5.6). The issue's 1.5 % is not met there.
     for r in held:
         if r[1] == 0.0:
-            assert r[5] >= -1.5, table
+            assert -1.5 <= r[5] <= 3.0, table
+    # the autonomous region (beta2 = 5, not held to the criterion) lands close with the noisy estimate
+    assert all(r[5] > -5.0 for r in rows), table
 
 
 @pytest.mark.slow
@@ -243,7 +244,7 @@ def test_controller_and_estimate_use_the_model_parameters(pset):
     truth = run_trip(heavy, cfg, controller_factory=factory, model_params=pset).summary()
     assert set(seen) == {150.0}
     nominal = run_trip(pset, cfg, controller_factory=SpeedController).summary()
-    assert truth["xi_curves"]["wltc-class-1"] == nominal["xi_curves"]["wltc-class-1"]
+    assert truth["xi_curves"] == nominal["xi_curves"] and "wltc-class-1:rural" in truth["xi_curves"]
     assert truth["xi_ws_per_m"] > nominal["xi_ws_per_m"]
 
 

@@ -92,6 +92,8 @@ def build() -> dict:
                 "sample_time_s": "§4.5 (1 s)", "beta2_max": "§4.4 (up to 5 for autonomous use)",
                 "energy_loop_period_s": "§4.5.2 (every 1000 s)",
                 "energy_loop_min_period_s": "ecobench default: refines the 1000 s period near the end of a trip", "style_window_s": "§4.4.1 (100 s windows)",
+                "torque_noise_fraction": "§4.5.1 (15 % of T_max)", "speed_noise_fraction": "§4.5.1 (5 % of v_max)",
+                "xi_estimate_noise_s": "ecobench default: noisy open-loop driving behind each xi(beta2) point (docs/method.md)",
             },
         },
     }

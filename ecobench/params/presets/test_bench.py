@@ -105,7 +105,13 @@ def build() -> dict:
             "horizon_steps": 10, "control_horizon_steps": 10, "sample_time_s": 1.0,
             "beta1": 1.0, "beta2": 1.0, "beta2_min": 0.0, "beta2_max": 2.0,
             "energy_loop_period_s": 1000.0, "style_window_s": 100.0,
+            "torque_noise_fraction": 0.03, "speed_noise_fraction": 0.05,
             "sources": {"beta2_max": "Table 5.5 (beta2 0-2 on the bench)", "sample_time_s": "§4.5",
+                        "torque_noise_fraction": "assumed: bench torque ripple ~3 Nm; the §4.5.1 simulation amplitude "
+                                                 "(15 % of 98 Nm = +-70 N at the 0.21 m roller) is 3-9x the bench's road "
+                                                 "load, which its Table 5.6 errors (< 5.5 %) rule out",
+                        "speed_noise_fraction": "§5.2.5 (0.4 m/s RMS speed error: +-0.7 m/s bound = 5 % of 14 m/s)",
+                        "xi_estimate_noise_s": "ecobench default: noisy open-loop driving behind each xi(beta2) point (docs/method.md)",
                         "horizon_steps": "§4.5 (Np = 10)", "control_horizon_steps": "§4.5 (Nc = 10)",
                         "energy_loop_period_s": "§4.5.2", "energy_loop_min_period_s": "ecobench default: refines the 1000 s period near the end of a trip",
                         "style_window_s": "§4.4.1 (100 s windows)"},
