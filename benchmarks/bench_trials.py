@@ -5,14 +5,24 @@ Prints, for 1 and 2 local workers:
 1. the engine's own throughput and speed-up on a CPU-bound stand-in trial (fixed work per trial,
    so the speed-up measures the engine and the machine, not the trip code);
 2. real closed-loop trips (``ecobench.sim.trip.run_trip``, Forest-Litio preset, a 20 km trip on
-   WLTC class 1 with the energy loop): measured trials/s, the per-trial wall time and the
-   first-trial warm-up of each process (the xi(beta2) curves are computed once per process), and
-   the extrapolated time of 1,000 trials (target < 10 min on 2 cores).
+   WLTC class 1 with the energy loop, initial SoC ``--soc``): measured trials/s, the per-trial
+   wall and CPU time, the steady throughput once every worker has finished its first trial (the
+   first one loads CasADi, the compiled NMPC and the xi(beta2) curves), the speed-up 1 -> 2
+   workers and the extrapolated time of 1,000 trials (target < 10 min on 2 cores).
+
+The machine is shared: each line gives the load average before it, and the trials' own CPU time
+(``cpu_s``), which does not depend on the other jobs, is printed beside the wall times.
+
+At ``--soc 0.11`` (the default) the 20 km trip has energy to spare: the energy loop stays at
+beta2 = 0 and the trip stops once the distance is passed (outcome ``surplus``). ``--soc 0.085``
+makes the 20 km close to the autonomy: the loop works at beta2 ~ 2, where the NMPC needs
+5-60 SQP iterations per step, about 2.5x the CPU per trip.
 
 Usage::
 
     /work/venv/bin/python benchmarks/bench_trials.py                 # both parts
-    /work/venv/bin/python benchmarks/bench_trials.py --real-trials 0 # engine only
+    /work/venv/bin/python benchmarks/bench_trials.py --engine-trials 0 --real-trials 24
+    /work/venv/bin/python benchmarks/bench_trials.py --engine-trials 0 --real-trials 12 --soc 0.085
     /work/venv/bin/python benchmarks/bench_trials.py --full 1000     # really run 1,000 trips on 2 workers
 """
 
@@ -64,17 +74,26 @@ def load() -> str:
     return "load average %.1f" % os.getloadavg()[0]
 
 
-def real(trials: int, workers: int, results: Path) -> dict:
+def real(trials: int, workers: int, results: Path, soc: float = 0.11) -> dict:
     from ecobench.sim.trip import TripConfig
 
-    config = TripConfig(cycle="wltc-class-1", distance_km=20.0, initial_soc=0.11)
+    config = TripConfig(cycle="wltc-class-1", distance_km=20.0, initial_soc=soc)
+    finished: list[float] = []
+    t0 = time.perf_counter()
     res = run_trip_trials(load_preset("forest-litio"), config, trials=trials, seed=2026, workers=workers,
-                          results_path=results)
+                          results_path=results, progress=lambda _: finished.append(time.perf_counter() - t0))
     walls = res.table["wall_s"].to_numpy()
+    cpus = res.table["cpu_s"].to_numpy()
     s = res.summary()
-    return {"trials_per_s": trials / res.wall_s, "cpu_s": float(res.table["cpu_s"].sum()), "wall_s": res.wall_s, "median_trial_s": float(np.median(walls)),
+    # steady throughput: trials finished after every worker finished its first one, over that time
+    steady = ((len(finished) - workers) / (finished[-1] - finished[workers - 1])
+              if len(finished) > workers and finished[-1] > finished[workers - 1] else float("nan"))
+    return {"trials_per_s": trials / res.wall_s, "steady_trials_per_s": steady, "first_done_s": finished[workers - 1],
+            "cpu_s": float(cpus.sum()), "median_cpu_s": float(np.median(cpus)), "wall_s": res.wall_s,
+            "median_trial_s": float(np.median(walls)),
             "max_trial_s": float(walls.max()), "completion": s["completion_probability"],
             "error_pct": s["distance_error_pct"], "failed": s["failed_trials"],
+            "outcomes": res.table["outcome"].value_counts().to_dict(),
             "solve_median_ms": 1e3 * (s["solve_time_s"]["median"] or float("nan"))}
 
 
@@ -82,7 +101,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--engine-trials", type=int, default=16)
     ap.add_argument("--engine-work", type=int, default=5_000_000, help="loop iterations of one stand-in trial")
-    ap.add_argument("--real-trials", type=int, default=4)
+    ap.add_argument("--real-trials", type=int, default=16)
+    ap.add_argument("--soc", type=float, default=0.11, help="initial SoC of the 20 km trip (0.085: tight, energy loop at beta2 ~ 2)")
     ap.add_argument("--full", type=int, default=0, help="run this many real trips on 2 workers and time them")
     args = ap.parse_args()
 
@@ -101,32 +121,36 @@ def main() -> None:
         if args.real_trials:
             # warm the xi-curve cache (memory + disk, ecobench.sim.studies) once, so that both worker
             # counts measure steady-state trips; the warm-up is reported on its own
-            warm = real(1, 1, Path(tmp) / "warm.csv")
+            warm = real(1, 1, Path(tmp) / "warm.csv", args.soc)
             print(f"warm-up: one real trip incl. its xi(beta2) curves (unless already on disk): {warm['wall_s']:.1f} s")
             out = {}
             for w in (1, 2):
                 before = load()
-                out[w] = {**real(args.real_trials, w, Path(tmp) / f"real{w}.csv"), "load": before}
+                out[w] = {**real(args.real_trials, w, Path(tmp) / f"real{w}.csv", args.soc), "load": before, "after": load()}
             for w, r in out.items():
-                print(f"real 20 km trips, {w} worker(s), {args.real_trials} trials ({r['load']}): {r['trials_per_s']:.4f} trials/s "
-                      f"(wall {r['wall_s']:.1f} s; per trial median {r['median_trial_s']:.1f} s, first/max "
-                      f"{r['max_trial_s']:.1f} s incl. xi curves; NMPC median {r['solve_median_ms']:.2f} ms; "
-                      f"completed {r['completion']:.2f}; distance error mean {r['error_pct']['mean']:+.2f} %, "
+                print(f"real 20 km trips (SoC {args.soc:g}), {w} worker(s), {args.real_trials} trials ({r['load']} before, "
+                      f"{r['after']} after): {r['trials_per_s']:.3f} trials/s overall, {r['steady_trials_per_s']:.3f} steady "
+                      f"(wall {r['wall_s']:.1f} s, first trial done after {r['first_done_s']:.1f} s; per trial median wall "
+                      f"{r['median_trial_s']:.2f} s, CPU {r['median_cpu_s']:.2f} s, max wall {r['max_trial_s']:.1f} s; NMPC median "
+                      f"{r['solve_median_ms']:.2f} ms; outcomes {r['outcomes']}; distance error mean {r['error_pct']['mean']:+.2f} %, "
                       f"worst {r['error_pct']['worst']:+.2f} %; failed {r['failed']}; trials' CPU {r['cpu_s']:.1f} s = "
                       f"{r['cpu_s'] / (w * r['wall_s']):.0%} of worker time)")
-            r2 = out[2]
-            steady = r2["median_trial_s"] / 2.0     # two processes in parallel
-            extrapolated = warm["wall_s"] + 1000 * steady
-            cpu_per_trial = out[1]["cpu_s"] / args.real_trials
-            print(f"CPU per trip {cpu_per_trial:.1f} s: on 2 free cores 1,000 trials would take "
-                  f"{(warm['wall_s'] + 1000 * cpu_per_trial / 2) / 60:.1f} min")
-            print(f"speed-up real 1 -> 2 workers: {out[2]['trials_per_s'] / out[1]['trials_per_s']:.2f}x")
+            r1, r2 = out[1], out[2]
+            cpu_per_trial = r1["cpu_s"] / args.real_trials
+            print(f"CPU per trip {cpu_per_trial:.2f} s (1 worker): on 2 free cores 1,000 trials would take "
+                  f"{1000 * cpu_per_trial / 2 / 60:.1f} min + start-up")
+            print(f"speed-up real 1 -> 2 workers: {r2['trials_per_s'] / r1['trials_per_s']:.2f}x overall, "
+                  f"{r2['steady_trials_per_s'] / r1['steady_trials_per_s']:.2f}x steady (start-up excluded)")
+            extrapolated = r2["first_done_s"] + 1000 / r2["steady_trials_per_s"]
             print(f"extrapolated 1,000 trials on 2 workers: {extrapolated / 60:.1f} min "
-                  f"(warm-up {warm['wall_s']:.0f} s + 1000 x {r2['median_trial_s']:.1f} s / 2); target < 10 min")
+                  f"(start-up {r2['first_done_s']:.0f} s + 1000 / {r2['steady_trials_per_s']:.3f} trials/s); target < 10 min")
         if args.full:
+            before = load()
             t0 = time.perf_counter()
-            r = real(args.full, 2, Path(tmp) / "full.csv")
-            print(f"measured {args.full} real trials on 2 workers: {(time.perf_counter() - t0) / 60:.1f} min")
+            r = real(args.full, 2, Path(tmp) / "full.csv", args.soc)
+            print(f"measured {args.full} real trials (SoC {args.soc:g}) on 2 workers ({before} before, {load()} after): "
+                  f"{(time.perf_counter() - t0) / 60:.1f} min, trials' CPU {r['cpu_s'] / 60:.1f} min "
+                  f"({r['cpu_s'] / args.full:.2f} s per trial), outcomes {r['outcomes']}")
 
 
 if __name__ == "__main__":

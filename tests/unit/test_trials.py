@@ -427,3 +427,7 @@ def test_bound_to_the_real_run_trip(tmp_path):
     assert t["ambient_c"].between(20.0, 30.0).all()
     assert set(t["outcome"]) <= {"completed", "short", "surplus"}
     assert any("held fixed" in n for n in res.summary()["notes"])
+    # the real trip on two spawned worker processes: the same table as in this process
+    pooled = run_trip_trials(load_preset("forest-litio"), config, trials=2, seed=1, workers=2)
+    pd.testing.assert_frame_equal(res.deterministic_table().drop(columns="results_path", errors="ignore"),
+                                  pooled.deterministic_table())
