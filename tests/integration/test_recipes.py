@@ -40,7 +40,7 @@ def test_shipped_recipes_pass_check(cli, name):
 
 def test_bench_recipe_covers_the_pipeline_and_the_table_5_6_grid(cli):
     steps = json.loads(cli("recipe", "check", RECIPES / "bench.toml", "--json")[1])["steps"]
-    for needed in ("throttle", "torque-limit", "efficiency", "efficiency-picture", "thermal-inverter", "thermal-battery"):
+    for needed in ("throttle", "torque-limit", "efficiency", "efficiency-picture", "thermal-inverter", "thermal-battery", "sweep"):
         assert needed in steps
     trips = [s for s in steps if s.startswith("trip-")]
     assert sorted(trips) == sorted(f"trip-soc{soc}-{region}" for soc in (100, 50, 20) for region in ("max", "middle", "min"))
