@@ -5,7 +5,7 @@ coefficient xi (Ws/m) the controller reaches at each beta2. :func:`xi_curve` com
 thesis does, by open-loop runs: the NMPC drives the nominal plant (flat road) over passes of the
 profile for every beta2 of a grid, and xi = energy drawn / distance covered. The passes carry the
 trip's disturbances (SPEC §8, the estimator's own seeds, ``[controller] xi_estimate_noise_s`` of
-driving per point) and the curve is anchored at the noise-free first point (see :func:`_anchored`).
+driving per point) and the curve is anchored at the noise-free value at beta2_min (see :func:`_anchored`).
 
 Curves are cached in memory, keyed by the parameter set's hash, the profile, the grid, the SoC
 and the substep, so a trip (or many trials in one process) computes each profile once. They are
@@ -202,8 +202,10 @@ def xi_curve(params: ParameterSet, profile: str, grid: Sequence[float] | None = 
     def compute() -> list[tuple[float, float, float]]:
         points = [_point([run(b, seed) for seed in seeds], cycle) for b in grid]
         if seeds != (None,):
-            # anchored at the noise-free first point: see :func:`_anchored`
-            points = _anchored(points, _point([run(grid[0], None)], cycle)[0])
+            # anchored at the noise-free point at beta2_min (pure tracking): see :func:`_anchored`
+            anchor = controller_section(params).beta2_min
+            noisy = points[grid.index(anchor)][0] if anchor in grid else _point([run(anchor, s) for s in seeds], cycle)[0]
+            points = _anchored(points, noisy, _point([run(anchor, None)], cycle)[0])
         return points
 
     if controller_factory is not None:  # a caller's controller: never cached
@@ -231,20 +233,20 @@ def _point(runs: Sequence[OpenLoopRun], cycle: Cycle) -> tuple[float, float, flo
     return xi, distance / (len(runs) * cycle.distance_m), distance / duration if duration > 0 else 0.0
 
 
-def _anchored(points: list[tuple[float, float, float]], xi_clean_first: float) -> list[tuple[float, float, float]]:
-    """Noisy points rescaled so the first equals the noise-free xi there.
+def _anchored(points: list[tuple[float, float, float]], xi_noisy_anchor: float,
+              xi_clean_anchor: float) -> list[tuple[float, float, float]]:
+    """Noisy points rescaled by ``xi_clean_anchor / xi_noisy_anchor``, both at ``beta2_min``.
 
-    At the bottom of the grid (beta2 = 0, pure tracking) the disturbances change xi little and
+    At the bottom of the range (beta2 = 0, pure tracking) the disturbances change xi little and
     without bias (closed-loop trips at beta2 = 0 averaged 0.6 +- 1 % above the noise-free value),
     while one estimate's noisy passes scatter by 1-3 % (a 433 s rural pass alone by 5 %). The
     ratio of two noisy points driven with the same seeds is far more precise (common random
-    numbers), so the curve is ``xi_clean(first) * xi_noisy(beta2) / xi_noisy(first)``: the
+    numbers), so the curve is ``xi_clean(min) * xi_noisy(beta2) / xi_noisy(min)``: the
     noise-free level, with the efficiency the disturbances take away at larger beta2.
     """
-    base = points[0][0]
-    if not (np.isfinite(base) and base > 0 and np.isfinite(xi_clean_first)):
+    if not (np.isfinite(xi_noisy_anchor) and xi_noisy_anchor > 0 and np.isfinite(xi_clean_anchor)):
         return points
-    return [(xi * xi_clean_first / base, coverage, speed) for xi, coverage, speed in points]
+    return [(xi * xi_clean_anchor / xi_noisy_anchor, coverage, speed) for xi, coverage, speed in points]
 
 
 def _curve_from_points(grid: tuple, points: list[tuple[float, float, float]], profile: str) -> XiCurve:

@@ -47,7 +47,7 @@ def test_a_noisy_pass_is_seeded(pset, hop):
     assert a.energy_ws != c.energy_ws and a.energy_ws != clean.energy_ws
 
 
-def test_noisy_curve_is_anchored_at_the_noise_free_first_point(pset, hop):
+def test_noisy_curve_is_anchored_at_the_noise_free_beta2_min(pset, hop):
     grid = (0.0, 2.0, 5.0)
     p = with_noise_s(pset, 1000.0)
     clean = studies.xi_curve(p, hop, grid, controller_factory=SpeedController, noise=False)
@@ -61,3 +61,11 @@ def test_noisy_curve_is_anchored_at_the_noise_free_first_point(pset, hop):
     xi = {b: sum(r.energy_ws for r in rs) / sum(r.distance_m for r in rs) for b, rs in runs.items()}
     assert noisy.xi_ws_per_m[2] == pytest.approx(clean.xi_ws_per_m[0] * xi[5.0] / xi[0.0], rel=1e-12)
     assert noisy.speed_mps is not None and np.all(noisy.speed_mps > 0)
+
+
+def test_a_grid_without_beta2_min_is_anchored_there_too(pset, hop):
+    """A fixed-beta2 trip asks for a one-point curve; its level still comes from beta2_min."""
+    p = with_noise_s(pset, 600.0)
+    full = studies.xi_curve(p, hop, (0.0, 2.0), controller_factory=SpeedController)
+    single = studies.xi_curve(p, hop, (2.0,), controller_factory=SpeedController)
+    assert single.xi_ws_per_m[0] == pytest.approx(full.xi_ws_per_m[1], rel=1e-12)
