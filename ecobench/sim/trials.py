@@ -482,9 +482,28 @@ def _solve_stats(t: pd.DataFrame) -> dict:
 # ------------------------------------------------------------------ the run
 
 
+#: closed-loop modules beyond the xi-curve ones whose source decides a trial (resume identity)
+LOOP_MODULES = ("ecobench.sim.trip", "ecobench.sim.trials", "ecobench.sim.disturbances", "ecobench.control.energy_loop",
+                "ecobench.control.road_forecast", "ecobench.control.style_estimator", "ecobench.control.fuzzy")
+
+
+def code_version() -> str:
+    """Hash of the code that decides a trial: the xi-curve fingerprint and the closed-loop modules."""
+    import importlib
+
+    from ecobench.sim.studies import code_fingerprint
+
+    h = hashlib.sha256(code_fingerprint().encode())
+    for name in LOOP_MODULES:
+        h.update(Path(importlib.import_module(name).__file__).read_bytes())
+    return h.hexdigest()
+
+
 def run_key(params: ParameterSet, config: Any, spec: TrialSpec, seed: int, trip_fn: Callable) -> str:
-    """A short hash of everything that decides the trials' outcomes (not the trial count)."""
+    """A short hash of everything that decides the trials' outcomes (not the trial count), the code
+    included, so ``--resume`` never mixes rows of two code versions."""
     blob = json.dumps({
+        "code": code_version(),
         "params": params.model_dump(mode="json", exclude={"meta"}),
         "config": dataclasses.asdict(config) if dataclasses.is_dataclass(config) else repr(config),
         "spec": dataclasses.asdict(spec), "seed": seed,

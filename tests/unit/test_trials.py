@@ -284,6 +284,19 @@ def test_existing_or_foreign_results_refused_and_untouched(params, tmp_path):
         run(params, trials=4, results_path=junk, resume=True)
 
 
+def test_results_of_other_code_are_not_resumed(params, tmp_path, monkeypatch):
+    """The run key includes the code: resuming after an edit of the closed loop is refused, not mixed."""
+    from ecobench.sim import trials
+
+    out = tmp_path / "trials.csv"
+    run(params, trials=3, results_path=out)
+    before = file_sha256(out)
+    monkeypatch.setattr(trials, "code_version", lambda: "edited")
+    with pytest.raises(InputError, match="another run"):
+        run(params, trials=4, results_path=out, resume=True)
+    assert file_sha256(out) == before
+
+
 @pytest.mark.parametrize("kwargs,match", [
     ({"trials": 0}, "trials"), ({"seed": -1}, "seed"), ({"workers": 0}, "workers"),
     ({"workers": 2, "scheduler": "tcp://localhost:1"}, "either"), ({"resume": True}, "results-out"),
