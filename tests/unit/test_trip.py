@@ -271,3 +271,13 @@ def test_xi_curve_cache_on_disk_is_bit_identical(pset, tmp_path, monkeypatch):
     assert fixed.xi_ws_per_m.tobytes() == first.xi_ws_per_m.tobytes()
     monkeypatch.setenv("ECOBENCH_XI_CACHE", "0")
     assert studies.cache_dir() is None
+
+
+def test_without_the_road_forecast_one_profile_curve_serves_every_road(pset):
+    """``road_forecast=False`` is the thesis's loop: one xi(beta2) of the estimated profile."""
+    s = trip(pset, initial_soc=0.1, distance_km=20.0, road_forecast=False).summary()
+    assert set(s["xi_curves"]) == {"wltc-class-1"}
+    assert s["beta2_mode"] == "energy loop" and s["energy_loop_history"]
+    assert all(set(c["factor"]) == {"all"} for c in s["xi_curve_calibration"])
+    with_forecast = trip(pset, initial_soc=0.1, distance_km=20.0).summary()
+    assert {"wltc-class-1:urban", "wltc-class-1:rural"} <= set(with_forecast["xi_curves"])
