@@ -393,7 +393,10 @@ class NmpcController:
             # needs more than the default 50 sweeps (else the solve stops without a status)
             "max_iter_eig": 1000,
             "max_iter": self.max_iter,
-            "tol_du": 1e-3,
+            # stationarity in the scaled variables: 1e-2 instead of 1e-3 saves ~3-5 SQP iterations
+            # per solve at beta2 >= 1 (the dual residual falls linearly there) and moves the closed
+            # loop by < 0.2 % of distance (benchmarks/RESULTS.md, "NMPC dual tolerance")
+            "tol_du": 1e-2,
             "tol_pr": 1e-6,
             "print_header": False,
             "print_iteration": False,
