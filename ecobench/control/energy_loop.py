@@ -85,10 +85,6 @@ class XiCurve:
         """Predicted xi at ``beta2`` (linear interpolation; held constant beyond the grid)."""
         return float(np.interp(beta2, self.beta2, self.xi_ws_per_m))
 
-    def scaled(self, factor: float) -> XiCurve:
-        """This curve with every xi multiplied by ``factor`` (a calibration); speeds unchanged."""
-        return XiCurve(self.beta2, self.xi_ws_per_m * factor, profile=self.profile, speed_mps=self.speed_mps)
-
     def smallest_beta2_meeting(self, xi_required_ws_per_m: float) -> float:
         """The smallest beta2 with xi(beta2) <= the requirement; the grid ends when none/all do."""
         b, xi, req = self.beta2, self.xi_ws_per_m, float(xi_required_ws_per_m)
