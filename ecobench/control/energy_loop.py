@@ -25,6 +25,8 @@ loop also integrates: an overspend early in the trip raises the requirement's st
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -160,7 +162,7 @@ class EnergyLoop:
                   energy_remaining_ws: float, distance_remaining_m: float) -> float:
         """The beta2 to use now; recomputed on the first call and then every ``period_s``."""
         values = (time_s, energy_used_ws, distance_m, energy_remaining_ws, distance_remaining_m)
-        if any(np.isnan(v) for v in values):
+        if any(math.isnan(v) for v in values):
             raise InputError(f"energy loop inputs must not be NaN, got {values}")
         if self._next_update_s is None or time_s >= self._next_update_s - 1e-9:
             self._update(*values)

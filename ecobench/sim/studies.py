@@ -359,7 +359,7 @@ def _make_controller(params: ParameterSet, factory: Callable | None):
         return factory(params)
     from ecobench.control.nmpc import NmpcController
 
-    return NmpcController(params)
+    return NmpcController(params, count_iterations=False)
 
 
 #: part labels of :func:`sweep_table`: a cycle's urban and rural parts, or the whole cycle

@@ -280,7 +280,7 @@ def run_trip(params: ParameterSet, config: TripConfig, progress: Callable[[float
     if controller_factory is None:
         from ecobench.control.nmpc import NmpcController
 
-        controller = NmpcController(model)
+        controller = NmpcController(model, count_iterations=False)   # the trip reports times, not iterations
     else:
         controller = controller_factory(model)
     return _TripLoop(params, config, setup, controller, progress, controller_factory, model).run()
@@ -324,6 +324,7 @@ class _TripLoop:
         self.window_profiles: list[str] = []
         self.loop = None
         self.curve = None
+        self._xi_memo = (None, float("nan"), float("nan"))
         self.forecast = None
         self.calibrations: list[dict] = []
         self.factor = 1.0
@@ -527,13 +528,23 @@ class _TripLoop:
 
     def _row(self, s, v_ref, v_seen, cmd, beta2, estimate, fallback) -> tuple:
         xi = s.energy_drawn_ws / s.distance_m if s.distance_m > 1.0 else float("nan")
-        xi_est = self.curve.xi_at(beta2) if self.curve is not None else float("nan")
+        xi_est = self._xi_estimate(beta2)
         remaining = self.plant.remaining_energy_ws()
         expected = s.distance_m + remaining / xi_est if xi_est > 0 else float("nan")
         latest = self.style.latest
         return (s.time_s, s.distance_m, s.speed_mps, v_seen, v_ref, cmd, s.torque_nm, s.battery_power_w, s.soc,
                 s.energy_drawn_ws, s.temperatures_c["battery"], s.temperatures_c["inverter"], s.grade_pct, beta2,
                 xi, xi_est, expected, latest.style if latest else "", fallback)
+
+    def _xi_estimate(self, beta2: float) -> float:
+        """The current curve's xi at ``beta2`` (kept between changes: beta2 moves every period)."""
+        if self.curve is None:
+            return float("nan")
+        curve, b, xi = self._xi_memo
+        if curve is not self.curve or b != beta2:
+            xi = self.curve.xi_at(beta2)
+            self._xi_memo = (self.curve, beta2, xi)
+        return xi
 
     # -- results -------------------------------------------------------------------------------
     def _result(self, rows, solve_times, failures, fallbacks, outcome_stop) -> TripResult:
