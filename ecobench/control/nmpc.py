@@ -420,6 +420,9 @@ class NmpcController:
             "calc_lam_p": False,  # the parameter sensitivities are not used; computing them costs more than the solve
             "no_nlp_grad": True,  # nor the gradient function nlpsol would build for them
             "record_time": False,
+            # a trial step of the line search far outside the model's range can evaluate to inf;
+            # the line search rejects it (CasADi would print a warning for each one)
+            "show_eval_warnings": False,
         }
         ws = ca.SX.sym("w_scaled", 2 * n)
         cost, g = ca.substitute([cost, g], [w], [ws * self._scale])
