@@ -446,7 +446,10 @@ class _TripLoop:
         Windows are counted by cycle over the whole trip (a single window is right ~72 % of the
         time, ~500 s of evidence 88 %, thesis §4.4.1), so one period of odd windows does not swap the
         curves; within the winning cycle the most frequent profile of the recent windows is taken
-        (ties go to the most recent).
+        (ties go to the most recent). The new profile is taken only when its curves explain the
+        energy measured over the finished periods better than the current ones: the style windows
+        classify speed and acceleration, not energy, and on a scaled test bench (half-speed WLTC)
+        they call every window "relaxed", whose full-size profile predicts twice the energy drawn.
         """
         from ecobench.control.style_estimator import split_profile
 
@@ -461,8 +464,14 @@ class _TripLoop:
         profile = next(p for p in reversed(recent) if counts[p] == max(counts.values()))
         if self.road_profiles(profile) != self.road_profiles(self.profile):
             forecast = self._forecast(profile)
-            if forecast is not None:
+            if forecast is not None and self._prediction_error(forecast) < self._prediction_error(self.forecast):
                 self.profile, self.forecast = profile, forecast
+
+    def _prediction_error(self, forecast) -> float:
+        """``|energy predicted / energy measured - 1|`` over the finished periods (unscaled curves)."""
+        predicted = sum(sum(forecast.energy_ws(road_m, beta2).values()) for beta2, road_m, _ in self.periods)
+        measured = sum(sum(road_ws.values()) for _, _, road_ws in self.periods)
+        return abs(predicted / measured - 1.0) if measured > 0 else 0.0
 
     def _calibration(self) -> dict[str, float]:
         """Per road category: energy measured / energy the curves predict over the finished periods."""

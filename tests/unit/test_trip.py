@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from ecobench.data.cycles import load_cycle
 from ecobench.errors import InputError
 from ecobench.fit.result import jsonable
 from ecobench.models.vehicle import wheel_torque_for_nm
@@ -116,6 +117,25 @@ def test_driven_cycle_and_style_estimates(pset):
     assert s["driven_cycle"] == "wltc-class-2:urban"
     assert sum(s["style_counts"].values()) == len(s["style_estimates"]) > 5
     assert {e["style"] for e in s["style_estimates"]} <= {"relaxed", "normal", "dynamic"}
+
+
+def _profiles_used(summary: dict) -> set[str]:
+    return {h["profile"] for h in summary["energy_loop_history"]}
+
+
+def test_style_profile_taken_only_when_it_explains_the_energy_better(pset, tmp_path):
+    """A half-speed WLTC (a scaled test bench) reads as 'relaxed' in every window; the relaxed
+    profile's full-size curves predict far more energy than is drawn, so the trip keeps its own
+    cycle. A rider expected on that slow cycle who drives the full-size one ('normal' windows)
+    does get the normal profile's curves: they explain the energy drawn."""
+    wltc = load_cycle("wltc-class-1")
+    slow = tmp_path / "wltc-half.csv"
+    pd.DataFrame({"time_s": wltc.time_s, "speed_mps": 0.5 * wltc.speed_mps}).to_csv(slow, index=False)
+    bench = trip(pset, cycle=str(slow), initial_soc=0.08, distance_km=30.0).summary()
+    assert bench["style_counts"].get("relaxed", 0) > 0.8 * sum(bench["style_counts"].values())
+    assert _profiles_used(bench) == {str(slow)}
+    rider = trip(pset, cycle=str(slow), driven_cycle="wltc-class-1", initial_soc=0.08, distance_km=20.0).summary()
+    assert any(p.startswith("wltc-class-1") for p in _profiles_used(rider)), _profiles_used(rider)
 
 
 def test_route_shorter_than_the_trip_is_repeated_and_said(pset, tmp_path):
