@@ -33,6 +33,9 @@ import numpy as np
 
 from ecobench.errors import InputError
 
+#: relative tolerance of :meth:`XiCurve.smallest_beta2_meeting` (float rounding of the distance fixed point)
+MEET_RTOL = 1e-9
+
 #: below this distance covered, no xi is measured (the first metres say nothing about the trip)
 MIN_MEASURED_DISTANCE_M = 1.0
 
@@ -88,15 +91,24 @@ class XiCurve:
         return float(np.interp(beta2, self.beta2, self.xi_ws_per_m))
 
     def smallest_beta2_meeting(self, xi_required_ws_per_m: float) -> float:
-        """The smallest beta2 with xi(beta2) <= the requirement; the grid ends when none/all do."""
+        """The smallest beta2 with xi(beta2) <= the requirement; the grid ends when none/all do.
+
+        A requirement within rounding (``MEET_RTOL``) of a grid value counts as met there: a trip
+        asking exactly for the estimator's beta2 = 0 autonomy starts at beta2 = 0 even where the
+        curve is flat after its first point (a flat segment would otherwise move it to the
+        segment's far end).
+        """
         b, xi, req = self.beta2, self.xi_ws_per_m, float(xi_required_ws_per_m)
         if np.isnan(req):
             raise InputError("required xi is NaN")
-        if xi[0] <= req:
+        met = req * (1.0 + MEET_RTOL) if np.isfinite(req) else req
+        if xi[0] <= met:
             return float(b[0])
-        if xi[-1] > req:
+        if xi[-1] > met:
             return float(b[-1])
-        i = int(np.argmax(xi <= req))           # first grid point meeting it; xi[i-1] > req >= xi[i]
+        i = int(np.argmax(xi <= met))           # first grid point meeting it; xi[i-1] > req
+        if xi[i] > req:                          # met there only within rounding
+            return float(b[i])
         frac = (xi[i - 1] - req) / (xi[i - 1] - xi[i])
         return float(b[i - 1] + frac * (b[i] - b[i - 1]))
 

@@ -39,6 +39,13 @@ def test_flat_segment_gives_its_smallest_end():
     assert c.smallest_beta2_meeting(50.0) == pytest.approx(1.0)
 
 
+def test_requirement_at_a_grid_value_up_to_rounding_is_met_there():
+    """A trip asking for exactly the beta2 = 0 autonomy starts at beta2 = 0, flat segment or not."""
+    c = XiCurve(np.array([0.0, 0.5, 1.0]), np.array([50.0, 50.0, 45.0]))
+    assert c.smallest_beta2_meeting(50.0 * (1 - 1e-12)) == 0.0
+    assert c.smallest_beta2_meeting(50.0 * (1 - 1e-6)) > 0.5   # a real shortfall still moves it
+
+
 def test_monotone_enforced_with_flag():
     raw = np.array([80.0, 60.0, 62.0, 45.0, 46.0])
     c = XiCurve(BETA2, raw)
