@@ -599,17 +599,9 @@ class NmpcController:
         """``((buffer, evaluate), (buffer, evaluate))`` of the solver and the prediction function,
         bound to the slices of the packed arrays (made once per controller)."""
         if self._buffers is None:
-            made = []
-            for fn, (arr_in, arr_out, (cin, cout)) in ((self._solver, (self._packed_in, self._packed_out,
-                                                                       (self._in_cuts, self._out_cuts))),
-                                                       (self._trajectory, (self._traj_in, self._traj_out, self._traj_cuts))):
-                buffer, evaluate = fn.buffer()
-                for i in range(len(cin) - 1):
-                    buffer.set_arg(i, memoryview(arr_in[cin[i]:cin[i + 1]]))
-                for j in range(len(cout) - 1):
-                    buffer.set_res(j, memoryview(arr_out[cout[j]:cout[j + 1]]))
-                made.append((buffer, evaluate))
-            self._buffers = tuple(made)
+            cuts_in, cuts_out = self._traj_cuts
+            self._buffers = (_bound_buffer(self._solver, self._packed_in, self._in_cuts, self._packed_out, self._out_cuts),
+                             _bound_buffer(self._trajectory, self._traj_in, cuts_in, self._traj_out, cuts_out))
         return self._buffers
 
     def _predict(self, torque: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -707,6 +699,17 @@ def _horizon_values(values, n: int) -> np.ndarray:
         return np.full(n, float(values))
     values = np.asarray(values, dtype=float).reshape(-1)
     return values if values.size == n else np.broadcast_to(values, (n,))
+
+
+def _bound_buffer(fn: ca.Function, arr_in: np.ndarray, cuts_in, arr_out: np.ndarray, cuts_out):
+    """``(buffer, evaluate)`` of ``fn`` reading input ``i`` from ``arr_in[cuts_in[i]:cuts_in[i+1]]``
+    and writing output ``j`` to ``arr_out[cuts_out[j]:cuts_out[j+1]]`` (no conversion per call)."""
+    buffer, evaluate = fn.buffer()
+    for i in range(len(cuts_in) - 1):
+        buffer.set_arg(i, memoryview(arr_in[cuts_in[i]:cuts_in[i + 1]]))
+    for j in range(len(cuts_out) - 1):
+        buffer.set_res(j, memoryview(arr_out[cuts_out[j]:cuts_out[j + 1]]))
+    return buffer, evaluate
 
 
 def _compile_wanted() -> bool:
