@@ -136,10 +136,9 @@ class EnergyLoop:
         Range the chosen beta2 is clipped to.
     min_period_s
         Shortest period near the end of the trip (default: ``period_s``, the thesis's fixed period).
-        When the remaining distance at the trip's average speed so far takes less than three
-        periods, the next update comes after a third of that time, but not sooner than
-        ``min_period_s``: a fixed 1000 s period leaves the last stretch of a trip uncorrected. (The
-        last period's speed alone misjudges it: a period of stops predicts a long way to go.)
+        When the remaining distance at the recent speed takes less than three periods, the next
+        update comes after a third of that time, but not sooner than ``min_period_s``: a fixed
+        1000 s period leaves the last stretch of a trip uncorrected.
     """
 
     def __init__(self, curve: XiCurve, *, period_s: float = 1000.0, gain: float = 1.0,
@@ -155,7 +154,7 @@ class EnergyLoop:
         self.min_period_s = self.period_s if min_period_s is None else min(float(min_period_s), self.period_s)
         if not (np.isfinite(self.min_period_s) and self.min_period_s > 0):
             raise InputError(f"energy loop minimum period must be > 0 s, got {min_period_s}")
-        self._start: tuple[float, float] | None = None  # time and distance at the first update
+        self._last = (0.0, 0.0)  # time and distance at the last update
         self.gain = float(gain)
         self.beta2_min = float(beta2_min)
         self.beta2_max = float(beta2_max)
@@ -186,8 +185,7 @@ class EnergyLoop:
             else:
                 # skip whole periods the caller jumped over, so updates stay on the period grid
                 self._next_update_s = start + self.period_s * max(1.0, np.floor((time_s - start) / self.period_s) + 1.0)
-            if self._start is None:
-                self._start = (time_s, distance_m)
+            self._last = (time_s, distance_m)
         return float(self.beta2)
 
     @property
@@ -197,7 +195,7 @@ class EnergyLoop:
 
     def _interval(self, time_s: float, distance_m: float, distance_remaining_m: float) -> float:
         """Time to the next update: the period, refined near the end of the trip."""
-        t0, d0 = self._start if self._start is not None else (time_s, distance_m)
+        t0, d0 = self._last
         if self.min_period_s >= self.period_s or time_s <= t0 or distance_m <= d0:
             return self.period_s
         time_left_s = distance_remaining_m / ((distance_m - d0) / (time_s - t0))

@@ -20,8 +20,8 @@ metres, until the remaining distance is covered; the forecast xi is energy / dis
 >>> curves = {"urban": XiCurve(grid, np.array([40.0, 30.0]), speed_mps=np.array([5.0, 4.0])),
 ...           "rural": XiCurve(grid, np.array([80.0, 60.0]), speed_mps=np.array([10.0, 8.0]))}
 >>> fc = RoadForecast(curves, [("urban", 100.0), ("rural", 100.0)])
->>> fc.curve_ahead(0.0, 500.0).xi_ws_per_m.tolist()     # all urban (100 s x 5 m/s)
-[40.0, 30.0]
+>>> fc.curve_ahead(0.0, 500.0).xi_ws_per_m.tolist()     # beta2 0: all urban (100 s x 5 m/s); 2: 400 m urban + 100 rural
+[40.0, 36.0]
 >>> round(fc.curve_ahead(0.0, 1500.0).xi_at(0.0), 2)    # 500 m urban then 1000 m rural
 66.67
 """

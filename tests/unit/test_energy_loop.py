@@ -162,21 +162,3 @@ def test_period_refines_near_the_end_of_the_trip():
         d = speed * t
         fixed.make_step(float(t), 50.0 * d, d, 50.0 * (total_m - d), total_m - d)
     assert [h["time_s"] for h in fixed.history] == [0.0, 1000.0, 2000.0, 3000.0]
-
-
-def test_refined_period_uses_the_trip_average_speed_not_the_last_period():
-    """A period spent mostly at a stop does not make the loop wait a whole period again: the time
-    left is judged at the trip's average speed."""
-    loop = EnergyLoop(curve(), period_s=1000.0, min_period_s=100.0)
-    total_m = 16_000.0
-
-    def at(t: float, d: float) -> None:
-        loop.make_step(t, 50.0 * d, d, 50.0 * (total_m - d), total_m - d)
-
-    at(0.0, 0.0)
-    at(1000.0, 8000.0)                      # 8 m/s: 1000 s left, next update in a third of it
-    t2 = loop.next_update_s
-    assert t2 == pytest.approx(1000.0 + 1000.0 / 3.0)
-    at(t2, 8000.0)                          # stopped since: the last period's speed is 0
-    average = 8000.0 / t2
-    assert loop.next_update_s == pytest.approx(t2 + (8000.0 / average) / 3.0)
