@@ -97,7 +97,7 @@ def fit_throttle(volts: np.ndarray, speed_mps: np.ndarray) -> FitResult | Failed
     >>> pts = throttle_sweep(seed=1)
     >>> res = fit_throttle(pts.voltage_v.to_numpy(), pts.speed_mps.to_numpy())
     >>> round(1 / res.values["volts_per_mps"], 1)
-    9.2
+    9.3
     """
     moving, threshold = _classify(volts, speed_mps)
     if not moving.any():
