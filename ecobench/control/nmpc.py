@@ -381,9 +381,12 @@ class NmpcController:
         self._traj_cuts = (np.cumsum([0, n, n_p]), np.cumsum([0, n + 1, n + 1]))
         self._traj_in = np.zeros(n + n_p)
         self._traj_out = np.zeros(2 * (n + 1))
-        self._constants_packed = False
+        # the lower bounds are the same read-only arrays at every step (_bounds): packed once
+        c = self._in_cuts
+        np.divide(self._lbx0, self._scale, out=self._packed_in[c[2]:c[3]])
+        self._packed_in[c[4]:c[5]] = self._lbg0
         self._solver_built = self._solver
-        self._buffers = None   # the FunctionBuffers of the solver and the prediction, made at the first solve
+        self._solver_buffer = self._trajectory_buffer = None   # FunctionBuffers, made at first use
 
     def _make_functions(self) -> tuple:
         n = self.horizon_steps
@@ -547,12 +550,7 @@ class NmpcController:
         scale, z, c = self._scale, self._packed_in, self._in_cuts
         np.divide(args["x0"], scale, out=z[c[0]:c[1]])
         z[c[1]:c[2]] = args["p"]
-        lbx, lbg = args["lbx"], args["lbg"]
-        if lbx is not self._lbx0 or lbg is not self._lbg0 or not self._constants_packed:
-            # the lower bounds are the same read-only arrays at every step: packed once
-            np.divide(lbx, scale, out=z[c[2]:c[3]])
-            z[c[4]:c[5]] = lbg
-            self._constants_packed = lbx is self._lbx0 and lbg is self._lbg0
+        # lbx and lbg: the constant bounds packed by _step_buffers
         np.divide(args["ubx"], scale, out=z[c[3]:c[4]])
         z[c[5]:c[6]] = args["ubg"]
         lam_x0, lam_g0 = args.get("lam_x0"), args.get("lam_g0")
@@ -580,7 +578,7 @@ class NmpcController:
                 res = self._solver(*(self._packed_in[c[i]:c[i + 1]] for i in range(len(c) - 1)))
                 out[:] = np.concatenate([np.asarray(r, dtype=float).ravel() for r in res])
             else:
-                self._solver_buffers()[0][1]()
+                self._solver_buffer_evaluate()
         except RuntimeError as err:
             if "nlpsol process failed" not in str(err):   # a solver-internal error: a failed attempt
                 out[:] = np.nan
@@ -593,25 +591,24 @@ class NmpcController:
     def _solver_stats(self) -> dict:
         if self._solver is not self._solver_built:
             return self._solver.stats()
-        return self._solver_buffers()[0][0].stats()
+        return self._solver_buffer[0].stats()
 
-    def _solver_buffers(self):
-        """``((buffer, evaluate), (buffer, evaluate))`` of the solver and the prediction function,
-        bound to the slices of the packed arrays (made once per controller)."""
-        if self._buffers is None:
-            cuts_in, cuts_out = self._traj_cuts
-            self._buffers = (_bound_buffer(self._solver, self._packed_in, self._in_cuts, self._packed_out, self._out_cuts),
-                             _bound_buffer(self._trajectory, self._traj_in, cuts_in, self._traj_out, cuts_out))
-        return self._buffers
+    def _solver_buffer_evaluate(self) -> None:
+        """Solve through the solver's FunctionBuffer (bound to the packed arrays at first use)."""
+        if self._solver_buffer is None:
+            self._solver_buffer = _bound_buffer(self._solver, self._packed_in, self._in_cuts, self._packed_out,
+                                                self._out_cuts)
+        self._solver_buffer[1]()
 
     def _predict(self, torque: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Speeds and energies (N + 1 each) of a torque plan from the measured state."""
-        if self._solver is not self._solver_built:
-            return tuple(np.asarray(a, dtype=float).reshape(-1) for a in self._trajectory(torque, p))
         n = self.horizon_steps
+        if self._trajectory_buffer is None:
+            cuts_in, cuts_out = self._traj_cuts
+            self._trajectory_buffer = _bound_buffer(self._trajectory, self._traj_in, cuts_in, self._traj_out, cuts_out)
         self._traj_in[:n] = torque
         self._traj_in[n:] = p
-        self._solver_buffers()[1][1]()
+        self._trajectory_buffer[1]()
         out = self._traj_out.copy()
         return out[:n + 1], out[n + 1:]
 

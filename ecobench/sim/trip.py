@@ -467,22 +467,28 @@ class _TripLoop:
             if forecast is not None and self._prediction_error(forecast) < self._prediction_error(self.forecast):
                 self.profile, self.forecast = profile, forecast
 
+    def _period_energy(self, forecast) -> tuple[Counter, Counter]:
+        """Per road category over the finished periods: energy ``forecast``'s unscaled curves predict
+        at each period's beta2, and energy measured."""
+        predicted: Counter = Counter()
+        measured: Counter = Counter()
+        for beta2, road_m, road_ws in self.periods:
+            predicted.update(forecast.energy_ws(road_m, beta2))
+            measured.update(road_ws)
+        return predicted, measured
+
     def _prediction_error(self, forecast) -> float:
         """``|energy predicted / energy measured - 1|`` over the finished periods (unscaled curves)."""
-        predicted = sum(sum(forecast.energy_ws(road_m, beta2).values()) for beta2, road_m, _ in self.periods)
-        measured = sum(sum(road_ws.values()) for _, _, road_ws in self.periods)
+        predicted, measured = (sum(c.values()) for c in self._period_energy(forecast))
         return abs(predicted / measured - 1.0) if measured > 0 else 0.0
 
     def _calibration(self) -> dict[str, float]:
         """Per road category: energy measured / energy the curves predict over the finished periods."""
-        predicted: Counter = Counter()
-        measured: Counter = Counter()
-        for beta2, road_m, road_ws in self.periods:
-            predicted.update(self.forecast.energy_ws(road_m, beta2))
-            measured.update(road_ws)
-        total = sum(measured.values()) / sum(predicted.values()) if sum(predicted.values()) > 0 else 1.0
+        predicted, measured = self._period_energy(self.forecast)
+        total_predicted = sum(predicted.values())
+        total = sum(measured.values()) / total_predicted if total_predicted > 0 else 1.0
         # a road with little driving yet (or with regeneration dominating) takes the overall factor
-        return {r: (measured[r] / predicted[r] if predicted[r] > 0.1 * sum(predicted.values()) and measured[r] > 0
+        return {r: (measured[r] / predicted[r] if predicted[r] > 0.1 * total_predicted and measured[r] > 0
                     else total) for r in self.forecast.curves}
 
     def _road_now(self, time_s: float) -> str:
