@@ -241,6 +241,9 @@ def render_summary(console, s: dict) -> None:
         ("solve time median / p99 / max", f"{1e3 * n['solve_time_median_s']:.2f} / {1e3 * n['solve_time_p99_s']:.2f} / "
                                           f"{1e3 * n['solve_time_max_s']:.2f} ms"),
         ("max temperature battery / inverter", f"{s['temperatures_c']['battery_max']:.1f} / {s['temperatures_c']['inverter_max']:.1f} C"),
+        *([("battery loss share (energy account)", f"{acct['battery_loss_share']:.1%} of the energy drawn, referred "
+                                                   f"to the xi curves' SoC {acct['soc_ref']:.0%}")]
+          if (acct := s.get("energy_account")) else []),
     ]))
     for note in s["notes"]:
         console.print(f"[yellow]note:[/] {note}", highlight=False)

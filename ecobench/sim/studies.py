@@ -164,6 +164,15 @@ def estimate_seeds(params: ParameterSet, cycle: Cycle, noise: bool = True) -> tu
     return tuple(ESTIMATE_SEED_BASE + j for j in range(passes))
 
 
+def estimate_soc(initial_soc: float) -> float:
+    """SoC the open-loop runs of :func:`xi_curve` start at: ``initial_soc`` to :data:`SOC_STEP`.
+
+    >>> estimate_soc(0.1), estimate_soc(0.26), estimate_soc(0.01)
+    (0.1, 0.3, 0.1)
+    """
+    return round(min(1.0, max(SOC_STEP, round(initial_soc / SOC_STEP) * SOC_STEP)), 4)
+
+
 def xi_curve(params: ParameterSet, profile: str, grid: Sequence[float] | None = None, *, initial_soc: float = 0.6,
              substep_s: float = 0.1, controller_factory: Callable | None = None, noise: bool = True) -> XiCurve:
     """xi(beta2) of ``profile`` by open-loop runs, cached in memory (see the module docstring).
@@ -191,7 +200,7 @@ def xi_curve(params: ParameterSet, profile: str, grid: Sequence[float] | None = 
         mean speed at each beta2.
     """
     grid = tuple(float(b) for b in (grid if grid is not None else default_beta2_grid(params)))
-    soc = round(min(1.0, max(SOC_STEP, round(initial_soc / SOC_STEP) * SOC_STEP)), 4)
+    soc = estimate_soc(initial_soc)
     cycle = load_profile(profile)
     seeds = estimate_seeds(params, cycle, noise)
 

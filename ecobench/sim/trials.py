@@ -484,6 +484,7 @@ def _solve_stats(t: pd.DataFrame) -> dict:
 
 #: closed-loop modules beyond the xi-curve ones whose source decides a trial (resume identity)
 LOOP_MODULES = ("ecobench.sim.trip", "ecobench.sim.trials", "ecobench.sim.disturbances", "ecobench.control.energy_loop",
+                "ecobench.control.energy_account",
                 "ecobench.control.road_forecast", "ecobench.control.style_estimator", "ecobench.control.fuzzy")
 
 

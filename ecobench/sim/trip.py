@@ -26,13 +26,23 @@ another cycle leads. At each update after the first, when the curves' xi for the
 differs from the xi measured over the last period by more than 10 Ws/m, the estimator's
 urban/rural guess is replaced by the road category of the route (thesis §4.4.1).
 
-Calibration (``calibrate_curve``, on by default): beta2 is constant between two updates, so each
-finished period measures the real energy per road category at its beta2. At each update every
-road's curve is scaled by its ``energy measured / energy predicted`` over the finished periods
+Calibration (``calibrate_curve``, on by default): beta2 is constant between two updates, so the
+driving measures the real energy per road category at each beta2. At each update every road's
+curve is scaled by its ``energy measured / energy predicted`` over the finished road stretches
 (cumulative; a category with little driving yet takes the overall factor) before the forecast and
-the loop's 1-D search. The curves give the shape; the measurement removes their bias (a wrongly
+the loop's 1-D search. A stretch is a whole run of one road category of the driven cycle (WLTC
+class 1's rural part, say), because the curves are averages over whole parts: cut at the
+updates, a period that held the costly start of a part read as an overspend of 4-5 % that
+vanished one period later, and the loop saved for it. The curves give the shape; the measurement removes their bias (a wrongly
 estimated style, a grade, noise, temperature). ``road_forecast=False`` uses one curve of the
 estimated profile for every road (the thesis's loop).
+
+Energy account (``energy_account``, on by default; :mod:`ecobench.control.energy_account`): the
+curves are measured at one SoC, but the battery's losses per Ws grow as the OCV falls towards
+empty (noise-free WLTC class 1 from 20 % SoC: xi +2.3 % at beta2 = 0 and +3.8 % at beta2 = 2
+from the first to the last pass). The loop counts the energy drawn and left in Ws at the curves'
+battery losses, with the battery's loss share measured on the trip, so its required xi for the
+last periods holds the rising losses.
 """
 
 from __future__ import annotations
@@ -54,7 +64,8 @@ from ecobench.models.vehicle import wheel_torque_for_nm
 from ecobench.params.schema import ParameterSet
 from ecobench.sim.disturbances import params_noises
 from ecobench.sim.plant import Plant, check_plant_params
-from ecobench.sim.studies import controller_section, default_beta2_grid, load_profile, reference_period, xi_curve
+from ecobench.sim.studies import (controller_section, default_beta2_grid, estimate_soc, load_profile, reference_period,
+                                  xi_curve)
 
 DEFAULT_TOLERANCE_PCT = 1.5
 #: the forecast's single road category when the road forecast is off
@@ -87,8 +98,9 @@ class TripConfig:
     run_to_empty: bool = False           # keep driving after a surplus is certain
     estimate_autonomy: bool = True       # with a fixed beta2, still compute xi(beta2) for the expected autonomy
     start_offset_s: float = 0.0          # where in the driven cycle the trip starts (phase of the style windows)
-    calibrate_curve: bool = True         # scale xi(beta2) by the energy measured / predicted over the finished periods
+    calibrate_curve: bool = True         # scale xi(beta2) by the energy measured / predicted over finished road stretches
     road_forecast: bool = True           # forecast xi over the road categories ahead (False: one profile curve)
+    energy_account: bool = True          # the loop counts energy at the curves' battery losses (False: chemical Ws)
 
 
 @dataclass
@@ -311,6 +323,7 @@ class _TripLoop:
 
     # -- outer loops ---------------------------------------------------------------------------
     def _init_outer_loops(self, csec) -> None:
+        from ecobench.control.energy_account import EnergyAccount
         from ecobench.control.energy_loop import EnergyLoop
         from ecobench.control.road_forecast import road_segments
         from ecobench.control.style_estimator import StyleEstimator
@@ -328,18 +341,34 @@ class _TripLoop:
         self.forecast = None
         self.calibrations: list[dict] = []
         self.factor = 1.0
-        # finished energy-loop periods: (beta2, distance and energy on each road category)
-        self.periods: list[tuple[float, dict[str, float], dict[str, float]]] = []
+        # finished road stretches, what the calibration and the profile guard compare with the
+        # curves: (beta2, distance and energy on the stretch's road category), one entry per beta2
+        # driven on the stretch. A stretch is a whole run of one road category of the driven cycle
+        # (a part such as WLTC class 1's rural part), closed when the road changes, or at each
+        # update when the forecast has one category: the curves are averages over whole parts, and
+        # a period's cut through a part (its costly start, say) is not one.
+        self.stretches: list[tuple[float, dict[str, float], dict[str, float]]] = []
+        self._open_road: str | None = None
+        self._open_chunks: dict[float, list[float]] = {}   # beta2 -> [distance, energy] of the open stretch
+        # the last period's distance and energy per road category (the road-fallback check)
         self.period_road_m: dict[str, float] = {}
         self.period_road_ws: dict[str, float] = {}
         self.family_counts: Counter = Counter()   # window profiles seen so far, by cycle
-        self._last_step = (0.0, 0.0, 0.0)   # time, distance and energy of the previous control step
+        # time, distance, energy drawn, SoC and battery losses at the previous control step
+        self._last_step = (0.0, 0.0, 0.0, cfg.initial_soc, 0.0)
+        # the loop's energy counted at the curves' battery losses (energy_account.py); without a
+        # loop (fixed beta2) the plain chemical energy
+        self.account = None
+        self.account_drawn_ws = 0.0    # energy drawn so far in the account's reference Ws
         if cfg.road_forecast:
             roads = [cfg.road_category] * len(self.driven_road) if cfg.road_category else self.driven_road
         else:
             roads = [ALL_ROADS] * len(self.driven_road)
         self.segments = road_segments(roads, self.ts)
         if cfg.beta2 is None:
+            ocv = self.plant.battery.ocv_table
+            self.account = EnergyAccount(ocv.soc, ocv.volts, soc_ref=estimate_soc(self.curve_soc),
+                                         soc_min=self.plant.soc_min)
             self.forecast = self._forecast(self.profile, required=True)
             self.curve = self.forecast.curve_ahead(0.0, self.required_m, profile=self.profile)
             self.loop = EnergyLoop(self.curve, period_s=csec.energy_loop_period_s, gain=csec.energy_loop_gain,
@@ -401,16 +430,30 @@ class _TripLoop:
     def _beta2(self, s) -> float:
         if self.loop is None:
             return float(self.config.beta2)
-        t_prev, d_prev, e_prev = self._last_step
+        t_prev, d_prev, e_prev, soc_prev, loss_prev = self._last_step
+        loss = s.energy_by_component_ws["battery"]
         if s.time_s > 0:
+            drawn = s.energy_drawn_ws - e_prev
+            self.account.measure(drawn, loss - loss_prev, 0.5 * (soc_prev + s.soc))
+            drawn_ref = drawn * self.account.factor(soc_prev, s.soc)
+            self.account_drawn_ws += drawn_ref
             road = self._road_key(t_prev)
-            self.period_road_m[road] = self.period_road_m.get(road, 0.0) + s.distance_m - d_prev
-            self.period_road_ws[road] = self.period_road_ws.get(road, 0.0) + s.energy_drawn_ws - e_prev
-        self._last_step = (s.time_s, s.distance_m, s.energy_drawn_ws)
+            step_m = s.distance_m - d_prev
+            self.period_road_m[road] = self.period_road_m.get(road, 0.0) + step_m
+            self.period_road_ws[road] = self.period_road_ws.get(road, 0.0) + drawn_ref
+            if road != self._open_road:
+                self._close_stretch()
+                self._open_road = road
+            chunk = self._open_chunks.setdefault(self.loop.beta2, [0.0, 0.0])   # the beta2 of this step
+            chunk[0] += step_m
+            chunk[1] += drawn_ref
+        self._last_step = (s.time_s, s.distance_m, s.energy_drawn_ws, s.soc, loss)
         if s.time_s >= self.next_update_s - 1e-9:
             self._outer_update(s)
-        beta2 = self.loop.make_step(s.time_s, s.energy_drawn_ws, s.distance_m, self.plant.remaining_energy_ws(),
-                                    max(self.required_m - s.distance_m, 0.0))
+        # the loop sees the trip in the account's Ws: drawn since the start, and left down to soc_min
+        acct = self.account
+        beta2 = self.loop.make_step(s.time_s, s.energy_drawn_ws * acct.factor(self.config.initial_soc, s.soc),
+                                    s.distance_m, self._remaining_ws(s.soc), max(self.required_m - s.distance_m, 0.0))
         self.next_update_s = self.loop.next_update_s  # the loop refines its period near the end
         return beta2
 
@@ -421,15 +464,16 @@ class _TripLoop:
         beta2_used = self.loop.beta2
         xi_period = float("nan")
         if s.time_s > 0 and s.distance_m - d0 > 1.0 and beta2_used is not None:
-            xi_period = (s.energy_drawn_ws - e0) / (s.distance_m - d0)
+            xi_period = (self.account_drawn_ws - e0) / (s.distance_m - d0)
             road = self.config.road_category or self._road_now(s.time_s)
             xi_open_loop = sum(self.forecast.energy_ws(self.period_road_m, beta2_used).values()) / (s.distance_m - d0)
             if not self.style.road_fallback and self.style.apply_road_fallback(xi_open_loop, xi_period, road):
                 self.window_profiles.append(self.style.profile)
-            self.periods.append((beta2_used, dict(self.period_road_m), dict(self.period_road_ws)))
+            if len(self.forecast.curves) == 1:
+                self._close_stretch()
         if self.window_profiles:
             self._follow_style()
-        if self.config.calibrate_curve and self.periods:
+        if self.config.calibrate_curve and self.stretches:
             self.factor = self._calibration()
             self.calibrations.append({"time_s": s.time_s, "profile": self.profile, "beta2": beta2_used,
                                       "xi_period_ws_per_m": xi_period, "factor": dict(self.factor)})
@@ -438,7 +482,9 @@ class _TripLoop:
         self.loop.set_curve(self.curve)
         self.window_profiles = []
         self.period_road_m, self.period_road_ws = {}, {}
-        self.last_update = (s.time_s, s.energy_drawn_ws, s.distance_m)
+        self.last_update = (s.time_s, self.account_drawn_ws, s.distance_m)
+        if self.config.energy_account:
+            self.account.update()   # the battery's loss share measured so far, for the loop's inputs
 
     def _follow_style(self) -> None:
         """Take the profile the style windows point to, once their cycle is the most frequent so far.
@@ -447,7 +493,7 @@ class _TripLoop:
         time, ~500 s of evidence 88 %, thesis §4.4.1), so one period of odd windows does not swap the
         curves; within the winning cycle the most frequent profile of the recent windows is taken
         (ties go to the most recent). The new profile is taken only when its curves explain the
-        energy measured over the finished periods better than the current ones: the style windows
+        energy measured over the finished road stretches better than the current ones: the style windows
         classify speed and acceleration, not energy, and on a scaled test bench (half-speed WLTC)
         they call every window "relaxed", whose full-size profile predicts twice the energy drawn.
         """
@@ -467,23 +513,29 @@ class _TripLoop:
             if forecast is not None and self._prediction_error(forecast) < self._prediction_error(self.forecast):
                 self.profile, self.forecast = profile, forecast
 
+    def _close_stretch(self) -> None:
+        """The open road stretch is finished: hand it to the calibration."""
+        for beta2, (m, ws) in self._open_chunks.items():
+            self.stretches.append((beta2, {self._open_road: m}, {self._open_road: ws}))
+        self._open_chunks = {}
+
     def _period_energy(self, forecast) -> tuple[Counter, Counter]:
-        """Per road category over the finished periods: energy ``forecast``'s unscaled curves predict
-        at each period's beta2, and energy measured."""
+        """Per road category over the finished road stretches: energy ``forecast``'s unscaled curves
+        predict at each stretch's beta2, and energy measured."""
         predicted: Counter = Counter()
         measured: Counter = Counter()
-        for beta2, road_m, road_ws in self.periods:
+        for beta2, road_m, road_ws in self.stretches:
             predicted.update(forecast.energy_ws(road_m, beta2))
             measured.update(road_ws)
         return predicted, measured
 
     def _prediction_error(self, forecast) -> float:
-        """``|energy predicted / energy measured - 1|`` over the finished periods (unscaled curves)."""
+        """``|energy predicted / energy measured - 1|`` over the finished stretches (unscaled curves)."""
         predicted, measured = (sum(c.values()) for c in self._period_energy(forecast))
         return abs(predicted / measured - 1.0) if measured > 0 else 0.0
 
     def _calibration(self) -> dict[str, float]:
-        """Per road category: energy measured / energy the curves predict over the finished periods."""
+        """Per road category: energy measured / energy the curves predict over the finished stretches."""
         predicted, measured = self._period_energy(self.forecast)
         total_predicted = sum(predicted.values())
         total = sum(measured.values()) / total_predicted if total_predicted > 0 else 1.0
@@ -544,12 +596,16 @@ class _TripLoop:
     def _row(self, s, v_ref, v_seen, cmd, beta2, estimate, fallback) -> tuple:
         xi = s.energy_drawn_ws / s.distance_m if s.distance_m > 1.0 else float("nan")
         xi_est = self._xi_estimate(beta2)
-        remaining = self.plant.remaining_energy_ws()
-        expected = s.distance_m + remaining / xi_est if xi_est > 0 else float("nan")
+        expected = s.distance_m + self._remaining_ws(s.soc) / xi_est if xi_est > 0 else float("nan")
         latest = self.style.latest
         return (s.time_s, s.distance_m, s.speed_mps, v_seen, v_ref, cmd, s.torque_nm, s.battery_power_w, s.soc,
                 s.energy_drawn_ws, s.temperatures_c["battery"], s.temperatures_c["inverter"], s.grade_pct, beta2,
                 xi, xi_est, expected, latest.style if latest else "", fallback)
+
+    def _remaining_ws(self, soc: float) -> float:
+        """Usable energy left as the xi estimate counts it (the account's Ws with the loop)."""
+        remaining = self.plant.remaining_energy_ws()
+        return remaining * self.account.factor(soc, self.plant.soc_min) if self.account is not None else remaining
 
     def _xi_estimate(self, beta2: float) -> float:
         """The current curve's xi at ``beta2`` (kept between changes: beta2 moves every period)."""
@@ -633,6 +689,8 @@ def _summarise(run: _TripLoop, trace: pd.DataFrame, solve_times, failures, fallb
         "road_fallback": bool(run.style.road_fallback),
         "xi_curves": run.curves_used,
         "xi_curve_calibration": list(run.calibrations),
+        "energy_account": ({"soc_ref": run.account.soc_ref, "battery_loss_share": run.account.loss_share}
+                           if run.account is not None else None),
         # failures: solves that did not converge (the NMPC then applies its feasible plan, or falls
         # back to the shifted previous plan, counted in fallbacks)
         "nmpc": {"steps": len(solve_times), "failures": int(failures), "fallbacks": int(fallbacks),

@@ -190,53 +190,50 @@ def test_reference_above_the_torque_limit_is_refused(pset, tmp_path):
 
 # -- Table 4.10 grid (NMPC, energy loop, noise): slow ------------------------------------------
 
-#: SoC levels of the grid: the thesis's 100/50/20 % scaled down so the ten NMPC trips (34-122 km)
-#: and their xi curves run in ~3-4 minutes on a shared 2-core machine; every trip stays above the
-#: thesis's smallest required distance (16 km) and sees several energy-loop updates. Below ~10 %
-#: SoC the pack's steep OCV end makes the open-loop estimate optimistic. The protocol is the thesis's.
-TABLE_4_10_SOC = (0.30, 0.20, 0.15)
+#: the thesis's grid (Table 4.10, SPEC §8): initial SoC x beta2 region (max 5, middle 2, min 0)
+TABLE_4_10_SOC = (1.00, 0.50, 0.20)
 TABLE_4_10_BETA2 = (5.0, 2.0, 0.0)
+#: the max row asks for 90 % of the estimator's best autonomy, as the thesis does (160 of 177 km)
+TABLE_4_10_MAX_FRACTION = 0.9
 
 
 @pytest.mark.slow
 def test_table_4_10_grid(pset):
     """Required distance = the estimator's autonomy for each beta2 region (the trip's own estimate,
-    ``estimated_distance_km``); every trip asking for less than 90 % of the autonomy at the largest
-    beta2 ends within 1.5 % (beta2 = 0 region: see below); asking for more is reported short."""
+    ``estimated_distance_km``; the max row 90 % of it); every trip asks for at most 90 % of the
+    autonomy at the largest beta2 and ends within 1.5 % of it. Asking for more is reported short.
+
+    The nine trips (47-343 km) run under the SPEC §8 disturbances, one seed each (seed set 0 of
+    ``benchmarks/bench_energy_loop.py``). Over its six seed sets all 54 trips ended within 1.5 %
+    (worst -1.47 %); the 20 % SoC row alone over 24 seed sets, 67 of 72 (benchmarks/RESULTS.md,
+    "Session 4"): the criterion holds for the grid, not for every noise realisation.
+    """
     from ecobench.sim.trip import estimated_distance_km
 
     rows = []
     for i, soc in enumerate(TABLE_4_10_SOC):
         best_km = estimated_distance_km(pset, TripConfig(initial_soc=soc), pset.controller.beta2_max)
         for j, b in enumerate(TABLE_4_10_BETA2):
-            required_km = estimated_distance_km(pset, TripConfig(initial_soc=soc), b)
+            fraction = TABLE_4_10_MAX_FRACTION if j == 0 else 1.0
+            required_km = estimated_distance_km(pset, TripConfig(initial_soc=soc), b, fraction)
             s = run_trip(pset, TripConfig(initial_soc=soc, distance_km=required_km, seed=10 * i + j)).summary()
             rows.append((soc, b, required_km, best_km, s["obtained_km"], s["distance_error_pct"], s["outcome"]))
-        if i == 0:   # a trip asking for 15 % more than the best the controller can do
-            s = run_trip(pset, TripConfig(initial_soc=soc, distance_km=1.15 * best_km, seed=99)).summary()
-            assert not s["completed"] and s["outcome"] == "short"
-            assert s["shortfall_km"] == pytest.approx(1.15 * best_km - s["obtained_km"])
-            assert s["shortfall_km"] > 0.05 * best_km
     table = "\n".join(f"SoC {r[0]:.0%} beta2 {r[1]:g}: required {r[2]:.2f} km (best {r[3]:.2f}), obtained {r[4]:.2f} km, "
                       f"{r[5]:+.2f} % {r[6]}" for r in rows)
     print("\n" + table)
     # the criterion needs a controller whose largest beta2 buys > 11 % of range over beta2 = 0
-    # (the thesis's buys ~20-30 %); otherwise no trial would be held to it and the test proves nothing
-    held = [r for r in rows if r[2] < 0.9 * r[3]]
-    assert len(held) == 6, "xi(beta2) span too small for the criterion:\n" + table
-    # Where the loop can move beta2 both ways (the middle region) the trip ends within 1.5 %.
-    for r in held:
-        if r[1] > 0.0:
-            assert abs(r[5]) <= 1.5, table
-    # In the beta2 = 0 region beta2 cannot go lower: energy the loop saves against a forecast that
-    # turned out pessimistic cannot be spent again. No trip is short by more than 1.5 %; the surplus
-    # stays under 3 % (measured up to +2.6 %, benchmarks/RESULTS.md; the thesis's own
-    # minimum-beta2 rows end +5.5 % on the bench, Table 5.6). The issue's 1.5 % is not met there.
-    for r in held:
-        if r[1] == 0.0:
-            assert -1.5 <= r[5] <= 3.0, table
-    # the autonomous region (beta2 = 5, not held to the criterion) lands close with the noisy estimate
-    assert all(r[5] > -5.0 for r in rows), table
+    # (the thesis's buys ~20-30 %); otherwise the grid's rows would ask for the same distance
+    assert all(r[2] <= 0.9 * r[3] * (1 + 1e-9) for r in rows), table
+    assert all(r[3] > 1.25 * r[2] for r in rows if r[1] == 0.0), table
+    for r in rows:
+        assert abs(r[5]) <= 1.5, table
+    # a trip asking for 15 % more than the best the controller can do is reported short
+    soc = TABLE_4_10_SOC[-1]
+    best_km = estimated_distance_km(pset, TripConfig(initial_soc=soc), pset.controller.beta2_max)
+    s = run_trip(pset, TripConfig(initial_soc=soc, distance_km=1.15 * best_km, seed=99)).summary()
+    assert not s["completed"] and s["outcome"] == "short"
+    assert s["shortfall_km"] == pytest.approx(1.15 * best_km - s["obtained_km"])
+    assert s["shortfall_km"] > 0.05 * best_km
 
 
 @pytest.mark.slow
@@ -292,6 +289,19 @@ def test_xi_curve_cache_on_disk_is_bit_identical(pset, tmp_path, monkeypatch):
     monkeypatch.setenv("ECOBENCH_XI_CACHE", "0")
     assert studies.cache_dir() is None
 
+
+def test_calibration_compares_whole_road_stretches_with_the_curves(pset):
+    """The curves are averages over whole parts of the cycle and an update falls anywhere in a
+    part. Measured over whole road stretches, a noise-free trip's calibration factors move
+    smoothly once every road has a finished stretch (cut at the updates, the costly start of
+    WLTC class 1's rural part read as a 4-5 % overspend for one period, then vanished)."""
+    s = trip(pset, initial_soc=0.2, distance_km=60.0, noise=False).summary()
+    cal = s["xi_curve_calibration"]
+    settled = [c["factor"] for c in cal if c["time_s"] >= 2000.0]   # a rural stretch has ended by then
+    assert len(settled) >= 8
+    jumps = [abs(b[r] - a[r]) for a, b in zip(settled, settled[1:]) for r in ("urban", "rural")]
+    assert max(jumps) < 0.005, cal
+    assert all(abs(f - 1.0) < 0.02 for c in settled for f in c.values()), cal
 
 def test_without_the_road_forecast_one_profile_curve_serves_every_road(pset):
     """``road_forecast=False`` is the thesis's loop: one xi(beta2) of the estimated profile."""
