@@ -430,24 +430,7 @@ class _TripLoop:
     def _beta2(self, s) -> float:
         if self.loop is None:
             return float(self.config.beta2)
-        t_prev, d_prev, e_prev, soc_prev, loss_prev = self._last_step
-        loss = s.energy_by_component_ws["battery"]
-        if s.time_s > 0:
-            drawn = s.energy_drawn_ws - e_prev
-            self.account.measure(drawn, loss - loss_prev, 0.5 * (soc_prev + s.soc))
-            drawn_ref = drawn * self.account.factor(soc_prev, s.soc)
-            self.account_drawn_ws += drawn_ref
-            road = self._road_key(t_prev)
-            step_m = s.distance_m - d_prev
-            self.period_road_m[road] = self.period_road_m.get(road, 0.0) + step_m
-            self.period_road_ws[road] = self.period_road_ws.get(road, 0.0) + drawn_ref
-            if road != self._open_road:
-                self._close_stretch()
-                self._open_road = road
-            chunk = self._open_chunks.setdefault(self.loop.beta2, [0.0, 0.0])   # the beta2 of this step
-            chunk[0] += step_m
-            chunk[1] += drawn_ref
-        self._last_step = (s.time_s, s.distance_m, s.energy_drawn_ws, s.soc, loss)
+        self._book_step(s)
         if s.time_s >= self.next_update_s - 1e-9:
             self._outer_update(s)
         # the loop sees the trip in the account's Ws: drawn since the start, and left down to soc_min
@@ -456,6 +439,29 @@ class _TripLoop:
                                     s.distance_m, self._remaining_ws(s.soc), max(self.required_m - s.distance_m, 0.0))
         self.next_update_s = self.loop.next_update_s  # the loop refines its period near the end
         return beta2
+
+    def _book_step(self, s) -> None:
+        """Book the control step that led to ``s``: the account's measurement, and the step's
+        distance and energy (account Ws) on its road, for the period and for the open stretch."""
+        t_prev, d_prev, e_prev, soc_prev, loss_prev = self._last_step
+        loss = s.energy_by_component_ws["battery"]
+        self._last_step = (s.time_s, s.distance_m, s.energy_drawn_ws, s.soc, loss)
+        if s.time_s <= 0:
+            return
+        drawn = s.energy_drawn_ws - e_prev
+        self.account.measure(drawn, loss - loss_prev, 0.5 * (soc_prev + s.soc))
+        drawn_ref = drawn * self.account.factor(soc_prev, s.soc)
+        self.account_drawn_ws += drawn_ref
+        road = self._road_key(t_prev)
+        step_m = s.distance_m - d_prev
+        self.period_road_m[road] = self.period_road_m.get(road, 0.0) + step_m
+        self.period_road_ws[road] = self.period_road_ws.get(road, 0.0) + drawn_ref
+        if road != self._open_road:
+            self._close_stretch()
+            self._open_road = road
+        chunk = self._open_chunks.setdefault(self.loop.beta2, [0.0, 0.0])   # the beta2 of this step
+        chunk[0] += step_m
+        chunk[1] += drawn_ref
 
     def _outer_update(self, s) -> None:
         """At an energy-loop update: road fallback check, profile of the recent windows, calibration,
