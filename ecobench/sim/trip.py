@@ -359,7 +359,6 @@ class _TripLoop:
         # the loop's energy counted at the curves' battery losses (energy_account.py); without a
         # loop (fixed beta2) the plain chemical energy
         self.account = None
-        self.account_drawn_ws = 0.0    # energy drawn so far in the account's reference Ws
         if cfg.road_forecast:
             roads = [cfg.road_category] * len(self.driven_road) if cfg.road_category else self.driven_road
         else:
@@ -377,7 +376,7 @@ class _TripLoop:
         elif cfg.estimate_autonomy:
             self.curve = self._curve(self.profile, grid=(float(cfg.beta2),), required=False)
         self.next_update_s = 0.0
-        self.last_update = (0.0, 0.0, 0.0)  # time, energy, distance at the previous update
+        self.last_update_m = 0.0   # distance at the previous update
 
     def _curve(self, profile: str, grid=None, required: bool = True):
         """xi(beta2) of a profile; ``None`` (and a note) when it cannot be had and is not ``required``."""
@@ -431,14 +430,13 @@ class _TripLoop:
         if self.loop is None:
             return float(self.config.beta2)
         self._book_step(s)
-        if s.time_s >= self.next_update_s - 1e-9:
+        if s.time_s >= self.next_update_s - 1e-9:   # between updates the loop keeps its beta2
             self._outer_update(s)
-        # the loop sees the trip in the account's Ws: drawn since the start, and left down to soc_min
-        acct = self.account
-        beta2 = self.loop.make_step(s.time_s, s.energy_drawn_ws * acct.factor(self.config.initial_soc, s.soc),
-                                    s.distance_m, self._remaining_ws(s.soc), max(self.required_m - s.distance_m, 0.0))
-        self.next_update_s = self.loop.next_update_s  # the loop refines its period near the end
-        return beta2
+            # the loop sees the trip in the account's Ws: drawn since the start, and left down to soc_min
+            self.loop.make_step(s.time_s, s.energy_drawn_ws * self.account.factor(self.config.initial_soc, s.soc),
+                                s.distance_m, self._remaining_ws(s.soc), max(self.required_m - s.distance_m, 0.0))
+            self.next_update_s = self.loop.next_update_s  # the loop refines its period near the end
+        return self.loop.beta2
 
     def _book_step(self, s) -> None:
         """Book the control step that led to ``s``: the account's measurement, and the step's
@@ -451,7 +449,6 @@ class _TripLoop:
         drawn = s.energy_drawn_ws - e_prev
         self.account.measure(drawn, loss - loss_prev, 0.5 * (soc_prev + s.soc))
         drawn_ref = drawn * self.account.factor(soc_prev, s.soc)
-        self.account_drawn_ws += drawn_ref
         road = self._road_key(t_prev)
         step_m = s.distance_m - d_prev
         self.period_road_m[road] = self.period_road_m.get(road, 0.0) + step_m
@@ -466,11 +463,11 @@ class _TripLoop:
     def _outer_update(self, s) -> None:
         """At an energy-loop update: road fallback check, profile of the recent windows, calibration,
         and the forecast of the rest of the trip handed to the loop."""
-        t0, e0, d0 = self.last_update
+        d0 = self.last_update_m
         beta2_used = self.loop.beta2
         xi_period = float("nan")
         if s.time_s > 0 and s.distance_m - d0 > 1.0 and beta2_used is not None:
-            xi_period = (self.account_drawn_ws - e0) / (s.distance_m - d0)
+            xi_period = sum(self.period_road_ws.values()) / (s.distance_m - d0)
             road = self.config.road_category or self._road_now(s.time_s)
             xi_open_loop = sum(self.forecast.energy_ws(self.period_road_m, beta2_used).values()) / (s.distance_m - d0)
             if not self.style.road_fallback and self.style.apply_road_fallback(xi_open_loop, xi_period, road):
@@ -488,7 +485,7 @@ class _TripLoop:
         self.loop.set_curve(self.curve)
         self.window_profiles = []
         self.period_road_m, self.period_road_ws = {}, {}
-        self.last_update = (s.time_s, self.account_drawn_ws, s.distance_m)
+        self.last_update_m = s.distance_m
         if self.config.energy_account:
             self.account.update()   # the battery's loss share measured so far, for the loop's inputs
 

@@ -24,14 +24,14 @@ def discharge(acct, xi_ref, k_loss, soc_start, soc_end, steps=4000, capacity_ah=
     the same terminal energy goes as 1 / OCV^2 (``k_loss / OCV^2`` of the terminal energy).
     Returns the distance covered and the energy drawn; every step is measured by ``acct``."""
     distance = drawn_total = 0.0
+    # the terminal energy per metre is the same at every SoC; the battery's part scales with the OCV
+    xi_terminal = xi_ref / (1.0 + k_loss / ocv(SOC_REF) ** 2)
     edges = np.linspace(soc_start, soc_end, steps + 1)
     for hi, lo in zip(edges, edges[1:]):
         mid = 0.5 * (hi + lo)
         drawn = 3600.0 * capacity_ah * ocv(mid) * (hi - lo)        # chemical energy of the step
         terminal = drawn / (1.0 + k_loss / ocv(mid) ** 2)
         loss = drawn - terminal
-        # xi at this SoC: the reference xi with the battery's part scaled by the OCV
-        xi_terminal = xi_ref / (1.0 + k_loss / ocv(SOC_REF) ** 2)
         distance += terminal / xi_terminal
         drawn_total += drawn
         acct.measure(drawn, loss, mid)
