@@ -13,22 +13,9 @@ from typing import Any
 
 import numpy as np
 
+from ecobench.checks import Check, all_passed, first_failure
 from ecobench.errors import FitFailed, InputError
-
-
-def jsonable(value: Any) -> Any:
-    """``value`` made JSON-safe: numpy scalars/arrays to Python, NaN and infinity to ``None``."""
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
+from ecobench.jsonable import jsonable
 
 
 @dataclass
@@ -61,9 +48,21 @@ class FitResult:
     success: bool = True
     message: str = "fit converged"
     warnings: list[str] = field(default_factory=list)
+    #: the fit's self-checks (and any threshold checks added by the step), see :mod:`ecobench.checks`
+    checks: list[Check] = field(default_factory=list)
 
     def __bool__(self) -> bool:
         return self.success
+
+    @property
+    def passed(self) -> bool:
+        """Converged and every check passed: an estimate the tool can stand behind."""
+        return self.success and all_passed(self.checks)
+
+    @property
+    def failed_check(self) -> Check | None:
+        """The first failed check, or ``None``."""
+        return first_failure(self.checks)
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready dict of the result (what ``--json`` prints)."""
@@ -76,6 +75,7 @@ class FitResult:
             "correlation": None if self.correlation is None else np.asarray(self.correlation),
             "quality": self.quality,
             "warnings": self.warnings,
+            "checks": [c.summary() for c in self.checks],
             **self.extra,
         })
 
@@ -90,6 +90,8 @@ class FitResult:
         for name, val in self.quality.items():
             lines.append(f"  {name} = {val:.4g}" if isinstance(val, float) else f"  {name} = {val}")
         lines += [f"  warning: {w}" for w in self.warnings]
+        lines += [f"  check {c.name}: {'passed' if c.passed else 'FAILED'}" + (f" ({c.message})" if c.message and not c.passed else "")
+                  for c in self.checks]
         return "\n".join(lines)
 
 

@@ -30,7 +30,7 @@ import pandas as pd
 from ecobench.control.prediction_model import PredictionModel
 from ecobench.data.cycles import load_cycle
 from ecobench.errors import FitFailed, InputError
-from ecobench.fit.result import jsonable
+from ecobench.jsonable import jsonable
 from ecobench.params.schema import ParameterSet
 from ecobench.sim.plant import Plant
 

@@ -7,7 +7,7 @@ import hashlib
 import pandas as pd
 import pytest
 
-from ecobench.fit.result import jsonable
+from ecobench.jsonable import jsonable
 from ecobench.params import load_preset, save_params
 from ecobench.sim.trip import TRACE_COLUMNS, TripConfig, run_trip, without_timing
 

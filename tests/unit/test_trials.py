@@ -16,7 +16,7 @@ import pytest
 
 from ecobench.data.files import file_sha256
 from ecobench.errors import InputError
-from ecobench.fit.result import jsonable
+from ecobench.jsonable import jsonable
 from ecobench.params.presets import load_preset
 from ecobench.params.schema import Thermal
 from ecobench.sim import sweep

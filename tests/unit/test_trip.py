@@ -15,7 +15,7 @@ import pytest
 
 from ecobench.data.cycles import load_cycle
 from ecobench.errors import InputError
-from ecobench.fit.result import jsonable
+from ecobench.jsonable import jsonable
 from ecobench.models.vehicle import wheel_torque_for_nm
 from ecobench.params.presets import load_preset
 from ecobench.sim.trip import TRACE_COLUMNS, TripConfig, check_reference_feasible, run_trip, without_timing
