@@ -53,7 +53,7 @@ def main() -> None:
     regions = [float(x) for x in args.beta2.split(",")]
     from ecobench.params import load_params
     from ecobench.params.presets import load_preset
-    from ecobench.sim.studies import controller_section
+    from ecobench.params.schema import controller_section
     from ecobench.sim.trip import TripConfig, estimated_distance_km
 
     pset = load_params(args.params) if args.params else load_preset("forest-litio")

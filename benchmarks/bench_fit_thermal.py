@@ -15,7 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ecobench.fit.thermal import ThermalLog, fit_foster, fit_thermal_log, load_thermal_log, network_of, validate_network
+from ecobench.data.thermal_log import ThermalLog, load_thermal_log
+
+from ecobench.fit.thermal import fit_foster, fit_thermal_log, network_of, validate_network
 from ecobench.synth.thermal import BATTERY_TRUTH, INVERTER_TRUTH, training_log, validation_log
 
 

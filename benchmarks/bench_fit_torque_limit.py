@@ -17,7 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ecobench.fit.torque_limit import RotorBlockingLog, fit_torque_limit_log, load_torque_limit_input
+from ecobench.data.rotor_blocking import RotorBlockingLog, load_torque_limit_input
+
+from ecobench.fit.torque_limit import fit_torque_limit_log
 from ecobench.models.torque_limit import envelope_nm, torque_limit_nm, zero_torque_speed_mps
 from ecobench.params.presets import load_preset
 from ecobench.synth.torque_limit import TABLE_5_2, rotor_blocking_log

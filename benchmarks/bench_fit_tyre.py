@@ -17,7 +17,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ecobench.fit.tyre import COEFFICIENTS, TABLE_3_9, ForceSlip, fit_pacejka, grid_values, load_reference, sensitivity_sweep, simulate_errors
+from ecobench.fit.tyre_sensitivity import COEFFICIENTS, TABLE_3_9, sensitivity_sweep, simulate_errors
+
+from ecobench.data.force_slip import ForceSlip
+
+from ecobench.fit.magic_formula import fit_pacejka
+
+from ecobench.ranges import grid_values
+
+from ecobench.data.reference_run import load_reference
 from ecobench.models.lateral import LateralVehicle, LinearTyres
 from ecobench.models.tyre import magic_formula_fy
 from ecobench.params.presets import load_preset

@@ -37,7 +37,7 @@ def estimator_km(params, config: dict | None, beta2: float | None = None) -> flo
     (a step's ``config`` dict, or ``None`` for the defaults)."""
     from dataclasses import fields
 
-    from ecobench.sim.studies import controller_section
+    from ecobench.params.schema import controller_section
     from ecobench.sim.trip import TripConfig, estimated_distance_km
 
     known = {f.name for f in fields(TripConfig)}
@@ -70,7 +70,7 @@ def report_run(run) -> None:
 def suggest_distances(params: str, cycle: str, socs: list[float], middle_beta2: float) -> None:
     """Print the estimator's autonomy and the grid's required distances (see the module docstring)."""
     from ecobench.params.io import load_params
-    from ecobench.sim.studies import controller_section
+    from ecobench.params.schema import controller_section
 
     pset = load_params(params)
     b_max = controller_section(pset).beta2_max

@@ -119,7 +119,7 @@ def main() -> None:
         print(f"engine overhead per trial (draws, row, bookkeeping; 200 empty trials, 1 worker): {1e3 * wall0 / 200:.1f} ms")
     with tempfile.TemporaryDirectory() as tmp:
         if args.real_trials:
-            # warm the xi-curve cache (memory + disk, ecobench.sim.studies) once, so that both worker
+            # warm the xi-curve cache (memory + disk, ecobench.sim.xi_curves) once, so that both worker
             # counts measure steady-state trips; the warm-up is reported on its own
             warm = real(1, 1, Path(tmp) / "warm.csv", args.soc)
             print(f"warm-up: one real trip incl. its xi(beta2) curves (unless already on disk): {warm['wall_s']:.1f} s")

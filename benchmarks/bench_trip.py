@@ -39,7 +39,7 @@ def bench_plant(steps: int = 5000) -> float:
 
 def bench_trip(soc: float, distance_km: float) -> dict:
     from ecobench.params.presets import load_preset
-    from ecobench.sim import studies
+    from ecobench.sim import xi_curves
     from ecobench.sim.trip import TripConfig, run_trip
 
     pset = load_preset("forest-litio")
@@ -47,7 +47,7 @@ def bench_trip(soc: float, distance_km: float) -> dict:
     out = {}
     for label in ("cold", "warm"):
         if label == "cold":
-            studies.clear_cache()
+            xi_curves.clear_cache()
         t0 = time.perf_counter()
         result = run_trip(pset, cfg)
         out[label] = time.perf_counter() - t0

@@ -40,7 +40,8 @@ def command(
     debug: DebugOpt = False,
 ) -> None:
     with cli_errors(debug):
-        from ecobench.fit.throttle import fit_throttle, load_throttle_points, throttle_section
+        from ecobench.fit.throttle import fit_throttle, throttle_section
+        from ecobench.data.throttle_points import load_throttle_points
         from ecobench.fit.result import FailedEstimate
 
         if inverse is not None:

@@ -57,7 +57,8 @@ def command(
     debug: DebugOpt = False,
 ) -> None:
     with cli_errors(debug):
-        from ecobench.fit.thermal import fit_thermal_log, load_thermal_log
+        from ecobench.fit.thermal import fit_thermal_log
+        from ecobench.data.thermal_log import load_thermal_log
 
         if params is not None and component is None:
             raise InputError("--params needs --component NAME (the [thermal.NAME] table to write)")

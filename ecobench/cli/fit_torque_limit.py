@@ -110,7 +110,8 @@ def command(
     debug: DebugOpt = False,
 ) -> None:
     with cli_errors(debug):
-        from ecobench.fit.torque_limit import CRITERIA, RotorBlockingLog, fit_torque_limit_log, load_torque_limit_input, torque_limit_section
+        from ecobench.fit.torque_limit import CRITERIA, fit_torque_limit_log, torque_limit_section
+        from ecobench.data.rotor_blocking import RotorBlockingLog, load_torque_limit_input
 
         n_lines = _lines_option(lines)
         if criterion not in CRITERIA:

@@ -78,7 +78,8 @@ def pacejka(
     debug: DebugOpt = False,
 ) -> None:
     with cli_errors(debug):
-        from ecobench.fit.tyre import fit_pacejka, load_force_slip, tyre_section
+        from ecobench.fit.magic_formula import fit_pacejka, tyre_section
+        from ecobench.data.force_slip import load_force_slip
         from ecobench.params.io import load_params, make_provenance, update_section
         from ecobench.params.presets.lateral_study import A_PRIORI
 
@@ -123,7 +124,7 @@ def _force_slip(data: Path, load_csv):
     if data.suffix.lower() != ".tir":
         return load_csv(data), None
     from ecobench.data.tir import force_slip_from_tir, read_tir_lateral
-    from ecobench.fit.tyre import ForceSlip
+    from ecobench.data.force_slip import ForceSlip
 
     lat = read_tir_lateral(data)
     fz0 = lat.nominal_load_n
@@ -174,7 +175,8 @@ def sensitivity(
     debug: DebugOpt = False,
 ) -> None:
     with cli_errors(debug):
-        from ecobench.fit.tyre import TABLE_3_9, load_reference, parse_range, sensitivity_sweep, tuned_tyre_section
+        from ecobench.fit.tyre_sensitivity import TABLE_3_9, parse_range, sensitivity_sweep, tuned_tyre_section
+        from ecobench.data.reference_run import load_reference
         from ecobench.models.lateral import LateralVehicle
         from ecobench.params.io import make_provenance, update_section
 

@@ -74,7 +74,7 @@ def _distance_from_estimate(pset, config, beta2_text: str, fraction: float):
     """The config with its required distance set from the estimator (``--distance-of-estimate``)."""
     from dataclasses import replace
 
-    from ecobench.sim.studies import controller_section
+    from ecobench.params.schema import controller_section
     from ecobench.sim.trip import check_config, estimated_distance_km
 
     check_config(config)

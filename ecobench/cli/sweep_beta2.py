@@ -61,7 +61,7 @@ def command(
         from ecobench.data.files import atomic_write_text
         from ecobench.params.io import load_params
         from ecobench.params.presets import load_preset
-        from ecobench.sim.studies import PARTS, sweep_table
+        from ecobench.sim.beta2_sweep import PARTS, sweep_table
 
         grid = parse_grid(beta2)
         part_list = [p.strip() for p in parts.split(",") if p.strip()]

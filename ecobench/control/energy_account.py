@@ -1,6 +1,6 @@
 """The energy loop's account of the pack: energy counted at the battery losses of the xi estimate.
 
-The xi(beta2) curves come from open-loop runs at one SoC (:func:`ecobench.sim.studies.xi_curve`,
+The xi(beta2) curves come from open-loop runs at one SoC (:func:`ecobench.sim.xi_curves.xi_curve`,
 the middle of the trip's SoC range). The battery's share of that xi is not constant over a trip:
 for the same power at the terminals the pack current goes as 1 / OCV, its losses (R0 i^2 and the
 RC branch) as 1 / OCV^2, and the OCV falls towards the end of the charge (the Forest-Litio pack

@@ -31,11 +31,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ecobench.control.fuzzy import FuzzyVariable, MamdaniSystem, Rule, trapezoid, triangle
-from ecobench.data.cycles import registry
+from ecobench.data.cycles import ROADS, registry
 from ecobench.errors import InputError
 
 STYLES = ("relaxed", "normal", "dynamic")
-ROADS = ("urban", "rural")
 #: |xi estimated - xi measured| above which the road guess is replaced by the route's category (thesis §5.3.3)
 ROAD_FALLBACK_THRESHOLD_WS_PER_M = 10.0
 
@@ -144,12 +143,6 @@ def style_profile(style: str, road: str | None = None) -> str:
         roads = {p["road"] for p in registry()["cycles"][entry["cycle"]]["parts"]}
         part = wanted if wanted in roads else part
     return f"{entry['cycle']}:{part}"
-
-
-def split_profile(profile: str) -> tuple[str, str | None]:
-    """``"wltc-class-1:rural"`` -> ``("wltc-class-1", "rural")``; a bare name -> ``(name, None)``."""
-    name, _, part = str(profile).rpartition(":")
-    return (name, part) if name and part in ROADS else (str(profile), None)
 
 
 @dataclass(frozen=True)

@@ -228,3 +228,26 @@ def load_route(name_or_path: str | os.PathLike) -> Route:
     if (np.abs(grade) > 40).any():
         raise InputError(f"{path}: grades above 40 % found; is the grade in percent (grade_pct) or as a fraction (grade_decimal)?")
     return Route(path.stem if entry is None else text, d, grade, elev, entry["description"] if entry else str(path))
+
+
+#: the road categories of a cycle's parts (thesis §4.4.1: the estimator's urban / rural)
+ROADS = ("urban", "rural")
+
+
+def split_profile(profile: str) -> tuple[str, str | None]:
+    """``"wltc-class-1:rural"`` -> ``("wltc-class-1", "rural")``; a bare name -> ``(name, None)``.
+
+    >>> split_profile("wltc-class-1:rural"), split_profile("hwfet")
+    (('wltc-class-1', 'rural'), ('hwfet', None))
+    """
+    name, _, part = str(profile).rpartition(":")
+    return (name, part) if name and part in ROADS else (str(profile), None)
+
+
+def load_profile(profile: str | Cycle) -> Cycle:
+    """A profile name (``"wltc-class-1"``, ``"wltc-class-1:urban"``, a CSV) as a cycle."""
+    if isinstance(profile, Cycle):
+        return profile
+    name, road = split_profile(profile)
+    cycle = load_cycle(name)
+    return cycle.part(road) if road else cycle

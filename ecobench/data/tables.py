@@ -147,3 +147,27 @@ def require_increasing(values: np.ndarray, *, where: str, column: str, strict: b
 def columns_present(frame: pd.DataFrame, names: Iterable[str]) -> list[str]:
     """The subset of ``names`` present in ``frame`` (order kept)."""
     return [n for n in names if n in frame.columns]
+
+
+#: a slip, camber, steering or roll angle above this in a ``_rad`` column is taken for degrees
+MAX_PLAUSIBLE_RAD = 1.0
+
+
+def angle_column(frame, base: str, *, what: str, required: bool = True) -> np.ndarray | None:
+    """Angle column ``<base>_rad`` or ``<base>_deg`` in radians; a ``_rad`` value above
+    :data:`MAX_PLAUSIBLE_RAD` is refused as degrees in disguise (``None`` when optional and absent)."""
+    names = [f"{base}_rad", f"{base}_deg"]
+    if not required and not any(n in frame.columns for n in names):
+        return None
+    col = pick_column(frame, names, what=what)
+    values = numeric_column(frame, col)
+    if col.endswith("_deg"):
+        return np.radians(values)
+    big = np.abs(values) > MAX_PLAUSIBLE_RAD
+    if big.any():
+        row = int(np.flatnonzero(big)[0])
+        raise InputError(
+            f"{frame.attrs.get('path', 'table')}: column '{col}' row {row + 2}: {values[row]:g} rad looks like degrees "
+            f"(|angle| > {MAX_PLAUSIBLE_RAD:g} rad); rename the column to '{base}_deg' or convert to radians"
+        )
+    return values

@@ -377,3 +377,8 @@ def _drop_empty(value: Any) -> Any:
 
 
 SECTION_NAMES = tuple(n for n in ParameterSet.model_fields if n != "meta")
+
+
+def controller_section(params: ParameterSet) -> Controller:
+    """The ``[controller]`` table, or its defaults."""
+    return params.controller or Controller()

@@ -9,7 +9,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ecobench.fit.result import FitResult  # noqa: E402
-from ecobench.fit.thermal import ThermalLog, network_of  # noqa: E402
+from ecobench.data.thermal_log import ThermalLog
+from ecobench.fit.thermal import network_of  # noqa: E402
 from ecobench.models.thermal import foster_impedance, simulate_foster  # noqa: E402
 
 

@@ -9,7 +9,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ecobench.fit.result import FitResult  # noqa: E402
-from ecobench.fit.tyre import HORIZON_ERROR_PCT, ForceSlip, load_groups  # noqa: E402
+from ecobench.fit.tyre_sensitivity import HORIZON_ERROR_PCT
+from ecobench.data.force_slip import ForceSlip
+from ecobench.fit.magic_formula import load_groups  # noqa: E402
 from ecobench.models.tyre import magic_formula_fy  # noqa: E402
 
 

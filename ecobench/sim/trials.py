@@ -1,7 +1,7 @@
 """Trip-completion probability by Monte Carlo trials (issue 10, thesis §5.3.3).
 
 One trial is one closed-loop trip (:func:`ecobench.sim.trip.run_trip`) whose uncertain inputs are
-drawn from the trial's own seed (:func:`ecobench.sim.sweep.seed_sequence`), so a trial's outcome
+drawn from the trial's own seed (:func:`ecobench.sim.executors.seed_sequence`), so a trial's outcome
 depends only on the run seed and its index, whatever the worker count or backend:
 
 * the disturbance seed of the trip (actuator and speed-sensor noise);
@@ -37,10 +37,12 @@ from pydantic import ValidationError
 
 from ecobench.errors import InputError
 from ecobench.params.schema import ParameterSet
-from ecobench.sim.sweep import ResultsJournal, check_seed, iter_seeded, resolve_workers, wilson_interval
+from ecobench.cache import source_fingerprint
+from ecobench.sim.executors import check_seed, iter_seeded, resolve_workers
+from ecobench.sim.results_journal import ResultsJournal
 
 __all__ = ["TrialSpec", "TrialsResult", "run_trip_trials", "perturb_params", "draw_trial", "trip_row",
-           "parse_weighted", "parse_range", "wilson_interval", "THESIS_COMPLETION"]
+           "wilson_interval", "THESIS_COMPLETION"]
 
 #: the thesis's headline probabilities (§5.3.3): trip completed with < 1.5% distance error
 THESIS_COMPLETION = {"style_estimated_correctly": 0.98, "style_estimate_wrong_no_fallback": 0.784}
@@ -95,49 +97,10 @@ class TrialSpec:
             raise InputError(f"tolerance must be >= 0 %, got {self.tolerance_pct}")
 
 
-def parse_weighted(text: str) -> dict[str, float]:
-    """``"wltc-class-1:0.8,wltc-class-2:0.2"`` -> ``{"wltc-class-1": 0.8, "wltc-class-2": 0.2}``.
-
-    A name without ``:weight`` gets weight 1. Cycle names themselves may contain ``:`` (a part),
-    so only a last ``:`` followed by a number is read as the weight.
-    """
-    out: dict[str, float] = {}
-    for item in (s.strip() for s in str(text).split(",")):
-        if not item:
-            continue
-        name, _, weight = item.rpartition(":")
-        try:
-            out[name or weight] = float(weight) if name else 1.0
-        except ValueError:
-            out[item] = 1.0
-    if not out:
-        raise InputError(f"no cycles in '{text}' (expected name:weight,name:weight)")
-    TrialSpec(driven_cycles=out)
-    return out
-
-
-def parse_range(text: str, what: str = "range") -> tuple[float, float]:
-    """``"15:35"`` -> ``(15.0, 35.0)`` (``LOW:HIGH``, low <= high; negative values allowed).
-
-    >>> parse_range("-5:30")
-    (-5.0, 30.0)
-    """
-    parts = str(text).strip().split(":")
-    try:
-        if len(parts) != 2:
-            raise ValueError
-        lo, hi = (float(x) for x in parts)
-    except ValueError:
-        raise InputError(f"{what} '{text}': expected LOW:HIGH, e.g. 15:35") from None
-    if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
-        raise InputError(f"{what} '{text}': expected finite LOW <= HIGH")
-    return lo, hi
-
-
 def check_driven_cycles(spec: TrialSpec) -> None:
     """Load every cycle of ``spec.driven_cycles`` once, so an unknown name stops the run before any
     trial starts (one line naming the cycle) instead of failing inside the workers."""
-    from ecobench.sim.studies import load_profile
+    from ecobench.data.cycles import load_profile
 
     for name in spec.driven_cycles or {}:
         try:
@@ -482,29 +445,11 @@ def _solve_stats(t: pd.DataFrame) -> dict:
 # ------------------------------------------------------------------ the run
 
 
-#: closed-loop modules beyond the xi-curve ones whose source decides a trial (resume identity)
-LOOP_MODULES = ("ecobench.sim.trip", "ecobench.sim.trials", "ecobench.sim.disturbances", "ecobench.control.energy_loop",
-                "ecobench.control.energy_account",
-                "ecobench.control.road_forecast", "ecobench.control.style_estimator", "ecobench.control.fuzzy")
-
-
-def code_version() -> str:
-    """Hash of the code that decides a trial: the xi-curve fingerprint and the closed-loop modules."""
-    import importlib
-
-    from ecobench.sim.studies import code_fingerprint
-
-    h = hashlib.sha256(code_fingerprint().encode())
-    for name in LOOP_MODULES:
-        h.update(Path(importlib.import_module(name).__file__).read_bytes())
-    return h.hexdigest()
-
-
 def run_key(params: ParameterSet, config: Any, spec: TrialSpec, seed: int, trip_fn: Callable) -> str:
     """A short hash of everything that decides the trials' outcomes (not the trial count), the code
     included, so ``--resume`` never mixes rows of two code versions."""
     blob = json.dumps({
-        "code": code_version(),
+        "code": source_fingerprint(),
         "params": params.model_dump(mode="json", exclude={"meta"}),
         "config": dataclasses.asdict(config) if dataclasses.is_dataclass(config) else repr(config),
         "spec": dataclasses.asdict(spec), "seed": seed,
@@ -620,3 +565,16 @@ def _assemble(previous: pd.DataFrame, rows: list[dict], trials: int | None) -> p
     if trials is not None:
         table = table[table["trial"] < trials].reset_index(drop=True)
     return table
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (95% by default); ``(0, 1)`` for ``n = 0``."""
+    if n <= 0:
+        return 0.0, 1.0
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z / denom * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    lo = 0.0 if successes <= 0 else max(0.0, centre - half)
+    hi = 1.0 if successes >= n else min(1.0, centre + half)
+    return lo, hi

@@ -19,7 +19,7 @@ unless ``run_to_empty`` asks for the full protocol.
 The energy loop chooses beta2 from a forecast of xi(beta2) over the rest of the trip
 (:mod:`ecobench.control.road_forecast`): the road categories ahead (the driven cycle's urban and
 rural parts, or ``TripConfig.road_category``) walked with one curve per category, the estimated
-cycle's part of that category (:func:`ecobench.sim.studies.xi_curve`, open-loop runs with the
+cycle's part of that category (:func:`ecobench.sim.xi_curves.xi_curve`, open-loop runs with the
 trip's disturbances). The profile starts as ``TripConfig.cycle`` and follows the style
 estimator: window estimates are counted by cycle over the trip, and the curves change only when
 another cycle leads. At each update after the first, when the curves' xi for the beta2 in use
@@ -57,15 +57,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ecobench.data.cycles import Cycle, Route, load_route
+from ecobench.data.cycles import Cycle, Route, load_profile, load_route
 from ecobench.errors import InputError
 from ecobench.models.torque_limit import torque_limit_nm
 from ecobench.models.vehicle import wheel_torque_for_nm
-from ecobench.params.schema import ParameterSet
+from ecobench.params.schema import ParameterSet, controller_section
 from ecobench.sim.disturbances import params_noises
 from ecobench.sim.plant import Plant, check_plant_params
-from ecobench.sim.studies import (controller_section, default_beta2_grid, estimate_soc, load_profile, reference_period,
-                                  xi_curve)
+from ecobench.sim.open_loop import reference_period
+from ecobench.sim.xi_curves import default_beta2_grid, estimate_soc, xi_curve
 
 DEFAULT_TOLERANCE_PCT = 1.5
 #: the forecast's single road category when the road forecast is off
@@ -94,7 +94,7 @@ class TripConfig:
     road_category: str | None = None     # "urban"/"rural" for the style fallback (default: the driven cycle's part)
     tolerance_pct: float = DEFAULT_TOLERANCE_PCT
     substep_s: float = 0.1
-    beta2_grid: tuple[float, ...] | None = None   # xi-curve grid (default: studies.default_beta2_grid)
+    beta2_grid: tuple[float, ...] | None = None   # xi-curve grid (default: xi_curves.default_beta2_grid)
     run_to_empty: bool = False           # keep driving after a surplus is certain
     estimate_autonomy: bool = True       # with a fixed beta2, still compute xi(beta2) for the expected autonomy
     start_offset_s: float = 0.0          # where in the driven cycle the trip starts (phase of the style windows)
@@ -402,7 +402,7 @@ class _TripLoop:
         roads = {r for r, _ in self.segments}
         if not self.config.road_forecast:
             return {ALL_ROADS: profile}
-        from ecobench.control.style_estimator import split_profile
+        from ecobench.data.cycles import split_profile
 
         name, _ = split_profile(profile)
         has = {p.road for p in load_profile(name).parts}
@@ -500,7 +500,7 @@ class _TripLoop:
         classify speed and acceleration, not energy, and on a scaled test bench (half-speed WLTC)
         they call every window "relaxed", whose full-size profile predicts twice the energy drawn.
         """
-        from ecobench.control.style_estimator import split_profile
+        from ecobench.data.cycles import split_profile
 
         self.family_counts.update(split_profile(p)[0] for p in self.window_profiles)
         current = split_profile(self.profile)[0]

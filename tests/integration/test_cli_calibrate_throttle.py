@@ -6,7 +6,9 @@ import hashlib
 
 import pytest
 
-from ecobench.fit.throttle import fit_throttle, load_throttle_points
+from ecobench.fit.throttle import fit_throttle
+
+from ecobench.data.throttle_points import load_throttle_points
 from ecobench.params import load_params, load_preset, save_params
 from ecobench.synth.throttle import throttle_sweep
 

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from ecobench.data.files import file_sha256
-from ecobench.fit.thermal import fit_thermal_log, load_thermal_log
+from ecobench.fit.thermal import fit_thermal_log
+from ecobench.data.thermal_log import load_thermal_log
 from ecobench.params.io import load_params, save_params
 from ecobench.params.presets import load_preset
 from ecobench.synth.thermal import INVERTER_TRUTH, training_log, validation_log

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from ecobench.data.files import file_sha256
-from ecobench.fit.torque_limit import fit_torque_limit_log, load_torque_limit_input
+from ecobench.fit.torque_limit import fit_torque_limit_log
+from ecobench.data.rotor_blocking import load_torque_limit_input
 from ecobench.params.io import load_params, save_params
 from ecobench.params.presets import load_preset
 from ecobench.synth.torque_limit import rotor_blocking_log, steady_points

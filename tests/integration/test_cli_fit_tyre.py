@@ -9,7 +9,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ecobench.fit.tyre import fit_pacejka, load_force_slip, load_reference, sensitivity_sweep
+from ecobench.fit.magic_formula import fit_pacejka
+
+from ecobench.data.force_slip import load_force_slip
+
+from ecobench.data.reference_run import load_reference
+
+from ecobench.fit.tyre_sensitivity import sensitivity_sweep
 from ecobench.models.lateral import LateralVehicle
 from ecobench.params import load_params, load_preset, save_params
 from ecobench.params.presets.lateral_study import A_PRIORI

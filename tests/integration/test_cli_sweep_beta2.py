@@ -7,7 +7,7 @@ import pytest
 from ecobench.cli.sweep_beta2 import parse_grid
 from ecobench.errors import InputError
 from ecobench.params import load_preset
-from ecobench.sim.studies import sweep_table
+from ecobench.sim.beta2_sweep import sweep_table
 
 
 def test_grid_parsing():

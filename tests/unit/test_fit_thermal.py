@@ -6,13 +6,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from ecobench.data.thermal_log import load_thermal_log
 from ecobench.errors import InputError
 from ecobench.fit.result import FailedEstimate
 from ecobench.fit.thermal import (
     datasheet_check,
     fit_foster,
     fit_thermal_log,
-    load_thermal_log,
     network_of,
     thermal_section,
     validate_network,
@@ -106,7 +106,7 @@ def test_current_with_resistance_gives_power(tmp_path, seed):
     log = load_thermal_log(_write(tmp_path, frame), resistance_ohm=0.01)
     res = fit_thermal_log(log, stages=3)["junction"]
     assert abs(res.values["total_resistance_k_per_w"] / 0.85 - 1) < 0.02
-    with pytest.raises(InputError, match="--resistance-ohm"):
+    with pytest.raises(InputError, match="resistance_ohm"):
         load_thermal_log(tmp_path / "log.csv")
 
 
@@ -228,7 +228,7 @@ def test_too_few_samples_is_a_failed_estimate(seed):
 
 def test_refuses_missing_ambient_and_bad_options(tmp_path, seed):
     path = _write(tmp_path, _small(seed).drop(columns="ambient_c"))
-    with pytest.raises(InputError, match="--ambient-c"):
+    with pytest.raises(InputError, match="ambient_c"):
         load_thermal_log(path)
     frame = _small(seed)
     with pytest.raises(InputError, match="stages"):

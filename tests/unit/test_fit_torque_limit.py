@@ -8,17 +8,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from ecobench.data.rotor_blocking import RotorBlockingLog, SteadyPoints, load_torque_limit_input
 from ecobench.errors import InputError
 from ecobench.fit.result import FailedEstimate
 from ecobench.fit.torque_limit import (
-    RotorBlockingLog,
-    SteadyPoints,
     check_steady_points,
     compare_power_limit,
     find_steady_segments,
     fit_torque_limit,
     fit_torque_limit_log,
-    load_torque_limit_input,
     robust_noise,
     torque_limit_section,
 )

@@ -11,10 +11,12 @@ import pytest
 
 from ecobench.errors import InputError
 from ecobench.fit.result import FailedEstimate
-from ecobench.fit.tyre import (
-    TABLE_3_9, ForceSlip, fit_pacejka, grid_values, load_force_slip, load_reference, parse_range, sensitivity_sweep,
-    simulate_errors, tuned_tyre_section, tyre_section,
-)
+from ecobench.data.force_slip import ForceSlip, load_force_slip
+from ecobench.data.reference_run import load_reference
+from ecobench.fit.magic_formula import fit_pacejka, tyre_section
+from ecobench.fit.tyre_sensitivity import (TABLE_3_9, parse_coefficient_range, sensitivity_sweep, simulate_errors,
+                                           tuned_tyre_section)
+from ecobench.ranges import grid_values
 from ecobench.models.lateral import LateralVehicle, LinearTyres
 from ecobench.models.tyre import magic_formula_fy
 from ecobench.params.presets import load_preset
@@ -196,13 +198,14 @@ def test_table_3_9_grid_size():
 
 
 @pytest.mark.parametrize("text,msg", [
-    ("cf1=9000:5000:100", "min 9000 >= max 5000"), ("cf1=5000:5000:100", "min 5000 >= max 5000"),
-    ("cf1=5000:9000:0", "step 0"), ("cx1=1:2:1", "NAME one of"), ("cf1=a:b:c", "three numbers"), ("cf2=-5:10:1", "must be >= 0"),
+    ("cf1=9000:5000:100", "STOP 5000 is below START 9000"), ("cf1=5000:5000:100", "min 5000 >= max 5000"),
+    ("cf1=5000:9000:0", "STEP 0 must be > 0"), ("cx1=1:2:1", "NAME one of"), ("cf1=a:b:c", "START:STOP:STEP"),
+    ("cf2=-5:10:1", "must be >= 0"), ("cf1=0:1e9:1e-3", "at most 100000"),
 ])
 def test_parse_range_refuses_bad_ranges(text, msg):
     with pytest.raises(InputError, match=msg):
-        parse_range(text)
-    assert parse_range("CR2 = 0:100:50".replace(" ", "")) == ("cr2", (0.0, 100.0, 50.0))
+        parse_coefficient_range(text)
+    assert parse_coefficient_range("CR2 = 0:100:50".replace(" ", "")) == ("cr2", (0.0, 100.0, 50.0))
 
 
 def test_load_reference_refuses_bad_runs(tmp_path):

@@ -9,10 +9,10 @@ import pytest
 
 from ecobench.control.fuzzy import FuzzyVariable, MamdaniSystem, Rule, trapezoid, triangle
 from ecobench.control.style_estimator import (
-    RULE_TABLES, STYLES, StyleEstimator, classify_style, split_profile, style_from_score,
+    RULE_TABLES, STYLES, StyleEstimator, classify_style, style_from_score,
     style_profile, window_features,
 )
-from ecobench.data.cycles import load_cycle
+from ecobench.data.cycles import load_cycle, split_profile
 from ecobench.errors import InputError
 
 # a point well inside each cell of Table 4.9 (columns: speed <3, 3-7, >7; rows: accel ranges)

@@ -14,7 +14,8 @@ from ecobench.data.tir import (
     dumps_tir, force_slip_from_tir, pac2002_fy, read_tir, read_tir_lateral, simple_coefficients, write_tir,
 )
 from ecobench.errors import InputError
-from ecobench.fit.tyre import ForceSlip, fit_pacejka
+from ecobench.data.force_slip import ForceSlip
+from ecobench.fit.magic_formula import fit_pacejka
 from ecobench.models.tyre import magic_formula_fy
 
 SHIPPED = Path(__file__).resolve().parents[2] / "datasets" / "tyres" / "mf_185_80R14.tir"

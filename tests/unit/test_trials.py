@@ -19,9 +19,9 @@ from ecobench.errors import InputError
 from ecobench.jsonable import jsonable
 from ecobench.params.presets import load_preset
 from ecobench.params.schema import Thermal
-from ecobench.sim import sweep
-from ecobench.sim.sweep import map_seeded, seed_sequence, wilson_interval
-from ecobench.sim.trials import (TrialSpec, draw_trial, parse_range, parse_weighted, perturb_params, run_trip_trials,
+from ecobench.sim import executors
+from ecobench.sim.executors import map_seeded, seed_sequence
+from ecobench.sim.trials import (TrialSpec, draw_trial, perturb_params, run_trip_trials, wilson_interval,
                                   trip_row)
 
 EFF_KEYS = ("b0_pct", "b1_per_rpm2", "b2_per_nm2", "speed_center_rpm", "torque_center_nm")
@@ -291,7 +291,7 @@ def test_results_of_other_code_are_not_resumed(params, tmp_path, monkeypatch):
     out = tmp_path / "trials.csv"
     run(params, trials=3, results_path=out)
     before = file_sha256(out)
-    monkeypatch.setattr(trials, "code_version", lambda: "edited")
+    monkeypatch.setattr(trials, "source_fingerprint", lambda: "edited")
     with pytest.raises(InputError, match="another run"):
         run(params, trials=4, results_path=out, resume=True)
     assert file_sha256(out) == before
@@ -316,9 +316,9 @@ def test_bad_results_paths(params, tmp_path):
 
 def test_dask_missing_or_unreachable(params, monkeypatch):
     with pytest.raises(InputError, match="tcp://"):
-        sweep.dask_client("localhost:8786")
+        executors.dask_client("localhost:8786")
     monkeypatch.setitem(__import__("sys").modules, "distributed", None)
-    with pytest.raises(InputError, match=r"ecobench\[dask\]"):
+    with pytest.raises(InputError, match="dask extra"):
         run_trip_trials(params, FakeConfig(), trials=2, seed=1, scheduler="tcp://127.0.0.1:1", trip_fn=fake_trip)
 
 
@@ -375,23 +375,11 @@ def test_trip_row_from_summary_shape():
     assert derived["distance_error_pct"] == pytest.approx(1.0) and derived["completed"] and derived["energy_left"]
 
 
-def test_parse_weighted_and_spec_validation():
-    assert parse_weighted("wltc-class-1:0.8, wltc-class-2:0.2") == {"wltc-class-1": 0.8, "wltc-class-2": 0.2}
-    assert parse_weighted("wltc-class-1:urban") == {"wltc-class-1:urban": 1.0}
-    assert parse_weighted("wltc-class-1:urban:3") == {"wltc-class-1:urban": 3.0}
-    for bad in ("", "a:-1"):
-        with pytest.raises(InputError):
-            parse_weighted(bad)
+def test_trial_spec_validation():
     with pytest.raises(InputError):
         TrialSpec(ambient_c_range=(30.0, 10.0))
-
-
-def test_parse_range():
-    assert parse_range("15:35") == (15.0, 35.0)
-    assert parse_range(" -10:-2 ") == (-10.0, -2.0)
-    for bad in ("15", "a:b", "35:15", "1:2:3", "nan:3", ""):
-        with pytest.raises(InputError, match="LOW"):
-            parse_range(bad, "--ambient-range-c")
+    with pytest.raises(InputError):
+        TrialSpec(driven_cycles={"wltc-class-1": 0.0})
 
 
 def test_estimator_phase_drawn_into_the_real_trip_config(params):

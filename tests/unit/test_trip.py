@@ -239,7 +239,8 @@ def test_table_4_10_grid(pset):
 @pytest.mark.slow
 def test_open_loop_xi_never_rises_with_beta2(pset):
     """Raising beta2 never raises xi in open loop (Fig. 4.10, Table 5.5), and it buys energy."""
-    from ecobench.sim.studies import default_beta2_grid, open_loop_run
+    from ecobench.sim.open_loop import open_loop_run
+    from ecobench.sim.xi_curves import default_beta2_grid
 
     grid = default_beta2_grid(pset)
     xi = [open_loop_run(pset, "wltc-class-1:urban", b, initial_soc=0.5).xi_ws_per_m for b in grid]
@@ -267,7 +268,7 @@ def test_controller_and_estimate_use_the_model_parameters(pset):
 
 def test_xi_curve_cache_on_disk_is_bit_identical(pset, tmp_path, monkeypatch):
     """A curve read back from the disk cache equals the computed one exactly; a damaged file is recomputed."""
-    from ecobench.sim import studies
+    from ecobench.sim import xi_curves
 
     monkeypatch.setenv("ECOBENCH_CACHE_DIR", str(tmp_path / "cache"))
     cycle = tmp_path / "hop.csv"
@@ -275,19 +276,19 @@ def test_xi_curve_cache_on_disk_is_bit_identical(pset, tmp_path, monkeypatch):
     v = np.clip(np.minimum(t, 120.0 - t) * 0.4, 0.0, 9.0)
     pd.DataFrame({"time_s": t, "speed_mps": v}).to_csv(cycle, index=False)
     grid = (0.0, 2.0)
-    studies.clear_cache()
-    first = studies.xi_curve(pset, str(cycle), grid, initial_soc=0.5)
+    xi_curves.clear_cache()
+    first = xi_curves.xi_curve(pset, str(cycle), grid, initial_soc=0.5)
     files = list((tmp_path / "cache" / "xi").glob("*.json"))
     assert len(files) == 1
-    studies.clear_cache()
-    again = studies.xi_curve(pset, str(cycle), grid, initial_soc=0.5)
+    xi_curves.clear_cache()
+    again = xi_curves.xi_curve(pset, str(cycle), grid, initial_soc=0.5)
     assert again.xi_ws_per_m.tobytes() == first.xi_ws_per_m.tobytes()
     files[0].write_text("{not json")
-    studies.clear_cache()
-    fixed = studies.xi_curve(pset, str(cycle), grid, initial_soc=0.5)
+    xi_curves.clear_cache()
+    fixed = xi_curves.xi_curve(pset, str(cycle), grid, initial_soc=0.5)
     assert fixed.xi_ws_per_m.tobytes() == first.xi_ws_per_m.tobytes()
     monkeypatch.setenv("ECOBENCH_XI_CACHE", "0")
-    assert studies.cache_dir() is None
+    assert xi_curves.cache_dir() is None
 
 
 def test_calibration_compares_whole_road_stretches_with_the_curves(pset):

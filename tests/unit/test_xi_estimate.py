@@ -7,7 +7,9 @@ import pandas as pd
 import pytest
 
 from ecobench.params.presets import load_preset
-from ecobench.sim import studies
+from ecobench.data.cycles import load_profile
+from ecobench.sim import xi_curves
+from ecobench.sim.open_loop import open_loop_run
 from test_trip import SpeedController
 
 
@@ -31,18 +33,18 @@ def with_noise_s(pset, seconds: float):
 
 
 def test_estimate_seeds_cover_the_noisy_driving_asked_for(pset, hop):
-    cycle = studies.load_profile(hop)
-    seeds = studies.estimate_seeds(with_noise_s(pset, 1000.0), cycle)
+    cycle = load_profile(hop)
+    seeds = xi_curves.estimate_seeds(with_noise_s(pset, 1000.0), cycle)
     assert len(seeds) == 5 == len(set(seeds))                 # 1000 s of a 200 s cycle
     assert min(seeds) >= 1 << 40                              # far from the seeds trips use
-    assert studies.estimate_seeds(pset, cycle, noise=False) == (None,)
-    assert studies.estimate_seeds(with_noise_s(pset, 0.0), cycle) == (None,)
+    assert xi_curves.estimate_seeds(pset, cycle, noise=False) == (None,)
+    assert xi_curves.estimate_seeds(with_noise_s(pset, 0.0), cycle) == (None,)
 
 
 def test_a_noisy_pass_is_seeded(pset, hop):
-    run = lambda seed: studies.open_loop_run(pset, hop, 1.0, controller_factory=SpeedController, noise_seed=seed)  # noqa: E731
+    run = lambda seed: open_loop_run(pset, hop, 1.0, controller_factory=SpeedController, noise_seed=seed)  # noqa: E731
     a, b, c = run(7), run(7), run(8)
-    clean = studies.open_loop_run(pset, hop, 1.0, controller_factory=SpeedController)
+    clean = open_loop_run(pset, hop, 1.0, controller_factory=SpeedController)
     assert a.energy_ws == b.energy_ws and a.distance_m == b.distance_m
     assert a.energy_ws != c.energy_ws and a.energy_ws != clean.energy_ws
 
@@ -50,13 +52,13 @@ def test_a_noisy_pass_is_seeded(pset, hop):
 def test_noisy_curve_is_anchored_at_the_noise_free_beta2_min(pset, hop):
     grid = (0.0, 2.0, 5.0)
     p = with_noise_s(pset, 1000.0)
-    clean = studies.xi_curve(p, hop, grid, controller_factory=SpeedController, noise=False)
-    noisy = studies.xi_curve(p, hop, grid, controller_factory=SpeedController)
+    clean = xi_curves.xi_curve(p, hop, grid, controller_factory=SpeedController, noise=False)
+    noisy = xi_curves.xi_curve(p, hop, grid, controller_factory=SpeedController)
     assert noisy.xi_ws_per_m[0] == clean.xi_ws_per_m[0]
     assert not np.array_equal(noisy.xi_ws_per_m[1:], clean.xi_ws_per_m[1:])
     # the ratio to the first point is the noisy passes' own (common random numbers)
-    seeds = studies.estimate_seeds(p, studies.load_profile(hop))
-    runs = {b: [studies.open_loop_run(p, hop, b, initial_soc=0.6, controller_factory=SpeedController, noise_seed=s)
+    seeds = xi_curves.estimate_seeds(p, load_profile(hop))
+    runs = {b: [open_loop_run(p, hop, b, initial_soc=0.6, controller_factory=SpeedController, noise_seed=s)
                 for s in seeds] for b in (0.0, 5.0)}
     xi = {b: sum(r.energy_ws for r in rs) / sum(r.distance_m for r in rs) for b, rs in runs.items()}
     assert noisy.xi_ws_per_m[2] == pytest.approx(clean.xi_ws_per_m[0] * xi[5.0] / xi[0.0], rel=1e-12)
@@ -66,6 +68,6 @@ def test_noisy_curve_is_anchored_at_the_noise_free_beta2_min(pset, hop):
 def test_a_grid_without_beta2_min_is_anchored_there_too(pset, hop):
     """A fixed-beta2 trip asks for a one-point curve; its level still comes from beta2_min."""
     p = with_noise_s(pset, 600.0)
-    full = studies.xi_curve(p, hop, (0.0, 2.0), controller_factory=SpeedController)
-    single = studies.xi_curve(p, hop, (2.0,), controller_factory=SpeedController)
+    full = xi_curves.xi_curve(p, hop, (0.0, 2.0), controller_factory=SpeedController)
+    single = xi_curves.xi_curve(p, hop, (2.0,), controller_factory=SpeedController)
     assert single.xi_ws_per_m[0] == pytest.approx(full.xi_ws_per_m[1], rel=1e-12)

@@ -1,0 +1,183 @@
+"""Seeded parallel executors: one engine for Monte Carlo trials, beta2 sweeps, sensitivity studies.
+
+>>> from ecobench.sim.executors import map_seeded
+>>> out = map_seeded(_demo_draw, 4, seed=7, workers=1)
+>>> sorted(out) == [0, 1, 2, 3]
+True
+
+:func:`map_seeded` runs ``fn(index, seed_sequence)`` for every index, where the seed sequence of
+index ``i`` is ``numpy.random.SeedSequence(seed, spawn_key=(i,))`` (the ``i``-th child of
+``SeedSequence(seed).spawn(...)``). It depends on the index only, never on which worker runs it or
+in which order, so the results are the same for any number of workers and any backend:
+
+* ``workers=1``: in this process, in order (easiest to debug);
+* ``workers=W`` (default ``os.cpu_count()``): a ``ProcessPoolExecutor`` with the *spawn* start
+  method (safe with CasADi and threads; ``fn`` must be importable, e.g. a module-level function or
+  a ``functools.partial`` of one);
+* ``scheduler="tcp://host:port"`` (or a ``dask.distributed.Client``): an existing Dask cluster.
+
+The results of a long run stream to a file through :class:`ecobench.sim.results_journal.ResultsJournal`.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from multiprocessing import get_context
+from typing import Any
+
+import numpy as np
+
+from ecobench.errors import InputError
+
+#: at most this many items are in flight per worker (bounded memory for huge sweeps)
+IN_FLIGHT_PER_WORKER = 4
+
+
+def seed_sequence(seed: int, index: int) -> np.random.SeedSequence:
+    """The seed sequence of item ``index`` of a sweep seeded with ``seed``."""
+    return np.random.SeedSequence(int(seed), spawn_key=(int(index),))
+
+
+def check_seed(seed: int) -> int:
+    """A sweep seed must be a non-negative integer."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InputError(f"seed must be a non-negative integer, got {seed!r}")
+    return int(seed)
+
+
+def _call(fn: Callable[[int, np.random.SeedSequence], Any], index: int, seed: int) -> Any:
+    """Runs in the worker: the seed sequence is rebuilt there from two integers."""
+    return fn(index, seed_sequence(seed, index))
+
+
+def _demo_draw(index: int, ss: np.random.SeedSequence) -> float:
+    return float(np.random.default_rng(ss).random())
+
+
+# ------------------------------------------------------------------ backends
+
+
+def _serial(fn, indices: Sequence[int], seed: int) -> Iterator[tuple[int, Any]]:
+    for i in indices:
+        yield i, _call(fn, i, seed)
+
+
+def _pool(fn, indices: Sequence[int], seed: int, workers: int) -> Iterator[tuple[int, Any]]:
+    pending = iter(indices)
+    limit = workers * IN_FLIGHT_PER_WORKER
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        running: dict = {}
+        try:
+            while True:
+                for i in pending:
+                    running[pool.submit(_call, fn, i, seed)] = i
+                    if len(running) >= limit:
+                        break
+                if not running:
+                    return
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+                for future in done:
+                    yield running.pop(future), future.result()
+        finally:
+            for future in running:
+                future.cancel()
+
+
+def dask_client(scheduler: Any):
+    """A ``dask.distributed.Client`` for an address (or the client given); ``InputError`` if unusable."""
+    try:
+        from distributed import Client
+    except ImportError as exc:
+        raise InputError("a Dask `scheduler` needs dask.distributed, an optional dependency: "
+                         "install ecobench with its dask extra") from exc
+    if isinstance(scheduler, Client):
+        return scheduler, False
+    address = str(scheduler)
+    if "://" not in address:
+        raise InputError(f"scheduler address '{address}' should look like tcp://host:8786")
+    try:
+        return Client(address, timeout="10s", set_as_default=False), True
+    except (OSError, TimeoutError) as exc:
+        raise InputError(f"cannot reach the Dask scheduler at {address}: {exc}") from exc
+
+
+def _dask(fn, indices: Sequence[int], seed: int, scheduler: Any) -> Iterator[tuple[int, Any]]:
+    client, owned = dask_client(scheduler)
+    from distributed import as_completed
+
+    futures = {}
+    try:
+        for i in indices:
+            futures[client.submit(_call, fn, i, seed, pure=False)] = i
+        for future in as_completed(list(futures), loop=client.loop):
+            yield futures[future], future.result()
+    finally:
+        for future in futures:
+            future.cancel()
+        if owned:
+            client.close()
+
+
+def iter_seeded(fn: Callable[[int, np.random.SeedSequence], Any], indices: Iterable[int], seed: int, *,
+                workers: int | None = None, scheduler: Any = None) -> Iterator[tuple[int, Any]]:
+    """Yield ``(index, fn(index, seed_sequence(seed, index)))`` as items finish (any order)."""
+    seed = check_seed(seed)
+    indices = [int(i) for i in indices]
+    if scheduler is not None:
+        if workers is not None:
+            raise InputError("give either workers (local processes) or a scheduler (Dask cluster), not both")
+        return _dask(fn, indices, seed, scheduler)
+    workers = resolve_workers(workers)
+    if workers == 1 or len(indices) <= 1:
+        return _serial(fn, indices, seed)
+    return _pool(fn, indices, seed, min(workers, len(indices)))
+
+
+def resolve_workers(workers: int | None) -> int:
+    """``None`` -> the machine's cores; otherwise a positive integer."""
+    if workers is None:
+        return max(1, os.cpu_count() or 1)
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise InputError(f"workers must be a positive integer, got {workers!r}")
+    return int(workers)
+
+
+def map_seeded(fn: Callable[[int, np.random.SeedSequence], Any], n: int, seed: int, *,
+               indices: Iterable[int] | None = None, workers: int | None = None, scheduler: Any = None,
+               on_result: Callable[[int, Any], None] | None = None,
+               progress: Callable[[float], None] | None = None) -> dict[int, Any]:
+    """Run ``fn`` over ``n`` seeded items (or the given ``indices``) and collect the results.
+
+    Parameters
+    ----------
+    fn
+        ``fn(index, seed_sequence) -> result``; picklable for ``workers > 1`` or a scheduler.
+    n, seed
+        Number of items and the sweep's seed.
+    indices
+        Run only these indices (e.g. the ones missing from a results file).
+    workers, scheduler
+        Local process count (default: all cores) or a Dask scheduler address / client.
+    on_result
+        Called in this process as each item finishes (e.g. to stream it to a file).
+    progress
+        Called with 1 for every finished item.
+
+    Returns
+    -------
+    dict
+        index -> result, in index order.
+    """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+        raise InputError(f"number of items must be a non-negative integer, got {n!r}")
+    todo = range(int(n)) if indices is None else indices
+    out: dict[int, Any] = {}
+    for index, result in iter_seeded(fn, todo, seed, workers=workers, scheduler=scheduler):
+        out[index] = result
+        if on_result is not None:
+            on_result(index, result)
+        if progress is not None:
+            progress(1.0)
+    return dict(sorted(out.items()))
