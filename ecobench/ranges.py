@@ -115,7 +115,9 @@ def parse_named_grid(text: str, what: str = "range", names: tuple[str, ...] | No
     if not sep or not name or (names is not None and name not in names):
         known = f" with NAME one of {', '.join(names)}" if names else ""
         raise InputError(f"{what} '{text}': expected NAME=START:STOP:STEP{known}")
-    return name, parse_grid(spec, f"{what} '{text}'", max_values)
+    start, stop, step = _numbers(spec, f"{what} '{text}': the grid", 3, "START:STOP:STEP", "5000:90000:100")
+    check_grid(start, stop, step, what, text, max_values)
+    return name, (start, stop, step)
 
 
 def parse_weighted(text: str, what: str = "weighted list") -> dict[str, float]:

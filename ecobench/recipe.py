@@ -1,23 +1,23 @@
 """Recipes: a TOML list of ecobench steps that builds one parameter set and an output folder.
 
 A recipe chains the commands a user would type (``calibrate-throttle``, ``fit-torque-limit``,
-``fit-efficiency``, ``fit-thermal``, ``fit-tyre ...``, ``run-trip``, ``sweep-beta2``,
-``optimize-trip``...). Each step runs the real command in-process with ``--json``; its JSON result
+``fit-efficiency``, ``fit-thermal``, ``fit-tyre pacejka`` / ``sensitivity``, ``run-trip``,
+``sweep-beta2``, ``optimize-trip``, ``params validate`` / ``preset``...). Each step calls the
+library step of that command (:mod:`ecobench.steps`) with the step's ``inputs``; its JSON document
 is kept as ``<out>/steps/<name>.json``. A failing step stops the recipe (earlier outputs are kept)
 and the run exits with that step's code. The format::
 
     [recipe]
-    name = "quick"
+    name = "quick"                   # letters, digits, '-' and '_'
     description = "..."
     preset = "test-bench"            # optional: start the parameter set from a preset
     params = "quick.params.toml"     # parameter-set file name inside the output folder
 
     [[steps]]
     name = "throttle"                # unique; defaults to the command
-    command = "calibrate-throttle"   # may contain a space for sub-commands ("fit-tyre pacejka")
-    args = ["{datasets}/bench/throttle_sweep.csv"]
-    options = { max-rms = 0.5, plot = "{out}/throttle.png" }
-    params = true                    # pass --params (default: when the command takes it)
+    command = "calibrate-throttle"   # a command name, e.g. "fit-tyre pacejka"
+    inputs = { data = "{datasets}/bench/throttle_sweep.csv", max_rms = 0.5, plot = "{out}/throttle.png" }
+    params = true                    # pass the recipe's parameter set (default: when the step takes one)
 
     [[compare]]                      # rows of the report's thesis-versus-ecobench table
     label = "throttle slope (V per m/s)"
@@ -25,16 +25,19 @@ and the run exits with that step's code. The format::
     value = "throttle.values.volts_per_mps"   # step name, then keys into its JSON
     note = "eq. 5.1 line"
 
-Placeholders in args and option values: ``{datasets}`` (bundled data), ``{recipe_dir}``, ``{out}``,
-``{params}``.
+Input names are the step's (``ecobench.steps.calibrate_throttle.ThrottleInputs``...). Placeholders
+in input values: ``{datasets}`` (bundled data), ``{recipe_dir}``, ``{out}``, ``{params}``.
+
+Every file a recipe writes stays inside its output folder: the parameter-set name and the step
+names are plain names, and every output input of a step (a plot, a trace, a preset's file...) must
+resolve inside the output folder; ``check_recipe`` refuses anything else before a step runs.
 """
 
 from __future__ import annotations
 
-import contextlib
-import io
-import json
+import dataclasses
 import os
+import re
 import time
 import tomllib
 from dataclasses import dataclass, field
@@ -44,15 +47,24 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from ecobench.data.cycles import dataset_path
-from ecobench.data.files import atomic_write_text, file_sha256
-from ecobench.errors import EXIT_BAD_INPUT, InputError
+from ecobench.errors import EXIT_INTERNAL, EcobenchError, InputError
 
-
+#: suffixes of the files a step reads (hashed into the report's inputs table)
 INPUT_SUFFIXES = (".csv", ".png", ".jpg", ".jpeg", ".mat", ".tir", ".toml")
+#: a recipe, step or parameter-set name: no separators, no dots at the start
+PLAIN_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+#: the most steps one recipe may hold
+MAX_STEPS = 500
 
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
+
+
+def _plain(value: str, what: str) -> str:
+    if not PLAIN_NAME.match(value) or ".." in value:
+        raise ValueError(f"{what} '{value}' must be a plain name (letters, digits, '-', '_', '.'; no folders)")
+    return value
 
 
 class RecipeInfo(_Strict):
@@ -61,12 +73,19 @@ class RecipeInfo(_Strict):
     preset: str | None = None
     params: str = "params.toml"
 
+    @model_validator(mode="after")
+    def _names(self) -> RecipeInfo:
+        _plain(self.name, "recipe name")
+        _plain(self.params, "parameter-set file name")
+        if not self.params.endswith(".toml"):
+            raise ValueError(f"parameter-set file name '{self.params}' must end with .toml")
+        return self
+
 
 class Step(_Strict):
     command: str
     name: str = ""
-    args: list[str] = Field(default_factory=list)
-    options: dict[str, Any] = Field(default_factory=dict)
+    inputs: dict[str, Any] = Field(default_factory=dict)
     params: bool | None = None
     description: str = ""
 
@@ -74,6 +93,7 @@ class Step(_Strict):
     def _name(self) -> Step:
         if not self.name:
             self.name = self.command.replace(" ", "-")
+        _plain(self.name, "step name")
         return self
 
 
@@ -87,7 +107,7 @@ class Compare(_Strict):
 
 class Recipe(_Strict):
     recipe: RecipeInfo
-    steps: list[Step] = Field(min_length=1)
+    steps: list[Step] = Field(min_length=1, max_length=MAX_STEPS)
     compare: list[Compare] = Field(default_factory=list)
 
     @model_validator(mode="after")
@@ -100,10 +120,12 @@ class Recipe(_Strict):
 
 
 @dataclass
-class StepOutcome:
+class StepRun:
+    """One step of a recipe run: what it was given and how it ended."""
+
     name: str
     command: str
-    argv: list[str]
+    inputs: dict[str, Any]
     exit_code: int
     seconds: float
     result: dict | None
@@ -116,24 +138,41 @@ class RecipeRun:
     path: Path
     out_dir: Path
     params_path: Path
-    steps: list[StepOutcome] = field(default_factory=list)
+    steps: list[StepRun] = field(default_factory=list)
+    interrupted: bool = False
 
     @property
     def exit_code(self) -> int:
+        if self.interrupted:
+            return 130
         return next((s.exit_code for s in self.steps if s.exit_code != 0), 0)
 
     @property
     def failed_step(self) -> str | None:
         return next((s.name for s in self.steps if s.exit_code != 0), None)
 
+    @property
+    def passed(self) -> bool:
+        return self.exit_code == 0
+
     def summary(self) -> dict:
+        from ecobench import __version__
+
         return {
+            "ecobench_version": __version__, "passed": self.passed,
+            "checks": [{"name": f"step.{s.name}", "value": s.exit_code, "limit": 0, "passed": s.exit_code == 0,
+                        "kind": "step", "message": s.error} for s in self.steps],
             "recipe": self.recipe.recipe.name, "recipe_file": str(self.path), "out_dir": str(self.out_dir),
             "params_file": str(self.params_path), "exit_code": self.exit_code, "failed_step": self.failed_step,
+            "interrupted": self.interrupted,
             "steps": [{"name": s.name, "command": s.command, "exit_code": s.exit_code, "seconds": round(s.seconds, 3),
-                       "error": s.error, "argv": s.argv} for s in self.steps],
+                       "error": s.error, "inputs": s.inputs} for s in self.steps],
             "compare": compare_rows(self),
         }
+
+
+# --------------------------------------------------------------------------------------------
+# reading and checking
 
 
 def load_recipe(path: str | os.PathLike) -> Recipe:
@@ -143,6 +182,10 @@ def load_recipe(path: str | os.PathLike) -> Recipe:
         raise InputError(f"{p}: recipe not found")
     try:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise InputError(f"{p}: not a text file (expected a TOML recipe)") from None
+    except RecursionError:
+        raise InputError(f"{p}: nested too deeply to be a recipe") from None
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{p}: not valid TOML ({exc})") from None
     try:
@@ -150,75 +193,70 @@ def load_recipe(path: str | os.PathLike) -> Recipe:
     except ValidationError as exc:
         err = exc.errors()[0]
         loc = ".".join(str(x) for x in err["loc"])
-        raise InputError(f"{p}: {loc}: {'unknown key' if err['type'] == 'extra_forbidden' else err['msg']}") from None
-
-
-def _click_root():
-    from typer.main import get_command
-
-    from ecobench.cli.app import app
-
-    return get_command(app)
-
-
-def _resolve_command(root, command: str):
-    node = root
-    for word in command.split():
-        sub = getattr(node, "commands", {}).get(word)
-        if sub is None:
-            known = ", ".join(sorted(getattr(node, "commands", {})))
-            raise InputError(f"unknown command '{command}'; known: {known}")
-        node = sub
-    return node
+        msg = "unknown key" if err["type"] == "extra_forbidden" else err["msg"].removeprefix("Value error, ")
+        raise InputError(f"{p}: {loc}: {msg}") from None
 
 
 def _expand(value: Any, mapping: dict[str, str]) -> Any:
     if isinstance(value, str):
         for key, rep in mapping.items():
             value = value.replace("{" + key + "}", rep)
+        return value
+    if isinstance(value, list):
+        return [_expand(v, mapping) for v in value]
     return value
 
 
-def step_argv(step: Step, click_cmd, mapping: dict[str, str], params_path: Path) -> list[str]:
-    """The command line of a step (without the leading ``ecobench``)."""
-    opts = {o: p for p in click_cmd.params for o in getattr(p, "opts", [])}
-    argv = step.command.split() + [_expand(a, mapping) for a in step.args]
-    for key, value in step.options.items():
-        flag = "--" + key.replace("_", "-")
-        if flag not in opts:
-            known = sorted(o for o in opts if o.startswith("--"))
-            raise InputError(f"step '{step.name}': {step.command} has no option {flag}; options: {', '.join(known)}")
-        if value is True:
-            argv.append(flag)
-        elif value is False:
-            continue
-        elif isinstance(value, list):
-            argv += [flag, *(str(_expand(v, mapping)) for v in value)]
-        else:
-            argv += [flag, str(_expand(value, mapping))]
-    takes_params = "--params" in opts
+def _mapping(path: Path, out_dir: Path, params_path: Path) -> dict[str, str]:
+    return {"datasets": str(dataset_path("")).rstrip("/"), "recipe_dir": str(path.resolve().parent),
+            "out": str(out_dir), "params": str(params_path)}
+
+
+def _inside(path: Path, folder: Path) -> bool:
+    real, root = Path(os.path.realpath(path)), Path(os.path.realpath(folder))
+    return real == root or root in real.parents
+
+
+def step_inputs(step: Step, mapping: dict[str, str], out_dir: Path, params_path: Path):
+    """The step's inputs dataclass: placeholders expanded, the recipe's parameter set passed,
+    every output inside the output folder (else :class:`InputError` naming the step and input)."""
+    from ecobench.steps import STEPS
+    from ecobench.steps.base import build_inputs, output_names
+
+    if step.command not in STEPS:
+        raise InputError(f"step '{step.name}': unknown command '{step.command}'; known: {', '.join(sorted(STEPS))}")
+    cls, _ = STEPS[step.command]
+    values = {k: _expand(v, mapping) for k, v in step.inputs.items()}
+    takes_params = "params" in {f.name for f in dataclasses.fields(cls)}
     if step.params is True and not takes_params:
-        raise InputError(f"step '{step.name}': {step.command} does not take --params")
-    if (step.params is None and takes_params) or step.params:
-        argv += ["--params", str(params_path)]
-    if "--json" in opts:
-        argv.append("--json")
-    return argv
+        raise InputError(f"step '{step.name}': {step.command} does not take the parameter set")
+    if takes_params and step.params is not False and "params" not in values:
+        values["params"] = str(params_path)
+    inputs = build_inputs(cls, values, f"step '{step.name}' ({step.command})")
+    outputs = output_names(cls) + (["params"] if takes_params else [])
+    for name in outputs:
+        target = getattr(inputs, name)
+        if target is not None and not _inside(Path(target), out_dir):
+            raise InputError(f"step '{step.name}': input '{name}' = {target} is outside the output folder {out_dir}; "
+                             "a recipe writes only inside its output folder ({out}/...)")
+    return inputs
 
 
-def check_recipe(path: str | os.PathLike, out_dir: str | os.PathLike = "out") -> Recipe:
-    """Validate a recipe without running it: schema, commands, options, and existing input files."""
+def check_recipe(path: str | os.PathLike, out_dir: str | os.PathLike | None = None) -> Recipe:
+    """Validate a recipe without running it: schema, commands, inputs, input files, output paths."""
     recipe = load_recipe(path)
-    root = _click_root()
-    mapping = _mapping(Path(path), Path(out_dir), Path(out_dir) / recipe.recipe.params)
+    out = Path(out_dir) if out_dir is not None else Path("out") / recipe.recipe.name
+    params_path = out / recipe.recipe.params
+    mapping = _mapping(Path(path), out, params_path)
     for step in recipe.steps:
-        cmd = _resolve_command(root, step.command)
-        step_argv(step, cmd, mapping, Path(mapping["params"]))
-        for raw in step.args:  # inputs made by earlier steps ({out}, {params}) cannot be checked yet
-            arg = _expand(raw, mapping)
-            if "{out}" not in raw and "{params}" not in raw and Path(arg).suffix.lower() in INPUT_SUFFIXES \
-                    and not Path(arg).exists():
-                raise InputError(f"step '{step.name}': input file {arg} not found")
+        inputs = step_inputs(step, mapping, out, params_path)
+        for name, raw in step.inputs.items():   # inputs made by earlier steps ({out}, {params}) cannot be checked yet
+            for item in (raw if isinstance(raw, list) else [raw]):
+                if not isinstance(item, str) or "{out}" in item or "{params}" in item:
+                    continue
+                arg = Path(_expand(item, mapping))
+                if arg.suffix.lower() in INPUT_SUFFIXES and not arg.exists() and name not in _outputs(inputs):
+                    raise InputError(f"step '{step.name}': input file {arg} not found")
     if recipe.recipe.preset:
         from ecobench.params.presets import load_preset
 
@@ -230,9 +268,14 @@ def check_recipe(path: str | os.PathLike, out_dir: str | os.PathLike = "out") ->
     return recipe
 
 
-def _mapping(path: Path, out_dir: Path, params_path: Path) -> dict[str, str]:
-    return {"datasets": str(dataset_path("")).rstrip("/"), "recipe_dir": str(path.resolve().parent),
-            "out": str(out_dir), "params": str(params_path)}
+def _outputs(inputs) -> list[str]:
+    from ecobench.steps.base import output_names
+
+    return output_names(type(inputs))
+
+
+# --------------------------------------------------------------------------------------------
+# running
 
 
 def run_recipe(path: str | os.PathLike, out_dir: str | os.PathLike | None = None, *, on_step=None) -> RecipeRun:
@@ -241,57 +284,69 @@ def run_recipe(path: str | os.PathLike, out_dir: str | os.PathLike | None = None
     Parameters
     ----------
     out_dir
-        Output folder (default ``out/<recipe name>``); created if missing.
+        Output folder (default ``out/<recipe name>``); created if missing; an existing file there
+        is refused.
     on_step
-        Called with each :class:`StepOutcome` as it finishes (progress display).
+        Called with each :class:`StepRun` as it finishes (progress display).
+
+    The report (``report.md`` and ``report.html``) is written when the run starts (saying it is
+    running) and again, atomically, when it ends, whatever the end: finished, stopped at a failing
+    step, or interrupted.
     """
-    recipe = check_recipe(path, out_dir or "out")
-    out = Path(out_dir) if out_dir else Path("out") / recipe.recipe.name
+    import json
+
+    from ecobench.data.files import atomic_write_text
+    from ecobench.report.recipe import write_report
+
+    recipe = check_recipe(path, out_dir)
+    out = Path(out_dir) if out_dir is not None else Path("out") / recipe.recipe.name
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a folder; give another output folder")
     (out / "steps").mkdir(parents=True, exist_ok=True)
     params_path = out / recipe.recipe.params
-    if recipe.recipe.preset and not params_path.exists():
-        from ecobench.params import load_preset, save_params
-
-        save_params(load_preset(recipe.recipe.preset), params_path)
     run = RecipeRun(recipe, Path(path), out, params_path)
-    root = _click_root()
-    mapping = _mapping(Path(path), out, params_path)
-    for step in recipe.steps:
-        outcome = _run_step(root, step, mapping, params_path)
-        run.steps.append(outcome)
-        if outcome.result is not None:
-            atomic_write_text(out / "steps" / f"{step.name}.json", json.dumps(outcome.result, indent=2) + "\n")
-        if on_step:
-            on_step(outcome)
-        if outcome.exit_code != 0:
-            break
-    write_report(run)
+    write_report(run, running=True)
+    try:
+        if recipe.recipe.preset and not params_path.exists():
+            from ecobench.params import load_preset, save_params
+
+            save_params(load_preset(recipe.recipe.preset), params_path)
+        mapping = _mapping(Path(path), out, params_path)
+        for step in recipe.steps:
+            outcome = _run_step(step, mapping, out, params_path, recipe.recipe.name)
+            run.steps.append(outcome)
+            if outcome.result is not None:
+                atomic_write_text(out / "steps" / f"{step.name}.json", json.dumps(outcome.result, indent=2) + "\n")
+            if on_step:
+                on_step(outcome)
+            if outcome.exit_code != 0:
+                break
+    except KeyboardInterrupt:
+        run.interrupted = True
+        raise
+    finally:
+        write_report(run)
     return run
 
 
-def _run_step(root, step: Step, mapping: dict[str, str], params_path: Path) -> StepOutcome:
-    argv = step_argv(step, _resolve_command(root, step.command), mapping, params_path)
-    stdout, stderr = io.StringIO(), io.StringIO()
+def _run_step(step: Step, mapping: dict[str, str], out_dir: Path, params_path: Path, recipe_name: str) -> StepRun:
+    from ecobench.steps import STEPS
+    from ecobench.steps.base import StepContext
+
+    _, run = STEPS[step.command]
     start = time.perf_counter()
-    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
-        try:
-            code = root.main(args=argv, prog_name="ecobench", standalone_mode=False)
-        except SystemExit as exc:  # click usage errors in non-standalone mode
-            code = exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
-        except Exception as exc:  # click.UsageError and friends
-            stderr.write(f"error: {exc}\n")
-            code = getattr(exc, "exit_code", EXIT_BAD_INPUT)
-    seconds = time.perf_counter() - start
-    code = int(code or 0)
-    result = None
-    text = stdout.getvalue().strip()
-    if text:
-        try:
-            result = json.loads(text)
-        except json.JSONDecodeError:
-            result = {"stdout": text}
-    error = stderr.getvalue().strip().splitlines()[-1] if stderr.getvalue().strip() else ""
-    return StepOutcome(step.name, step.command, ["ecobench", *argv], code, seconds, result, error if code else "")
+    shown = dict(step.inputs)   # as the recipe wrote them (placeholders kept), for the report
+    try:
+        inputs = step_inputs(step, mapping, out_dir, params_path)
+        outcome = run(inputs, StepContext(command_line=f"ecobench recipe {recipe_name}, step {step.name} ({step.command})"))
+    except EcobenchError as exc:
+        return StepRun(step.name, step.command, shown, exc.exit_code, time.perf_counter() - start, None, str(exc))
+    except Exception as exc:  # a bug in a step: the recipe stops there and says so
+        first = str(exc).splitlines()[0] if str(exc) else ""
+        return StepRun(step.name, step.command, shown, EXIT_INTERNAL, time.perf_counter() - start, None,
+                       f"internal error: {type(exc).__name__}: {first}")
+    return StepRun(step.name, step.command, shown, outcome.exit_code, time.perf_counter() - start, outcome.to_json(),
+                   outcome.failure_message())
 
 
 def _lookup(run: RecipeRun, dotted: str) -> Any:
@@ -320,99 +375,3 @@ def compare_rows(run: RecipeRun) -> list[dict]:
                      "difference_pct": diff, "note": row.note, "from": row.value})
     return rows
 
-
-def _fmt(value: Any) -> str:
-    if isinstance(value, float):
-        return f"{value:.4g}"
-    return "—" if value is None else str(value)
-
-
-def write_report(run: RecipeRun) -> Path:
-    """Write ``report.md`` and ``report.html`` (plots inline) into the output folder."""
-    from ecobench import __version__
-
-    r = run.recipe.recipe
-    lines = [f"# {r.name}", "", r.description, "",
-             f"ecobench {__version__}; recipe `{run.path}` (sha256 `{file_sha256(run.path)[:16]}`); "
-             f"parameter set `{run.params_path.name}`.", ""]
-    rows = compare_rows(run)
-    if rows:
-        lines += ["## Thesis versus ecobench", "", "| quantity | thesis | ecobench | difference | why |", "|---|---|---|---|---|"]
-        for row in rows:
-            diff = "—" if row["difference_pct"] is None else f"{row['difference_pct']:+.1f} %"
-            unit = f" ({row['unit']})" if row["unit"] else ""
-            lines.append(f"| {row['label']}{unit} | {_fmt(row['thesis'])} | {_fmt(row['ecobench'])} | {diff} | {row['note']} |")
-        lines.append("")
-    lines += ["## Steps", "", "| step | command | exit | time (s) |", "|---|---|---|---|"]
-    for s in run.steps:
-        lines.append(f"| {s.name} | `{' '.join(s.argv)}` | {s.exit_code} | {s.seconds:.2f} |")
-    if run.failed_step:
-        failed = run.steps[-1]
-        lines += ["", f"**Stopped at step `{failed.name}` (exit {failed.exit_code}):** {failed.error}"]
-    inputs = _input_hashes(run)
-    if inputs:
-        lines += ["", "## Inputs", "", "| file | sha256 |", "|---|---|"]
-        lines += [f"| {name} | `{digest}` |" for name, digest in inputs]
-    pictures = _pictures(run)
-    if pictures:
-        lines += ["", "## Figures", ""] + [f"![{p.stem}]({os.path.relpath(p, run.out_dir)})" for p in pictures]
-    text = "\n".join(lines) + "\n"
-    atomic_write_text(run.out_dir / "report.md", text)
-    atomic_write_text(run.out_dir / "report.html", _html(text, pictures, run.out_dir))
-    return run.out_dir / "report.md"
-
-
-def _input_hashes(run: RecipeRun) -> list[tuple[str, str]]:
-    seen = []
-    for s in run.steps:
-        for arg in s.argv[1:]:
-            p = Path(arg)
-            if p.suffix.lower() in INPUT_SUFFIXES and p.is_file() \
-                    and not str(p).startswith(str(run.out_dir)) and arg not in [name for name, _ in seen]:
-                seen.append((arg, file_sha256(p)))
-    return seen
-
-
-def _pictures(run: RecipeRun) -> list[Path]:
-    found = []
-    for s in run.steps:
-        for arg in s.argv:
-            p = Path(arg)
-            if p.suffix.lower() == ".png" and str(p).startswith(str(run.out_dir)) and p.is_file() and p not in found:
-                found.append(p)
-    return found
-
-
-def _html(markdown: str, pictures: list[Path], out_dir: Path) -> str:
-    import base64
-    import html
-
-    body = []
-    for line in markdown.splitlines():
-        if line.startswith("!["):
-            continue
-        if line.startswith("#"):
-            level = len(line) - len(line.lstrip("#"))
-            body.append(f"<h{level}>{html.escape(line.lstrip('#').strip())}</h{level}>")
-        elif line.startswith("|") and not set(line) <= set("|-"):
-            cells = [html.escape(c.strip()) for c in line.strip("|").split("|")]
-            body.append("<tr>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
-        elif line.strip():
-            body.append(f"<p>{html.escape(line)}</p>")
-    for p in pictures:
-        data = base64.b64encode(p.read_bytes()).decode()
-        body.append(f'<figure><img alt="{html.escape(p.stem)}" src="data:image/png;base64,{data}" style="max-width:100%">'
-                    f"<figcaption>{html.escape(p.name)}</figcaption></figure>")
-    # group consecutive rows into tables
-    out, in_table = [], False
-    for item in body:
-        if item.startswith("<tr>") and not in_table:
-            out.append("<table border='1' cellspacing='0' cellpadding='4'>")
-            in_table = True
-        if not item.startswith("<tr>") and in_table:
-            out.append("</table>")
-            in_table = False
-        out.append(item)
-    if in_table:
-        out.append("</table>")
-    return "<!doctype html><html><head><meta charset='utf-8'><title>ecobench report</title></head><body>" + "\n".join(out) + "</body></html>\n"

@@ -17,6 +17,18 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = Path(os.environ.get("ECOBENCH_SHARED_DATA", REPO.parent / "shared" / "data"))
 
 
+#: keys every --json document carries around the library's result (the step's verdict)
+ENVELOPE = ("ecobench_version", "command", "passed")
+
+
+def strip_envelope(doc: dict, *extra: str) -> dict:
+    """A --json document without the envelope keys (and ``extra`` ones), after checking they agree."""
+    from ecobench import __version__
+
+    assert doc["ecobench_version"] == __version__ and doc["passed"] is all(c["passed"] for c in doc["checks"])
+    return {k: v for k, v in doc.items() if k not in ENVELOPE + extra}
+
+
 @pytest.fixture
 def seed() -> int:
     """The one seed tests use unless they sweep seeds on purpose."""

@@ -1,4 +1,4 @@
-"""``ecobench calibrate-throttle``: fit the throttle voltage <-> speed line (SPEC §7)."""
+"""``ecobench calibrate-throttle``: the flags of :mod:`ecobench.steps.calibrate_throttle`."""
 
 from __future__ import annotations
 
@@ -6,10 +6,10 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 
-from ecobench.cli.common import DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, emit, info, kv_table, require_writable
-from ecobench.errors import CheckFailed, InputError
-from ecobench.params.io import load_params, make_provenance, update_section
+from ecobench.cli.common import (DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, finish, info, kv_table, render_checks,
+                                 step_context, translate)
 
 HELP = """Fit the throttle voltage <-> wheel speed line from steady-state points (SPEC §7).
 
@@ -33,71 +33,31 @@ def command(
     params: Annotated[Path | None, typer.Option("--params", "-p", help="Parameter set to write \\[throttle] into (created if missing); with --inverse, the one to read.")] = None,
     wheel_radius_m: Annotated[float | None, typer.Option(help="Wheel radius to convert speed_rpm to m/s.")] = None,
     max_rms: Annotated[float | None, typer.Option(help="Exit 1 when the RMS speed error (m/s) is above this.")] = None,
-    inverse: Annotated[float | None, typer.Option(help="Print the voltage to command for this speed (m/s) and exit.")] = None,
+    inverse_speed_mps: Annotated[float | None, typer.Option("--inverse", help="Print the voltage to command for this speed (m/s) and exit.")] = None,
     plot: PlotOpt = None,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
     debug: DebugOpt = False,
 ) -> None:
     with cli_errors(debug):
-        from ecobench.fit.throttle import fit_throttle, throttle_section
-        from ecobench.data.throttle_points import load_throttle_points
-        from ecobench.fit.result import FailedEstimate
+        from ecobench.steps.calibrate_throttle import ThrottleInputs, run
 
-        if inverse is not None:
-            _inverse(inverse, params, data, json_out, quiet)
+        inputs = ThrottleInputs(data=data, params=params, wheel_radius_m=wheel_radius_m, max_rms=max_rms,
+                                inverse_speed_mps=inverse_speed_mps, plot=plot)
+        outcome = run(inputs, step_context(quiet))
+        if inverse_speed_mps is not None:
+            s = outcome.summary
+            finish(outcome, as_json=json_out, quiet=quiet, render=lambda c: c.print(
+                f"{s['speed_mps']:g} m/s -> {s['voltage_v']:.4f} V" + (" (clipped)" if s["clipped"] else "")))
+            if s["clipped"]:
+                info(f"note: {s['speed_mps']:g} m/s is outside the calibrated line; voltage clipped to {s['voltage_v']:.4f} V", quiet)
             return
-        if data is None:
-            raise InputError("give a DATA file to fit (or --inverse SPEED with --params)")
-        if wheel_radius_m is not None and wheel_radius_m <= 0:
-            raise InputError(f"--wheel-radius-m {wheel_radius_m:g}: must be > 0")
-        require_writable(plot, "plot")
-        if params is not None and params.exists():
-            load_params(params)  # refuse an invalid parameter set before doing any work
-        volts, speed = load_throttle_points(data, wheel_radius_m)
-        result = fit_throttle(volts, speed)
-        if isinstance(result, FailedEstimate):
-            result.raise_for_failure(str(data))
-        summary = result.summary()
-        if params is not None:
-            section = throttle_section(result) | {"provenance": make_provenance(input_file=data, quality=result.quality)}
-            update_section(params, "throttle", section)
-            summary["params_file"] = str(params)
-        if plot is not None:
-            from ecobench.data.files import save_figure
-            from ecobench.report.throttle import plot_throttle
-
-            save_figure(plot_throttle(volts, speed, result), plot)
-            summary["plot_file"] = str(plot)
+        result = outcome.result
 
         def render(console):
             console.print(kv_table("Throttle calibration", [*result.values.items(), *result.quality.items()]))
             for w in result.warnings:
-                console.print(f"[yellow]warning:[/] {w}")
-            if params is not None:
-                console.print(f"wrote [throttle] to {params}", markup=False)
+                console.print(f"[yellow]warning:[/] {escape(translate(w))}")
+            render_checks(console, outcome)
 
-        emit(summary, as_json=json_out, quiet=quiet, render=render)
-        rms = result.quality["rms_error_mps"]
-        if max_rms is not None and rms > max_rms:
-            raise CheckFailed(f"RMS speed error {rms:.4g} m/s is above --max-rms {max_rms:g}")
-
-
-def _inverse(speed: float, params: Path | None, data: Path | None, json_out: bool, quiet: bool) -> None:
-    from ecobench.models.throttle import throttle_voltage
-
-    if params is None:
-        raise InputError("--inverse needs --params FILE with a [throttle] table")
-    if data is not None:
-        raise InputError("give either DATA (to fit) or --inverse (to use a fitted line), not both")
-    if speed < 0:
-        raise InputError(f"--inverse {speed:g}: speed must be >= 0 m/s")
-    pset = load_params(params)
-    pset.require("throttle")
-    t = pset.throttle
-    volts = float(throttle_voltage(speed, t.volts_per_mps, t.offset_v, t.dead_band_v, t.saturation_v))
-    clipped = volts in (t.dead_band_v, t.saturation_v) and speed > 0
-    out = {"speed_mps": speed, "voltage_v": volts, "clipped": bool(clipped)}
-    emit(out, as_json=json_out, quiet=quiet, render=lambda c: c.print(f"{speed:g} m/s -> {volts:.4f} V" + (" (clipped)" if clipped else "")))
-    if clipped:
-        info(f"note: {speed:g} m/s is outside the calibrated line; voltage clipped to {volts:.4f} V", quiet)
+        finish(outcome, as_json=json_out, quiet=quiet, render=render)

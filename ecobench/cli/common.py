@@ -1,11 +1,14 @@
-"""Options and behaviour shared by every command.
+"""Options and behaviour shared by every command: the only place, with the command modules, that
+knows option names.
 
 * ``--json`` prints the command's result as one JSON document on stdout (the library's dict);
   otherwise a readable rich view. ``--quiet`` prints nothing but errors. ``--debug`` shows full
   tracebacks.
 * Errors: :func:`cli_errors` turns an :class:`~ecobench.errors.EcobenchError` into one line on
   stderr and its exit code (1 check failed, 2 bad input); anything else is an internal error
-  (exit 3) with a hint to rerun with ``--debug``.
+  (exit 3) with a hint to rerun with ``--debug``. The library names an input between backticks
+  (`` `wheel_radius_m` ``); the line shows the command's flag for it (``--wheel-radius-m``).
+* :func:`finish` prints a step's outcome and exits 1 naming the first failed check.
 * :func:`progress` gives a rich progress bar that is off with ``--quiet`` or when stdout is not a
   terminal (CI logs stay clean).
 """
@@ -13,6 +16,8 @@
 from __future__ import annotations
 
 import json
+import re
+import shlex
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -24,7 +29,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from ecobench.errors import EXIT_INTERNAL, EcobenchError
+from ecobench.errors import EXIT_CHECK_FAILED, EXIT_INTERNAL, EcobenchError
 from ecobench.jsonable import jsonable
 
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print the result as one JSON document on stdout.")]
@@ -47,7 +52,7 @@ def cli_errors(debug: bool = False) -> Iterator[None]:
     except EcobenchError as exc:
         if debug:
             raise
-        stderr.print(f"error: {exc}", markup=False)
+        stderr.print(f"error: {translate(str(exc))}", markup=False)
         raise typer.Exit(exc.exit_code) from None
     except KeyboardInterrupt:
         stderr.print("interrupted", markup=False)
@@ -101,9 +106,87 @@ def progress(description: str, total: float | None, quiet: bool, unit: str = "")
         yield lambda amount: bar.advance(task, amount)
 
 
-def require_writable(path: Path | None, what: str) -> None:
-    """Refuse an output path whose folder does not exist, before any work is done."""
-    if path is not None and not path.resolve().parent.is_dir():
-        from ecobench.errors import InputError
+def _click_context():
+    """The running click context (typer >= 0.25 runs on its own vendored click), or ``None``."""
+    for module in ("typer._click.globals", "click.globals"):
+        try:
+            ctx = __import__(module, fromlist=["get_current_context"]).get_current_context(silent=True)
+        except ImportError:
+            continue
+        if ctx is not None:
+            return ctx
+    return None
 
-        raise InputError(f"{path}: folder for the {what} does not exist")
+
+def flag_names() -> dict[str, str]:
+    """Input name -> the running command's flag (or argument metavar) for it."""
+    ctx = _click_context()
+    if ctx is None or ctx.command is None:
+        return {}
+    names = {}
+    for param in ctx.command.params:
+        opts = [o for o in getattr(param, "opts", []) if o.startswith("--")]
+        for opt in opts:   # the input a flag feeds may be named after the flag or after the parameter
+            names.setdefault(opt[2:].replace("-", "_"), opt)
+        if opts:
+            names[param.name] = opts[0]
+        elif getattr(param, "param_type_name", "") == "argument":
+            names[param.name] = (param.metavar or param.name).upper()
+    return names
+
+
+_NAME = re.compile(r"`([A-Za-z_][A-Za-z0-9_]*)`")
+
+
+def translate(message: str) -> str:
+    """A library message with each `` `input` `` shown as the running command's flag for it."""
+    names = flag_names()
+    return _NAME.sub(lambda m: names.get(m.group(1), m.group(1)), message)
+
+
+def current_command_line() -> str:
+    """The running command line, rebuilt from the click context (also in-process, e.g. under a
+    test runner), else from ``sys.argv``: what a written table's provenance records."""
+    ctx = _click_context()
+    if ctx is None or ctx.command is None:
+        return shlex.join(["ecobench", *sys.argv[1:]])
+    words = ctx.command_path.split()
+    for param in ctx.command.params:
+        value = ctx.params.get(param.name)
+        if value is None or value == param.default or value is False or value == ():
+            continue
+        flag = param.opts[0] if getattr(param, "param_type_name", "") == "option" else None
+        values = value if isinstance(value, (list, tuple)) else [value]
+        if flag is None:
+            words += [str(v) for v in values]
+        elif value is True:
+            words.append(flag)
+        else:
+            words += [flag, *(str(v) for v in values)]
+    return shlex.join(words)
+
+
+def step_context(quiet: bool) -> "StepContext":
+    """The context a command runs its step in: its command line, and a progress bar on a terminal."""
+    from ecobench.steps.base import StepContext
+
+    return StepContext(command_line=current_command_line(),
+                       progress=lambda description, total, unit: progress(description, total, quiet, unit))
+
+
+def finish(outcome, *, as_json: bool, quiet: bool, render: Callable[[Console], None]) -> None:
+    """Print a step's outcome (its JSON document or the rich view) and exit 1 when a check failed."""
+    emit(outcome.to_json(), as_json=as_json, quiet=quiet, render=render)
+    if not outcome.passed:
+        stderr.print(f"error: {translate(outcome.failure_message())}", markup=False)
+        raise typer.Exit(EXIT_CHECK_FAILED)
+
+
+def render_checks(console: Console, outcome) -> None:
+    """The failed checks and the files written, under a command's own view."""
+    for check in outcome.checks:
+        if not check.passed:
+            console.print(f"check {check.name}: FAILED ({translate(check.message)})", markup=False, highlight=False)
+    for role, path in outcome.files.items():
+        console.print(f"wrote {path}" + (f" ({', '.join(f'[{s}]' for s in outcome.sections)})" if role == "params" else ""),
+                      markup=False, highlight=False)

@@ -1,4 +1,4 @@
-"""``ecobench fit-efficiency``: paraboloid efficiency model from an efficiency map (SPEC §3)."""
+"""``ecobench fit-efficiency``: the flags of :mod:`ecobench.steps.fit_efficiency`."""
 
 from __future__ import annotations
 
@@ -8,9 +8,8 @@ from typing import Annotated
 import typer
 from rich.markup import escape
 
-from ecobench.cli.common import DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, emit, kv_table, require_writable
-from ecobench.errors import CheckFailed, InputError
-from ecobench.fit.result import FailedEstimate
+from ecobench.cli.common import (DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, finish, kv_table, render_checks,
+                                 step_context, translate)
 
 HELP = (
     "Fit the paraboloid efficiency model eta = B0 - B1 (n - n_c)^2 - B2 (T - T_c)^2 to a motor efficiency map "
@@ -38,14 +37,14 @@ Ref = tuple[float, float, float, float]
 def command(
     data: Annotated[Path, typer.Argument(help="Efficiency map: tidy CSV, grid CSV, .mat or a picture.", show_default=False)],
     params: Annotated[Path | None, typer.Option("--params", "-p", help="Parameter set to write \\[efficiency] into (created if missing); its \\[vehicle] drives --cycle.")] = None,
-    fmt: Annotated[str, typer.Option("--format", help="auto, tidy, grid, mat or image.")] = "auto",
+    format: Annotated[str, typer.Option("--format", help="auto, tidy, grid, mat or image.")] = "auto",
     rows: Annotated[str | None, typer.Option(help="Grid orientation: 'speed' or 'torque' down the first column (default: corner label).")] = None,
     speed_col: Annotated[str | None, typer.Option(help="Tidy CSV: name of the speed column.")] = None,
     torque_col: Annotated[str | None, typer.Option(help="Tidy CSV: name of the torque column (Nm).")] = None,
     efficiency_col: Annotated[str | None, typer.Option(help="Tidy CSV: name of the efficiency column.")] = None,
     speed_unit: Annotated[str | None, typer.Option(help="Speed unit of the file or picture axis: rpm or rad_s (default: from names, else detected).")] = None,
     efficiency_unit: Annotated[str, typer.Option(help="auto, pct or fraction.")] = "auto",
-    mat_vars: Annotated[str | None, typer.Option(help="MAT variable names SPEED,TORQUE,EFFICIENCY (default mc_map_spd,mc_map_trq,mc_eff_map).")] = None,
+    mat_vars_text: Annotated[str | None, typer.Option("--mat-vars", help="MAT variable names SPEED,TORQUE,EFFICIENCY (default mc_map_spd,mc_map_trq,mc_eff_map).")] = None,
     drop_zero_axes: Annotated[bool | None, typer.Option("--drop-zero-axes/--keep-zero-axes", help="Drop points at zero speed or torque (default: only for ADVISOR files, whose zero rows are placeholders).")] = None,
     blank_value: Annotated[list[float] | None, typer.Option(help="Efficiency value that marks an infeasible cell in this file (e.g. 0 or -1); repeatable.")] = None,
     envelope: Annotated[Path | None, typer.Option(help="Torque-speed envelope CSV (speed_rpm|speed_rad_s, torque_max_nm|max_trq_Nm[, torque_min_nm|max_gen_trq_Nm]): points above it are infeasible.")] = None,
@@ -74,139 +73,32 @@ def command(
     colorbar_box: Annotated[Box | None, typer.Option(help="Pictures: colour bar X0 Y0 X1 Y1 in pixels (default: detected).")] = None,
     speed_ref: Annotated[Ref | None, typer.Option(help="Pictures: two x pixels and their speeds: PX VALUE PX VALUE.")] = None,
     torque_ref: Annotated[Ref | None, typer.Option(help="Pictures: two y pixels and their torques: PX VALUE PX VALUE.")] = None,
-    levels: Annotated[str | None, typer.Option(help="Pictures without colour bar: iso-efficiency levels, e.g. \"80,84,88\".")] = None,
+    levels_text: Annotated[str | None, typer.Option("--levels", help="Pictures without colour bar: iso-efficiency levels, e.g. \"80,84,88\".")] = None,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
     debug: DebugOpt = False,
 ) -> None:
     with cli_errors(debug):
-        from ecobench.data.efficiency_map import apply_envelope, detect_format, load_efficiency_map, map_from_image, tidy_csv_text
-        from ecobench.fit.efficiency import FitOptions, efficiency_section, fit_efficiency_map, model_pct
-        from ecobench.params.io import load_params, make_provenance
+        from ecobench.steps.fit_efficiency import EfficiencyInputs, parse_levels, parse_mat_vars, run
 
-        for path, what in ((plot, "plot"), (samples_out, "samples CSV"), (overlay, "overlay")):
-            require_writable(path, what)
-        options = FitOptions(method=method, region=region, min_efficiency_pct=min_efficiency,
-                             speed_window_rpm=speed_window, torque_window_nm=torque_window, weight=weight,
-                             floor_pct=floor_pct, island_drop_pct=island_drop, max_nfev=max_evaluations)
-        pset = load_params(params) if params is not None and params.exists() else None
-        vehicle = pset.vehicle if pset is not None else None
-        if cycle is not None and vehicle is None:
-            raise InputError("--cycle needs --params FILE with a [vehicle] table (torque comes from the longitudinal model)")
-        if route is not None and cycle is None:
-            raise InputError("--route gives the grade along --cycle; give --cycle too")
-        kind = fmt if fmt != "auto" else detect_format(data, (speed_col, torque_col, efficiency_col))
-        image_opts = {"speed_range": speed_range, "torque_range": torque_range, "colorbar_range": colorbar_range,
-                      "plot_box": plot_box, "colorbar_box": colorbar_box, "speed_ref": speed_ref,
-                      "torque_ref": torque_ref, "levels": _levels(levels)}
-        extraction = None
-        if kind == "image":
-            from ecobench.data.map_image import ImageOptions
-
-            emap, extraction = map_from_image(data, ImageOptions(**image_opts, speed_unit=speed_unit or "rpm"))
-        else:
-            given = [k for k, v in image_opts.items() if v is not None] + (["overlay"] if overlay is not None else [])
-            if given:
-                raise InputError(f"--{given[0].replace('_', '-')} is for pictures; {data} is read as a {kind} table")
-            emap = load_efficiency_map(data, fmt=kind, rows=rows, speed_col=speed_col, torque_col=torque_col,
-                                       efficiency_col=efficiency_col, speed_unit=speed_unit,
-                                       efficiency_unit=efficiency_unit, mat_vars=_mat_vars(mat_vars),
-                                       drop_zero_axes=drop_zero_axes, blank_values=tuple(blank_value or ()))
-        if envelope is not None:
-            emap = apply_envelope(emap, envelope, envelope_factor)
-        cycle_points, trace_points = _operating_points(cycle, route, operating_points, vehicle, gear_ratio)
-        result = fit_efficiency_map(emap, options, cycle_points=cycle_points, cycle_name=cycle,
-                                    trace_points=trace_points,
-                                    trace_name=str(operating_points) if operating_points is not None else None)
-        if isinstance(result, FailedEstimate):
-            result.raise_for_failure(str(data))
-        summary = result.summary()
-        if extraction is not None:
-            summary["image"] = extraction.summary()
-
-        # everything is computed before the first file is written
-        figure = overlay_png = None
-        if plot is not None:
-            from ecobench.report.efficiency import plot_efficiency
-
-            figure = plot_efficiency(emap, result, cycle_points=cycle_points, trace_points=trace_points)
-        if overlay is not None:
-            overlay_png = extraction.overlay_png(lambda n, t: model_pct(result, n, t))
-        section = None
-        if params is not None:
-            section = efficiency_section(result) | {"provenance": make_provenance(input_file=data, quality=_scalars(result))}
-        _write_outputs(summary, params, section, plot, figure, samples_out, tidy_csv_text(emap) if samples_out else None,
-                       overlay, overlay_png)
-        emit(summary, as_json=json_out, quiet=quiet, render=lambda console: _render(console, result, summary))
-        rms = result.quality["rms_error_pct"]
-        if max_rms is not None and rms > max_rms:
-            raise CheckFailed(f"RMS efficiency error over the map {rms:.4g} % is above --max-rms {max_rms:g}")
+        values = dict(locals())
+        inputs = EfficiencyInputs(**{k: values[k] for k in INPUTS},
+                                  mat_vars=parse_mat_vars(mat_vars_text), levels=parse_levels(levels_text),
+                                  blank_value=tuple(blank_value or ()))
+        outcome = run(inputs, step_context(quiet))
+        finish(outcome, as_json=json_out, quiet=quiet, render=lambda console: _render(console, outcome))
 
 
-def _levels(text: str | None) -> list[float] | None:
-    if text is None:
-        return None
-    try:
-        values = [float(x) for x in text.replace(";", ",").split(",") if x.strip()]
-    except ValueError:
-        raise InputError(f"--levels '{text}': expected comma-separated efficiencies in %, e.g. \"80,84,88\"") from None
-    if not values:
-        raise InputError(f"--levels '{text}': no level given")
-    return values
+#: flags passed to the step as they are
+INPUTS = ("data", "params", "format", "rows", "speed_col", "torque_col", "efficiency_col", "speed_unit", "efficiency_unit",
+          "drop_zero_axes", "envelope", "envelope_factor", "method", "region", "min_efficiency", "speed_window",
+          "torque_window", "weight", "floor_pct", "island_drop", "max_evaluations", "cycle", "route", "gear_ratio",
+          "operating_points", "max_rms", "plot", "samples_out", "overlay", "speed_range", "torque_range", "colorbar_range",
+          "plot_box", "colorbar_box", "speed_ref", "torque_ref")
 
 
-def _mat_vars(text: str | None) -> tuple[str, str, str] | None:
-    if text is None:
-        return None
-    names = tuple(x.strip() for x in text.split(","))
-    if len(names) != 3 or not all(names):
-        raise InputError(f"--mat-vars '{text}': expected three names SPEED,TORQUE,EFFICIENCY")
-    return names  # type: ignore[return-value]
-
-
-def _operating_points(cycle, route, trace, vehicle, gear_ratio: float):
-    cycle_points = trace_points = None
-    if cycle is not None:
-        from ecobench.data.cycles import load_cycle, load_route
-        from ecobench.models.operating_points import cycle_operating_points
-
-        cycle_points = cycle_operating_points(load_cycle(cycle), vehicle, load_route(route) if route else None,
-                                              gear_ratio=gear_ratio)
-    if trace is not None:
-        from ecobench.data.efficiency_map import load_operating_points
-
-        trace_points = load_operating_points(trace, vehicle.wheel_radius_m if vehicle is not None else None, gear_ratio)
-    return cycle_points, trace_points
-
-
-def _scalars(result) -> dict:
-    q = result.quality
-    out = {k: q[k] for k in ("rms_error_pct", "mean_error_pct", "min_error_pct", "max_error_pct", "r_squared", "n_fitted") if k in q}
-    cyc = result.extra.get("error_analysis", {}).get("cycle")
-    if cyc and cyc.get("rms_error_pct") is not None:
-        out["cycle_rms_error_pct"] = cyc["rms_error_pct"]
-    return out
-
-
-def _write_outputs(summary, params, section, plot, figure, samples_out, samples_text, overlay, overlay_png) -> None:
-    from ecobench.data.files import atomic_write_bytes, atomic_write_text, save_figure
-    from ecobench.params.io import update_section
-
-    if params is not None:
-        update_section(params, "efficiency", section)
-        summary["params_file"] = str(params)
-    if figure is not None:
-        save_figure(figure, plot)
-        summary["plot_file"] = str(plot)
-    if samples_text is not None:
-        atomic_write_text(samples_out, samples_text)
-        summary["samples_file"] = str(samples_out)
-    if overlay_png is not None:
-        atomic_write_bytes(overlay, overlay_png)
-        summary["overlay_file"] = str(overlay)
-
-
-def _render(console, result, summary) -> None:
+def _render(console, outcome) -> None:
+    result = outcome.result
     rows = []
     for name, value in result.values.items():
         err = result.stderr.get(name)
@@ -222,10 +114,8 @@ def _render(console, result, summary) -> None:
     for note in result.extra["map"]["notes"]:
         console.print(f"note: {note}", markup=False, highlight=False)
     for w in result.warnings:
-        console.print(f"[yellow]warning:[/] {escape(w)}")
-    for key in ("params_file", "plot_file", "samples_file", "overlay_file"):
-        if key in summary:
-            console.print(f"wrote {summary[key]}", markup=False)
+        console.print(f"[yellow]warning:[/] {escape(translate(w))}")
+    render_checks(console, outcome)
 
 
 def _stats_line(stats: dict) -> str:

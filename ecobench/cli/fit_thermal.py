@@ -1,17 +1,15 @@
-"""``ecobench fit-thermal``: Foster RC networks from temperature logs (SPEC §5)."""
+"""``ecobench fit-thermal``: the flags of :mod:`ecobench.steps.fit_thermal`."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Annotated
 
-import numpy as np
 import typer
+from rich.markup import escape
 
-from ecobench.cli.common import DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, emit, kv_table, require_writable
-from ecobench.errors import CheckFailed, InputError
-from ecobench.fit.result import FailedEstimate
-from ecobench.params.io import load_or_new, load_params, make_provenance, save_params, with_section
+from ecobench.cli.common import (DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, finish, kv_table, render_checks,
+                                 step_context, translate)
 
 HELP = """Fit a Foster RC network to a temperature log (SPEC §5, thesis §3.3).
 
@@ -34,7 +32,7 @@ Examples:
 
 
 def command(
-    log_file: Annotated[Path, typer.Argument(metavar="LOG", help="CSV temperature log.", show_default=False)],
+    log: Annotated[Path, typer.Argument(metavar="LOG", help="CSV temperature log.", show_default=False)],
     component: Annotated[str | None, typer.Option("--component", "-c", help="Component name of the [thermal.NAME] table (battery, inverter, motor...).")] = None,
     params: Annotated[Path | None, typer.Option("--params", "-p", help="Parameter set to write [thermal.NAME] into (created if missing).")] = None,
     stages: Annotated[str, typer.Option(help="Number of RC stages (1-8) or 'auto'.")] = "3",
@@ -57,58 +55,24 @@ def command(
     debug: DebugOpt = False,
 ) -> None:
     with cli_errors(debug):
-        from ecobench.fit.thermal import fit_thermal_log
-        from ecobench.data.thermal_log import load_thermal_log
+        from ecobench.steps.fit_thermal import ThermalInputs, run
 
-        if params is not None and component is None:
-            raise InputError("--params needs --component NAME (the [thermal.NAME] table to write)")
-        require_writable(plot, "plot")
-        if params is not None and params.exists():
-            load_params(params)  # refuse an invalid parameter set before doing any work
-        log = load_thermal_log(log_file, resistance_ohm=resistance_ohm, ambient_c=ambient_c)
-        other = load_thermal_log(validate, resistance_ohm=resistance_ohm, ambient_c=ambient_c) if validate is not None else None
-        results = fit_thermal_log(
-            log, node=node, validation=other, constant_power_w=constant_power, limit_c=limit_c, duration_s=duration_s,
-            stages=stages, criterion=criterion, max_stages=max_stages, tau_min_s=tau_min_s, tau_max_s=tau_max_s,
-            bootstrap=bootstrap, seed=seed,
-        )
-        for res in results.values():
-            if isinstance(res, FailedEstimate):
-                res.raise_for_failure(str(log_file))
-        single = len(results) == 1
-        summary = next(iter(results.values())).summary() if single else {"nodes": {n: r.summary() for n, r in results.items()}}
-        if params is not None:
-            _write(params, component, results, log_file, float(np.mean(log.ambient_c)), limit_c)
-            summary["params_file"] = str(params)
-        if plot is not None:
-            from ecobench.data.files import save_figure
-            from ecobench.report.thermal import plot_thermal
-
-            save_figure(plot_thermal(log, next(iter(results.values())), other), plot)
-            summary["plot_file"] = str(plot)
-        emit(summary, as_json=json_out, quiet=quiet, render=lambda console: _render(console, results, params, component))
-        _check(results)
+        values = dict(locals())
+        inputs = ThermalInputs(**{k: values[k] for k in INPUTS}, stages=_stages(stages))
+        outcome = run(inputs, step_context(quiet))
+        finish(outcome, as_json=json_out, quiet=quiet, render=lambda console: _render(console, outcome))
 
 
-def _table_names(component: str, results: dict) -> dict[str, str]:
-    if len(results) == 1:
-        return {next(iter(results)): f"thermal.{component}"}
-    return {n: f"thermal.{component}_{n}" for n in results}
+INPUTS = ("log", "component", "params", "criterion", "max_stages", "node", "resistance_ohm", "ambient_c", "tau_min_s",
+          "tau_max_s", "bootstrap", "seed", "validate", "constant_power", "limit_c", "duration_s", "plot")
 
 
-def _write(params: Path, component: str, results: dict, log_file: Path, ambient: float, limit_c: float | None) -> None:
-    from ecobench.fit.thermal import thermal_section
-
-    pset = load_or_new(params)
-    for node, table in _table_names(component, results).items():
-        res = results[node]
-        section = thermal_section(res, ambient_c=ambient, limit_c=limit_c) | {"provenance": make_provenance(input_file=log_file, quality=res.quality)}
-        pset = with_section(pset, table, section)
-    save_params(pset, params)
+def _stages(text: str) -> int | str:
+    return int(text) if text.strip().isdigit() else text
 
 
-def _render(console, results: dict, params: Path | None, component: str | None) -> None:
-    for node, res in results.items():
+def _render(console, outcome) -> None:
+    for node, res in outcome.result.items():
         rows = [*res.values.items(), *((k, v) for k, v in res.quality.items() if k in ("stages", "rms_error_k", "max_abs_error_k", "bic", "validation_rms_error_k", "validation_max_abs_error_k"))]
         console.print(kv_table(f"Foster network, node {node}", rows))
         if res.extra.get("cauer"):
@@ -118,17 +82,5 @@ def _render(console, results: dict, params: Path | None, component: str | None) 
             console.print(f"datasheet check {check['constant_power_w']:g} W: steady {check['steady_c']:.2f} C, peak {check['peak_c']:.2f} C "
                           f"after {check['duration_s']:g} s, margin {check['peak_margin_k']:.2f} K to {check['limit_c']:g} C", markup=False)
         for w in res.warnings:
-            console.print(f"[yellow]warning:[/] {w}")
-    if params is not None:
-        names = ", ".join(f"[{t}]" for t in _table_names(component, results).values())
-        console.print(f"wrote {names} to {params}", markup=False)
-
-
-def _check(results: dict) -> None:
-    for node, res in results.items():
-        check = res.extra.get("datasheet_check")
-        if check and not check["within_limit"]:
-            raise CheckFailed(
-                f"node {node}: {check['constant_power_w']:g} W reaches {check['peak_c']:.2f} C, above --limit-c {check['limit_c']:g} "
-                f"(margin {check['peak_margin_k']:.2f} K)"
-            )
+            console.print(f"[yellow]warning:[/] {escape(translate(w))}")
+    render_checks(console, outcome)

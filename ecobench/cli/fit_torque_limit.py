@@ -1,4 +1,4 @@
-"""``ecobench fit-torque-limit``: torque-speed limit lines from a rotor-blocking log (SPEC §4)."""
+"""``ecobench fit-torque-limit``: the flags of :mod:`ecobench.steps.fit_torque_limit`."""
 
 from __future__ import annotations
 
@@ -7,10 +7,10 @@ from typing import Annotated
 
 import typer
 
-from ecobench.cli.common import DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, emit, kv_table, require_writable
-from ecobench.errors import InputError
-from ecobench.fit.result import FailedEstimate
-from ecobench.params.io import load_params, make_provenance, update_section
+from rich.markup import escape
+
+from ecobench.cli.common import (DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, finish, kv_table, render_checks,
+                                 step_context, translate)
 
 HELP = """Fit the torque-speed limit lines from a rotor-blocking bench log (SPEC §4, Table 5.2).
 
@@ -35,59 +35,6 @@ Examples:
 """
 
 
-def _lines_option(text: str) -> int | str:
-    if text == "auto":
-        return "auto"
-    try:
-        value = int(text)
-    except ValueError:
-        raise InputError(f"--lines '{text}': expected a whole number >= 1 or 'auto'") from None
-    if value < 1:
-        raise InputError(f"--lines {value}: expected a whole number >= 1 or 'auto'")
-    return value
-
-
-def _positive(name: str, value: float | None) -> None:
-    if value is not None and not value > 0:
-        raise InputError(f"{name} {value:g}: must be > 0")
-
-
-def _from_params(params: Path | None):
-    """The existing parameter set (validated before any work), or None."""
-    return load_params(params) if params is not None and params.exists() else None
-
-
-def _torque_max(option: float | None, pset) -> float:
-    if option is not None:
-        return option
-    for section in (getattr(pset, "torque_limit", None), getattr(pset, "vehicle", None)):
-        if section is not None and getattr(section, "torque_max_nm", None):
-            return float(section.torque_max_nm)
-    raise InputError("give --torque-max-nm (the motor's maximum torque), or --params with [torque_limit] or [vehicle] torque_max_nm")
-
-
-def _wheel_radius(option: float | None, pset) -> float | None:
-    if option is not None:
-        return option
-    vehicle = getattr(pset, "vehicle", None)
-    return float(vehicle.wheel_radius_m) if vehicle is not None else None
-
-
-def _power_limit(power_max_w, eta_bat, eta_inv, eta_mot, wheel_radius_m) -> dict | None:
-    etas = {"--eta-bat": eta_bat, "--eta-inv": eta_inv, "--eta-mot": eta_mot}
-    if power_max_w is None:
-        given = [k for k, v in etas.items() if v is not None]
-        if given:
-            raise InputError(f"{', '.join(given)} given without --power-max-w (the eq. 4.6 comparison needs all four)")
-        return None
-    missing = [k for k, v in etas.items() if v is None]
-    if missing:
-        raise InputError(f"--power-max-w needs the mean efficiencies {', '.join(missing)} (fractions in (0, 1])")
-    if wheel_radius_m is None:
-        raise InputError("--power-max-w needs --wheel-radius-m (or --params with [vehicle] wheel_radius_m) to turn speed into rpm")
-    return {"power_max_w": power_max_w, "eta_bat": eta_bat, "eta_inv": eta_inv, "eta_mot": eta_mot, "wheel_radius_m": wheel_radius_m}
-
-
 def command(
     log: Annotated[Path, typer.Argument(help="Rotor-blocking log CSV (time series), or steady points (no time_s).", show_default=False)],
     params: Annotated[Path | None, typer.Option("--params", "-p", help="Parameter set to write [torque_limit] into (created if missing).")] = None,
@@ -110,40 +57,20 @@ def command(
     debug: DebugOpt = False,
 ) -> None:
     with cli_errors(debug):
-        from ecobench.fit.torque_limit import CRITERIA, fit_torque_limit_log, torque_limit_section
-        from ecobench.data.rotor_blocking import RotorBlockingLog, load_torque_limit_input
+        from ecobench.steps.fit_torque_limit import TorqueLimitInputs, run
 
-        n_lines = _lines_option(lines)
-        if criterion not in CRITERIA:
-            raise InputError(f"--criterion '{criterion}': expected one of {', '.join(CRITERIA)}")
-        for name, value in (("--torque-max-nm", torque_max_nm), ("--speed-max-mps", speed_max_mps), ("--wheel-radius-m", wheel_radius_m),
-                            ("--torque-per-amp", torque_per_amp), ("--window-s", window_s), ("--min-duration-s", min_duration_s)):
-            _positive(name, value)
-        require_writable(plot, "plot")
-        pset = _from_params(params)
-        t_max = _torque_max(torque_max_nm, pset)
-        radius = _wheel_radius(wheel_radius_m, pset)
-        power = _power_limit(power_max_w, eta_bat, eta_inv, eta_mot, radius)
-        data = load_torque_limit_input(log, wheel_radius_m=radius, torque_per_amp=torque_per_amp, friction_nm=friction_nm)
-        result = fit_torque_limit_log(data, torque_max_nm=t_max, n_lines=n_lines, criterion=criterion, speed_max_mps=speed_max_mps,
-                                      window_s=window_s, min_duration_s=min_duration_s, power_limit=power)
-        if isinstance(result, FailedEstimate):
-            result.raise_for_failure(str(log))
-        summary = result.summary()
-        if params is not None:
-            section = torque_limit_section(result) | {"provenance": make_provenance(input_file=log, quality=result.quality)}
-            update_section(params, "torque_limit", section)
-            summary["params_file"] = str(params)
-        if plot is not None:
-            from ecobench.data.files import save_figure
-            from ecobench.report.torque_limit import plot_torque_limit
-
-            save_figure(plot_torque_limit(result, data if isinstance(data, RotorBlockingLog) else None), plot)
-            summary["plot_file"] = str(plot)
-        emit(summary, as_json=json_out, quiet=quiet, render=lambda console: _render(console, result, params))
+        values = dict(locals())
+        inputs = TorqueLimitInputs(**{k: values[k] for k in INPUTS})
+        outcome = run(inputs, step_context(quiet))
+        finish(outcome, as_json=json_out, quiet=quiet, render=lambda console: _render(console, outcome))
 
 
-def _render(console, result, params: Path | None) -> None:
+INPUTS = ("log", "params", "lines", "criterion", "torque_max_nm", "speed_max_mps", "wheel_radius_m", "torque_per_amp",
+          "friction_nm", "window_s", "min_duration_s", "power_max_w", "eta_bat", "eta_inv", "eta_mot", "plot")
+
+
+def _render(console, outcome) -> None:
+    result = outcome.result
     q = result.quality
     rows = [("input", result.extra["input"]), ("steady points", q["n_points"])]
     if "n_segments" in q:
@@ -162,6 +89,5 @@ def _render(console, result, params: Path | None) -> None:
                  ("eq. 4.6 max excess [Nm]", cmp["max_excess_nm"])]
     console.print(kv_table("Torque-speed limit", rows))
     for w in result.warnings:
-        console.print(f"[yellow]warning:[/] {w}")
-    if params is not None:
-        console.print(f"wrote [torque_limit] to {params}", markup=False)
+        console.print(f"[yellow]warning:[/] {escape(translate(w))}")
+    render_checks(console, outcome)

@@ -1,4 +1,4 @@
-"""``ecobench optimize-trip``: whole-trip open-loop optimal control with IPOPT (Table 4.6)."""
+"""``ecobench optimize-trip``: the flags of :mod:`ecobench.steps.optimize_trip`."""
 
 from __future__ import annotations
 
@@ -7,11 +7,7 @@ from typing import Annotated
 
 import typer
 
-from ecobench.cli.common import DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, emit, info, kv_table, require_writable
-from ecobench.data.files import atomic_write_text
-from ecobench.errors import InputError
-from ecobench.params.io import load_params
-from ecobench.params.presets import load_preset
+from ecobench.cli.common import DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, finish, info, kv_table, render_checks, step_context
 
 HELP = """Optimise one pass of a drive cycle at once (open loop, IPOPT through CasADi) under one of
 the thesis's cost functions J0-J4 (Table 4.6), then drive the optimum through the full plant and
@@ -44,27 +40,13 @@ def command(
     debug: DebugOpt = False,
 ) -> None:
     with cli_errors(debug):
-        from ecobench.sim.optimize import COSTS, CostWeights, optimize_trip
+        from ecobench.steps.optimize_trip import OptimizeInputs, run
 
-        if cost not in COSTS:
-            raise InputError(f"--cost {cost}: expected one of {', '.join(COSTS)}")
-        if min(q1, q2, q3) < 0:
-            raise InputError("--q1/--q2/--q3 must be >= 0")
-        require_writable(trace_out, "trace")
-        require_writable(plot, "plot")
-        pset = load_params(params) if params is not None else load_preset("forest-litio")
+        inputs = OptimizeInputs(params=params, cycle=cycle, cost=cost, q1=q1, q2=q2, q3=q3, soc=soc, grade_pct=grade_pct,
+                                trace_out=trace_out, plot=plot)
         info(f"optimising {cycle} under {cost} with IPOPT ...", quiet or json_out)
-        result = optimize_trip(pset, cycle, cost, weights=CostWeights(q1, q2, q3), initial_soc=soc, grade_pct=grade_pct)
-        summary = result.summary()
-        if trace_out is not None:
-            atomic_write_text(trace_out, result.trace.to_csv(index=False))
-            summary["trace_file"] = str(trace_out)
-        if plot is not None:
-            from ecobench.data.files import save_figure
-            from ecobench.report.optimize import plot_optimum
-
-            save_figure(plot_optimum(result), plot)
-            summary["plot_file"] = str(plot)
+        outcome = run(inputs, step_context(quiet))
+        summary = outcome.summary
 
         def render(console):
             rows = [("cost", cost), ("cycle", summary["cycle"]), ("IPOPT status", summary["solver"]["status"]),
@@ -75,5 +57,6 @@ def command(
             rows += [(f"{k} losses (% of energy)", v) for k, v in summary["losses_pct_of_energy"].items()]
             rows += [("thesis autonomy / travel time", f"{summary['thesis']['autonomy_km']} km / {summary['thesis']['travel_time_h']} h (Table 4.6, another trip)")]
             console.print(kv_table("Open-loop trip optimisation", rows))
+            render_checks(console, outcome)
 
-        emit(summary, as_json=json_out, quiet=quiet, render=render)
+        finish(outcome, as_json=json_out, quiet=quiet, render=render)

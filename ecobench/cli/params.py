@@ -9,10 +9,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from ecobench.cli.common import DebugOpt, JsonOpt, QuietOpt, cli_errors, emit
-from ecobench.errors import InputError
-from ecobench.params.io import load_params, save_params
-from ecobench.params.presets import load_preset, preset_names, preset_summary
+from ecobench.cli.common import DebugOpt, JsonOpt, QuietOpt, cli_errors, finish
 
 app = typer.Typer(help="Show, validate and create parameter-set files (TOML).", no_args_is_help=True)
 
@@ -43,8 +40,10 @@ def show(
     debug: DebugOpt = False,
 ) -> None:
     with cli_errors(debug):
-        pset = load_params(file)
-        data = pset.to_toml_dict()
+        from ecobench.steps.params import ShowInputs, show as show_step
+
+        outcome = show_step(ShowInputs(file=file))
+        data = outcome.summary
 
         def render(console):
             for section, body in data.items():
@@ -56,7 +55,7 @@ def show(
                 table.add_column("source", style="dim")
                 sources = body.get("sources", {})
                 for key, value in _flatten(body):
-                    table.add_row(key, value, sources.get(key.split(".")[0].split("[")[0], ""))
+                    table.add_row(escape(key), escape(value), escape(sources.get(key.split(".")[0].split("[")[0], "")))
                 console.print(table)
                 prov = body.get("provenance")
                 if prov:
@@ -64,7 +63,7 @@ def show(
                         f"  provenance: {prov['command']} | {prov.get('input_file')} sha256 {str(prov.get('input_sha256'))[:12]}"
                         f" | ecobench {prov['ecobench_version']} | {prov['created_utc']}", style="dim", markup=False)
 
-        emit(data, as_json=json_out, quiet=quiet, render=render)
+        finish(outcome, as_json=json_out, quiet=quiet, render=render)
 
 
 @app.command("validate", help="Check a parameter set against the schema: exit 0 when valid, 2 with the key's path when not.\n\nExample: ecobench params validate bench.params.toml")
@@ -75,10 +74,12 @@ def validate(
     debug: DebugOpt = False,
 ) -> None:
     with cli_errors(debug):
-        pset = load_params(file)
-        sections = [k for k, v in pset.to_toml_dict().items() if k != "meta" and v]
-        emit({"file": str(file), "valid": True, "sections": sections}, as_json=json_out, quiet=quiet,
-             render=lambda c: c.print(f"{file}: valid ({', '.join(sections) or 'no sections'})"))
+        from ecobench.steps.params import ShowInputs, validate as validate_step
+
+        outcome = validate_step(ShowInputs(file=file))
+        sections = outcome.summary["sections"]
+        finish(outcome, as_json=json_out, quiet=quiet,
+               render=lambda c: c.print(f"{file}: valid ({', '.join(sections) or 'no sections'})", markup=False))
 
 
 @app.command("preset", help="Write a shipped preset to a file (refuses to overwrite without --force).\n\nExamples:\n\n  ecobench params preset test-bench -o bench.params.toml\n\n  ecobench params preset --list")
@@ -92,15 +93,12 @@ def preset(
     debug: DebugOpt = False,
 ) -> None:
     with cli_errors(debug):
-        if list_ or name is None:
-            rows = {n: preset_summary(n) for n in preset_names()}
-            emit(rows, as_json=json_out, quiet=quiet, render=lambda c: [c.print(f"{n:14s} {s}") for n, s in rows.items()])
+        from ecobench.steps.params import PresetInputs, preset as preset_step
+
+        outcome = preset_step(PresetInputs(name=name, output=output, force=force, list_only=list_))
+        if "presets" in outcome.summary:
+            rows = outcome.summary["presets"]
+            finish(outcome, as_json=json_out, quiet=quiet,
+                   render=lambda c: [c.print(f"{n:14s} {s}", markup=False) for n, s in rows.items()])
             return
-        pset = load_preset(name)
-        if output is None:
-            raise InputError("give --output FILE to write the preset to")
-        if output.exists() and not force:
-            raise InputError(f"{output}: exists; use --force to overwrite")
-        save_params(pset, output)
-        emit({"preset": name, "file": str(output)}, as_json=json_out, quiet=quiet,
-             render=lambda c: c.print(f"wrote preset {name} to {output}"))
+        finish(outcome, as_json=json_out, quiet=quiet, render=lambda c: c.print(f"wrote preset {name} to {output}", markup=False))

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from ecobench.cli.common import DebugOpt, JsonOpt, QuietOpt, cli_errors, emit, info
+from ecobench.cli.common import DebugOpt, JsonOpt, QuietOpt, cli_errors, emit, info, translate
 from ecobench.errors import EcobenchError
 from ecobench.recipe import check_recipe, run_recipe
 
@@ -37,7 +37,7 @@ def run(
 
         emit(summary, as_json=json_out, quiet=quiet, render=render)
         if result.failed_step:
-            failure = EcobenchError(f"recipe stopped at step '{result.failed_step}': {result.steps[-1].error}")
+            failure = EcobenchError(f"recipe stopped at step '{result.failed_step}': {translate(result.steps[-1].error)}")
             failure.exit_code = result.exit_code
             raise failure
 

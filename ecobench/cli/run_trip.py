@@ -1,4 +1,4 @@
-"""``ecobench run-trip``: the closed-loop NMPC eco-driving trial (SPEC §8, issue 8)."""
+"""``ecobench run-trip``: the flags of :mod:`ecobench.steps.run_trip`."""
 
 from __future__ import annotations
 
@@ -11,14 +11,8 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from ecobench.cli.common import DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, emit, kv_table, progress, require_writable
-from ecobench.errors import CheckFailed, InputError
-
-#: the documented default trip (README "main job"): the thesis's simulated motorcycle on WLTC class 1
-DEFAULT_PRESET = "forest-litio"
-DEFAULT_CYCLE = "wltc-class-1"
-DEFAULT_SOC = 0.2
-DEFAULT_DISTANCE_KM = 45.0
+from ecobench.cli.common import DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, finish, kv_table, render_checks, step_context
+from ecobench.steps.run_trip import DEFAULT_CYCLE, DEFAULT_DISTANCE_KM, DEFAULT_PRESET, DEFAULT_SOC
 
 HELP = f"""Run a closed-loop NMPC eco-driving trial and say whether the trip can be completed.
 
@@ -51,6 +45,58 @@ the ambient temperature and the parameters from their stored uncertainty, all fr
 """
 
 
+def command(
+    params: Annotated[Path | None, typer.Option("--params", "-p", help=f"Parameter-set TOML file (default: the {DEFAULT_PRESET} preset).")] = None,
+    cycle: Annotated[str, typer.Option(help="Estimated/intended drive cycle (bundled name or CSV).")] = DEFAULT_CYCLE,
+    soc: Annotated[float, typer.Option(help="Initial state of charge, in (0, 1].")] = DEFAULT_SOC,
+    distance_km: Annotated[float, typer.Option(help="Required trip distance (km).")] = DEFAULT_DISTANCE_KM,
+    distance_of_estimate: Annotated[str | None, typer.Option(help="Instead of --distance-km: require --distance-fraction of the estimator's expected autonomy at this beta2 ('max' for beta2_max), the thesis's Table 4.10 / 5.6 protocol.")] = None,
+    distance_fraction: Annotated[float, typer.Option(help="Fraction of the estimate used with --distance-of-estimate (0.9 for the max-beta2 row).")] = 1.0,
+    beta2: Annotated[float | None, typer.Option(help="Fixed efficiency weight (energy loop off).")] = None,
+    driven_cycle: Annotated[str | None, typer.Option(help="The cycle the rider actually drives (default: --cycle); NAME:urban or NAME:rural for a part.")] = None,
+    route: Annotated[str | None, typer.Option(help="Route with distance and grade/elevation (bundled name or CSV); repeated when shorter.")] = None,
+    grade_pct: Annotated[float, typer.Option(help="Constant road grade (%) when no route is given.")] = 0.0,
+    seed: Annotated[int, typer.Option(help="Seed of the disturbances.")] = 0,
+    no_noise: Annotated[bool, typer.Option("--no-noise", help="No actuator or speed-sensor noise.")] = False,
+    ambient_c: Annotated[float | None, typer.Option(help="Ambient temperature (C).")] = None,
+    tolerance_pct: Annotated[float, typer.Option(help="Distance error counted as completed (%).")] = 1.5,
+    run_to_empty: Annotated[bool, typer.Option("--run-to-empty", help="Keep driving after a surplus is certain.")] = False,
+    check_error_pct: Annotated[float | None, typer.Option(help="Exit 1 unless |distance error| <= this (%).")] = None,
+    check_reach: Annotated[bool, typer.Option("--check-reach", help="Exit 1 unless the obtained distance reaches the required one (energy to spare is fine).")] = False,
+    trace_out: Annotated[Path | None, typer.Option(help="Write the per-step trace (.csv or .parquet, by the suffix).")] = None,
+    plot: PlotOpt = None,
+    trials: Annotated[int | None, typer.Option(help="Run this many Monte Carlo trials instead of one trip.")] = None,
+    workers: Annotated[int | None, typer.Option(help="Local worker processes for --trials.")] = None,
+    scheduler: Annotated[str | None, typer.Option(help="Dask scheduler address for --trials (tcp://host:8786).")] = None,
+    results_out: Annotated[Path | None, typer.Option(help="Stream the trials' rows to this CSV/Parquet file.")] = None,
+    resume: Annotated[bool, typer.Option("--resume", help="Continue the trials in --results-out.")] = False,
+    driven_cycles: Annotated[str | None, typer.Option(help="With --trials: the cycle each trial drives, drawn from NAME:WEIGHT,NAME:WEIGHT (e.g. 'wltc-class-1:0.8,wltc-class-2:urban:0.2'; default: --driven-cycle or --cycle).")] = None,
+    ambient_range_c: Annotated[str | None, typer.Option(help="With --trials: the initial/ambient temperature, uniform in LOW:HIGH C (default: --ambient-c or 25 C, +-5 C).")] = None,
+    phase_max_s: Annotated[float | None, typer.Option(help="With --trials: the estimator-window phase (start offset in the cycle) is uniform in [0, this] s (default 100).")] = None,
+    json_out: JsonOpt = False,
+    quiet: QuietOpt = False,
+    debug: DebugOpt = False,
+) -> None:
+    with cli_errors(debug):
+        from ecobench.steps.run_trip import TripInputs, run
+
+        values = dict(locals())
+        inputs = TripInputs(**{k: values[k] for k in INPUTS})
+        with _native_stdout_to_stderr():
+            outcome = run(inputs, step_context(quiet or json_out))
+        if trials is not None:
+            finish(outcome, as_json=json_out, quiet=quiet,
+                   render=lambda console: (console.print(outcome.result.report(), markup=False), render_checks(console, outcome)))
+        else:
+            finish(outcome, as_json=json_out, quiet=quiet, render=lambda console: render_summary(console, outcome))
+
+
+INPUTS = ("params", "cycle", "soc", "distance_km", "distance_of_estimate", "distance_fraction", "beta2", "driven_cycle",
+          "route", "grade_pct", "seed", "no_noise", "ambient_c", "tolerance_pct", "run_to_empty", "check_error_pct",
+          "check_reach", "trace_out", "plot", "trials", "workers", "scheduler", "results_out", "resume", "driven_cycles",
+          "ambient_range_c", "phase_max_s")
+
+
 @contextmanager
 def _native_stdout_to_stderr():
     """Send C-level writes to fd 1 (solver banners) to stderr, so ``--json`` stays one document."""
@@ -70,149 +116,13 @@ def _native_stdout_to_stderr():
         os.close(saved)
 
 
-def _distance_from_estimate(pset, config, beta2_text: str, fraction: float):
-    """The config with its required distance set from the estimator (``--distance-of-estimate``)."""
-    from dataclasses import replace
-
-    from ecobench.params.schema import controller_section
-    from ecobench.sim.trip import check_config, estimated_distance_km
-
-    check_config(config)
-    if beta2_text.strip().lower() == "max":
-        b = controller_section(pset).beta2_max
-    else:
-        try:
-            b = float(beta2_text)
-        except ValueError:
-            raise InputError(f"--distance-of-estimate '{beta2_text}': expected a beta2 value or 'max'") from None
-    return replace(config, distance_km=estimated_distance_km(pset, config, b, fraction))
-
-
-def command(
-    params: Annotated[Path | None, typer.Option("--params", "-p", help=f"Parameter-set TOML file (default: the {DEFAULT_PRESET} preset).")] = None,
-    cycle: Annotated[str, typer.Option(help="Estimated/intended drive cycle (bundled name or CSV).")] = DEFAULT_CYCLE,
-    soc: Annotated[float, typer.Option(help="Initial state of charge, in (0, 1].")] = DEFAULT_SOC,
-    distance_km: Annotated[float, typer.Option(help="Required trip distance (km).")] = DEFAULT_DISTANCE_KM,
-    distance_of_estimate: Annotated[str | None, typer.Option(help="Instead of --distance-km: require --distance-fraction of the estimator's expected autonomy at this beta2 ('max' for beta2_max), the thesis's Table 4.10 / 5.6 protocol.")] = None,
-    distance_fraction: Annotated[float, typer.Option(help="Fraction of the estimate used with --distance-of-estimate (0.9 for the max-beta2 row).")] = 1.0,
-    beta2: Annotated[float | None, typer.Option(help="Fixed efficiency weight (energy loop off).")] = None,
-    driven_cycle: Annotated[str | None, typer.Option(help="The cycle the rider actually drives (default: --cycle); NAME:urban or NAME:rural for a part.")] = None,
-    route: Annotated[str | None, typer.Option(help="Route with distance and grade/elevation (bundled name or CSV); repeated when shorter.")] = None,
-    grade_pct: Annotated[float, typer.Option(help="Constant road grade (%) when no route is given.")] = 0.0,
-    seed: Annotated[int, typer.Option(help="Seed of the disturbances.")] = 0,
-    no_noise: Annotated[bool, typer.Option("--no-noise", help="No actuator or speed-sensor noise.")] = False,
-    ambient_c: Annotated[float | None, typer.Option(help="Ambient temperature (C).")] = None,
-    tolerance_pct: Annotated[float, typer.Option(help="Distance error counted as completed (%).")] = 1.5,
-    run_to_empty: Annotated[bool, typer.Option("--run-to-empty", help="Keep driving after a surplus is certain.")] = False,
-    check_error_pct: Annotated[float | None, typer.Option(help="Exit 1 unless |distance error| <= this (%).")] = None,
-    trace_out: Annotated[Path | None, typer.Option(help="Write the per-step trace (CSV).")] = None,
-    plot: PlotOpt = None,
-    trials: Annotated[int | None, typer.Option(help="Run this many Monte Carlo trials instead of one trip.")] = None,
-    workers: Annotated[int | None, typer.Option(help="Local worker processes for --trials.")] = None,
-    scheduler: Annotated[str | None, typer.Option(help="Dask scheduler address for --trials (tcp://host:8786).")] = None,
-    results_out: Annotated[Path | None, typer.Option(help="Stream the trials' rows to this CSV/Parquet file.")] = None,
-    resume: Annotated[bool, typer.Option("--resume", help="Continue the trials in --results-out.")] = False,
-    driven_cycles: Annotated[str | None, typer.Option(help="With --trials: the cycle each trial drives, drawn from NAME:WEIGHT,NAME:WEIGHT (e.g. 'wltc-class-1:0.8,wltc-class-2:urban:0.2'; default: --driven-cycle or --cycle).")] = None,
-    ambient_range_c: Annotated[str | None, typer.Option(help="With --trials: the initial/ambient temperature, uniform in LOW:HIGH C (default: --ambient-c or 25 C, +-5 C).")] = None,
-    phase_max_s: Annotated[float | None, typer.Option(help="With --trials: the estimator-window phase (start offset in the cycle) is uniform in [0, this] s (default 100).")] = None,
-    json_out: JsonOpt = False,
-    quiet: QuietOpt = False,
-    debug: DebugOpt = False,
-) -> None:
-    with cli_errors(debug):
-        from ecobench.sim.trip import TripConfig
-
-        pset = _load(params)
-        for path, what in ((trace_out, "trace"), (plot, "plot"), (results_out, "results")):
-            require_writable(path, what)
-        if check_error_pct is not None and check_error_pct <= 0:
-            raise InputError(f"--check-error-pct {check_error_pct:g}: must be > 0")
-        config = TripConfig(cycle=cycle, driven_cycle=driven_cycle, initial_soc=soc, distance_km=distance_km,
-                            beta2=beta2, route=route, grade_pct=grade_pct, noise=not no_noise, seed=seed,
-                            ambient_c=ambient_c, tolerance_pct=tolerance_pct, run_to_empty=run_to_empty)
-        if distance_of_estimate is not None:
-            config = _distance_from_estimate(pset, config, distance_of_estimate, distance_fraction)
-        if trials is not None:
-            if trace_out is not None or check_error_pct is not None:
-                raise InputError("--trace-out and --check-error-pct are for one trip; with --trials use --results-out")
-            spec = _trial_spec(driven_cycle, driven_cycles, ambient_c, ambient_range_c, phase_max_s)
-            _trials(pset, config, trials, seed, workers, scheduler, results_out, resume, plot, json_out, quiet, spec)
-            return
-        trial_only = {"--workers": workers, "--scheduler": scheduler, "--results-out": results_out, "--resume": resume,
-                      "--driven-cycles": driven_cycles, "--ambient-range-c": ambient_range_c, "--phase-max-s": phase_max_s}
-        given = [name for name, value in trial_only.items() if value not in (None, False)]
-        if given:
-            raise InputError(f"{', '.join(given)}: only go with --trials N (Monte Carlo trials), not with one trip")
-        result = _run(pset, config, quiet or json_out)
-        summary = result.summary()
-        if trace_out is not None:
-            from ecobench.data.files import atomic_write
-
-            atomic_write(trace_out, lambda p: result.trace.to_csv(p, index=False))
-            summary["trace_file"] = str(trace_out)
-        if plot is not None:
-            result.plot(plot)
-            summary["plot_file"] = str(plot)
-        emit(summary, as_json=json_out, quiet=quiet, render=lambda console: render_summary(console, summary))
-        if check_error_pct is not None and abs(summary["distance_error_pct"]) > check_error_pct:
-            raise CheckFailed(f"distance error {summary['distance_error_pct']:+.2f} % is outside --check-error-pct "
-                              f"{check_error_pct:g} % ({summary['obtained_km']:.2f} km obtained, {summary['required_km']:.2f} km required)")
-
-
-def _load(params: Path | None):
-    if params is None:
-        from ecobench.params.presets import load_preset
-
-        return load_preset(DEFAULT_PRESET)
-    from ecobench.params.io import load_params
-
-    return load_params(params)
-
-
-def _run(pset, config, quiet: bool):
-    from ecobench.sim.trip import run_trip
-
-    with _native_stdout_to_stderr(), progress("trip", config.distance_km, quiet, unit="km") as advance:
-        return run_trip(pset, config, progress=advance)
-
-
-def _trial_spec(driven_cycle, driven_cycles, ambient_c, ambient_range_c, phase_max_s):
-    """The :class:`~ecobench.sim.trials.TrialSpec` of the --trials options."""
-    from ecobench.sim.trials import TrialSpec, parse_range, parse_weighted
-
-    if driven_cycles is not None and driven_cycle is not None:
-        raise InputError("give either --driven-cycle (every trial) or --driven-cycles (drawn per trial), not both")
-    if ambient_range_c is not None and ambient_c is not None:
-        raise InputError("give either --ambient-c (centre of +-5 C) or --ambient-range-c LOW:HIGH, not both")
-    options = {}
-    if driven_cycles is not None:
-        options["driven_cycles"] = parse_weighted(driven_cycles)
-    if ambient_range_c is not None:
-        options["ambient_c_range"] = parse_range(ambient_range_c, "--ambient-range-c")
-    if phase_max_s is not None:
-        options["phase_max_s"] = phase_max_s
-    return TrialSpec(**options)
-
-
-def _trials(pset, config, trials, seed, workers, scheduler, results_out, resume, plot, json_out, quiet, spec=None) -> None:
-    from ecobench.sim.trials import run_trip_trials
-
-    with _native_stdout_to_stderr(), progress("trials", trials, quiet or json_out, unit="trials") as advance:
-        result = run_trip_trials(pset, config, trials=trials, seed=seed, workers=workers, scheduler=scheduler,
-                                 results_path=results_out, resume=resume, progress=advance, spec=spec)
-    summary = result.summary()
-    if plot is not None:
-        result.plot(plot)
-        summary["plot_file"] = str(plot)
-    emit(summary, as_json=json_out, quiet=quiet, render=lambda console: console.print(result.report(), markup=False))
-
-
 # ------------------------------------------------------------------------------------------------
 # The readable view
 # ------------------------------------------------------------------------------------------------
 
-def render_summary(console, s: dict) -> None:
+def render_summary(console, outcome) -> None:
     """Rich tables of a trip summary: outcome, energy by component, energy loop, styles, NMPC."""
+    s = outcome.to_json()
     colour = {"completed": "green", "short": "red", "surplus": "yellow"}[s["outcome"]]
     road = s["route"] or f"constant grade {s['grade_pct']:g} %"
     rows = [
@@ -247,9 +157,7 @@ def render_summary(console, s: dict) -> None:
     ]))
     for note in s["notes"]:
         console.print(f"[yellow]note:[/] {note}", highlight=False)
-    for key in ("trace_file", "plot_file"):
-        if key in s:
-            console.print(f"wrote {s[key]}", markup=False)
+    render_checks(console, outcome)
 
 
 def _energy(e: dict, usable_wh: float) -> Table:

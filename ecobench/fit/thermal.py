@@ -450,7 +450,7 @@ def fit_thermal_log(
     added to each result's ``extra`` (``validation``, ``datasheet_check``) and ``quality``.
     """
     if (constant_power_w is None) != (limit_c is None):
-        raise InputError("the datasheet check needs both --constant-power W and --limit-c T")
+        raise InputError("the datasheet check needs both `constant_power` (W) and `limit_c` (C)")
     nodes = [log.temperature(node)[0]] if node is not None else list(log.temperatures)
     results = {}
     for name in nodes:

@@ -35,7 +35,7 @@ HORIZON_ERROR_PCT = 10.0
 FLOOR_FRACTION = 0.1
 
 
-def parse_coefficient_range(text: str) -> tuple[str, tuple[float, float, float]]:
+def parse_coefficient_range(text: str, what: str = "tyre coefficient range") -> tuple[str, tuple[float, float, float]]:
     """``"cf1=5000:90000:100"`` -> ``("cf1", (5000, 90000, 100))`` (the grammar of :mod:`ecobench.ranges`).
 
     Raises
@@ -44,11 +44,11 @@ def parse_coefficient_range(text: str) -> tuple[str, tuple[float, float, float]]
         Unknown coefficient, malformed numbers, ``min >= max``, ``step <= 0``, negative values,
         more than 100000 values.
     """
-    name, (lo, hi, stp) = parse_named_grid(text, "tyre coefficient range", COEFFICIENTS)
+    name, (lo, hi, stp) = parse_named_grid(text, what, COEFFICIENTS)
     if lo >= hi:
-        raise InputError(f"tyre coefficient range '{text}': min {lo:g} >= max {hi:g}; expected min < max")
+        raise InputError(f"{what} '{text}': min {lo:g} >= max {hi:g}; expected min < max")
     if lo < 0:
-        raise InputError(f"tyre coefficient range '{text}': min {lo:g}; tyre coefficients must be >= 0")
+        raise InputError(f"{what} '{text}': min {lo:g}; tyre coefficients must be >= 0")
     return name, (lo, hi, stp)
 
 

@@ -8,10 +8,14 @@ atomically. A command that fails never leaves a truncated or half-written parame
 from __future__ import annotations
 
 import datetime as _dt
+import math
 import os
 import shlex
 import sys
+import time
 import tomllib
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -95,43 +99,59 @@ def with_section(params: ParameterSet, name: str, section: BaseModel | dict) -> 
 
 
 def update_section(path: str | os.PathLike, name: str, section: BaseModel | dict) -> ParameterSet:
-    """Replace one table of the parameter set at ``path`` (created if missing), atomically.
+    """Replace one table of the parameter set at ``path`` (created if missing), atomically and
+    under the file's lock (see :func:`update_sections`)."""
+    return update_sections(path, {name: section})
 
-    The existing file must be valid: an invalid one is refused and left byte-for-byte unchanged.
+
+def update_sections(path: str | os.PathLike, sections: dict[str, BaseModel | dict]) -> ParameterSet:
+    """Replace tables of the parameter set at ``path`` (created if missing).
+
+    The read, the change and the atomic rename happen under an exclusive lock of the file's folder
+    (:func:`locked`), so concurrent writers of one parameter set each land their table in turn
+    instead of one erasing the other's. The existing file must be valid: an invalid one is refused
+    and left byte-for-byte unchanged. A symlink is followed (the file it points to is updated).
     """
-    updated = with_section(load_or_new(path), name, section)
-    save_params(updated, path)
+    target = Path(os.path.realpath(path))
+    with locked(target):
+        updated = load_or_new(target)
+        for name, section in sections.items():
+            updated = with_section(updated, name, section)
+        save_params(updated, target)
     return updated
 
 
-def current_command_line() -> str:
-    """The running ecobench command line: rebuilt from the active click context when a command
-    is running (also in-process, e.g. under a test runner), else from ``sys.argv``."""
-    ctx = None
-    # typer >= 0.25 runs on its own vendored click; older typer on click itself
-    for module in ("typer._click.globals", "click.globals"):
+@contextmanager
+def locked(path: str | os.PathLike, timeout_s: float = 60.0) -> Iterator[None]:
+    """Hold an exclusive advisory lock (``flock``) on the folder of ``path`` while the block runs.
+
+    The folder, not the file, is locked: the file is replaced by a rename, so a lock on it would
+    guard the old inode. Raises :class:`InputError` naming the file when the lock is not had
+    within ``timeout_s`` (another writer stuck on it).
+    """
+    folder = Path(path).parent if str(Path(path).parent) else Path(".")
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no lock, the atomic rename still protects the file
+        yield
+        return
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    raise InputError(f"{path}: another ecobench process holds its lock; try again") from None
+                time.sleep(0.02)
         try:
-            ctx = __import__(module, fromlist=["get_current_context"]).get_current_context(silent=True)
-        except ImportError:
-            continue
-        if ctx is not None:
-            break
-    if ctx is None or ctx.command is None:
-        return shlex.join(["ecobench", *sys.argv[1:]])
-    words = ctx.command_path.split()
-    for param in ctx.command.params:
-        value = ctx.params.get(param.name)
-        if value is None or value == param.default or value is False or value == ():
-            continue
-        flag = param.opts[0] if getattr(param, "param_type_name", "") == "option" else None
-        values = value if isinstance(value, (list, tuple)) else [value]
-        if flag is None:
-            words += [str(v) for v in values]
-        elif value is True:
-            words.append(flag)
-        else:
-            words += [flag, *(str(v) for v in values)]
-    return shlex.join(words)
+            yield
+        finally:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)
 
 
 def make_provenance(
@@ -141,17 +161,18 @@ def make_provenance(
 ) -> Provenance:
     """Provenance record for a section a command is about to write.
 
-    ``command`` defaults to the running command line; ``quality`` keeps only scalar figures.
+    ``command`` is the command line (or recipe step) that made the section (default: this
+    process's arguments); ``quality`` keeps only scalar, finite figures.
     """
     if command is None:
-        command = current_command_line()
+        command = shlex.join(["ecobench", *sys.argv[1:]])
     sha = None
     if input_file is not None and Path(input_file).is_file():
         sha = file_sha256(input_file)
     scalars = {
         k: (float(v) if isinstance(v, float) else v)
         for k, v in (quality or {}).items()
-        if isinstance(v, (int, float, str, bool)) and not (isinstance(v, float) and v != v)
+        if isinstance(v, (int, float, str, bool)) and not (isinstance(v, float) and not math.isfinite(v))
     }
     return Provenance(
         command=command,

@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.figure import Figure
 
 
 def plot_optimum(result):
     """Three stacked panels over time for a :class:`ecobench.sim.optimize.TripOptimum`."""
     tr = result.trace
-    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    fig = Figure(figsize=(9, 7))
+    axes = fig.subplots(3, 1, sharex=True)
     axes[0].plot(tr.time_s, tr.speed_ref_mps, color="0.6", lw=1, label="reference")
     axes[0].plot(tr.time_s, tr.speed_plan_mps, "--", lw=1, label="optimised plan")
     axes[0].plot(tr.time_s, tr.speed_mps, lw=1, label="plant")

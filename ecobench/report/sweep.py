@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.figure import Figure
 
 
 def plot_sweep(table):
     """Two panels: xi(beta2) and expected autonomy(beta2), one line per cycle and part."""
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
+    fig = Figure(figsize=(10, 4))
+    (ax1, ax2) = fig.subplots(1, 2)
     for (cycle, part), g in table.groupby(["cycle", "part"], sort=False):
         ax1.plot(g["beta2"], g["xi_ws_per_m"], "o-", ms=3, label=f"{cycle} {part}")
         ax2.plot(g["beta2"], g["expected_autonomy_km"], "o-", ms=3)

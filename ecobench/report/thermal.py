@@ -2,16 +2,13 @@
 
 from __future__ import annotations
 
-import matplotlib
+from matplotlib.figure import Figure
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from ecobench.fit.result import FitResult  # noqa: E402
+from ecobench.fit.result import FitResult
 from ecobench.data.thermal_log import ThermalLog
-from ecobench.fit.thermal import network_of  # noqa: E402
-from ecobench.models.thermal import foster_impedance, simulate_foster  # noqa: E402
+from ecobench.fit.thermal import network_of
+from ecobench.models.thermal import foster_impedance, simulate_foster
 
 
 def _predict(log: ThermalLog, node: str, r: np.ndarray, tau: np.ndarray, rise0: float | None = None) -> np.ndarray:
@@ -25,7 +22,8 @@ def plot_thermal(log: ThermalLog, result: FitResult, validation: ThermalLog | No
     node = result.extra["node"]
     r, tau = network_of(result)
     fitted = _predict(log, node, r, tau, result.values["initial_rise_k"])
-    fig, (ax, axr, axz) = plt.subplots(3, 1, figsize=(8, 9), gridspec_kw={"height_ratios": [3, 1.3, 2]})
+    fig = Figure(figsize=(8, 9))
+    (ax, axr, axz) = fig.subplots(3, 1, gridspec_kw={"height_ratios": [3, 1.3, 2]})
     ax.plot(log.time_s, log.temperatures[node], ".", ms=1.5, color="tab:blue", label="measured (training)")
     ax.plot(log.time_s, fitted, "-", lw=1.0, color="k", label=f"fitted, {len(r)} stages")
     axr.plot(log.time_s, log.temperatures[node] - fitted, ".", ms=1.2, color="tab:blue", label="training")

@@ -2,21 +2,19 @@
 
 from __future__ import annotations
 
-import matplotlib
+from matplotlib.figure import Figure
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from ecobench.fit.result import FitResult  # noqa: E402
-from ecobench.models.throttle import throttle_speed  # noqa: E402
+from ecobench.fit.result import FitResult
+from ecobench.models.throttle import throttle_speed
 
 
 def plot_throttle(volts: np.ndarray, speed_mps: np.ndarray, result: FitResult):
     """Speed versus voltage with the fitted clipped line, and the residuals below."""
     v = result.values
     region = np.asarray(result.extra["region"])
-    fig, (ax, axr) = plt.subplots(2, 1, figsize=(7, 6), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
+    fig = Figure(figsize=(7, 6))
+    (ax, axr) = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1]})
     grid = np.linspace(volts.min(), volts.max(), 400)
     model = throttle_speed(grid, v["volts_per_mps"], v["offset_v"], v["dead_band_v"], v["saturation_v"])
     for name, colour in (("dead", "tab:grey"), ("linear", "tab:blue"), ("saturated", "tab:orange"), ("outlier", "tab:red")):

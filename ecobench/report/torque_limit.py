@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-import matplotlib
+from matplotlib.figure import Figure
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from ecobench.fit.result import FitResult  # noqa: E402
-from ecobench.models.efficiency import wheel_speed_to_rpm  # noqa: E402
-from ecobench.models.torque_limit import envelope_nm, power_limited_torque_nm  # noqa: E402
+from ecobench.fit.result import FitResult
+from ecobench.models.efficiency import wheel_speed_to_rpm
+from ecobench.models.torque_limit import envelope_nm, power_limited_torque_nm
 
 
 def plot_torque_limit(result: FitResult, log=None):
@@ -25,10 +22,12 @@ def plot_torque_limit(result: FitResult, log=None):
         given directly: only the torque-speed panel is drawn).
     """
     if log is not None:
-        fig, (ax_log, ax) = plt.subplots(2, 1, figsize=(8, 9), gridspec_kw={"height_ratios": [2, 3]})
+        fig = Figure(figsize=(8, 9))
+        (ax_log, ax) = fig.subplots(2, 1, gridspec_kw={"height_ratios": [2, 3]})
         _log_panel(ax_log, log, result.extra.get("segments") or [])
     else:
-        fig, ax = plt.subplots(figsize=(8, 5.5))
+        fig = Figure(figsize=(8, 5.5))
+        ax = fig.subplots()
     _plane_panel(ax, result)
     fig.tight_layout()
     return fig

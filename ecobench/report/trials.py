@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from matplotlib.figure import Figure
+import numpy as np
 
 
 def plot_trials(result):
@@ -15,7 +12,8 @@ def plot_trials(result):
     s = result.summary()
     err = result.table["distance_error_pct"].to_numpy(dtype=float) if len(result.table) else np.array([])
     err = err[np.isfinite(err)]
-    fig, (ax, axp) = plt.subplots(1, 2, figsize=(10, 4), gridspec_kw={"width_ratios": [3, 1]})
+    fig = Figure(figsize=(10, 4))
+    (ax, axp) = fig.subplots(1, 2, gridspec_kw={"width_ratios": [3, 1]})
     if err.size:
         bins = max(10, min(60, int(np.sqrt(err.size)) * 2))
         ax.hist(err, bins=bins, color="tab:blue", alpha=0.8)

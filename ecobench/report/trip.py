@@ -7,11 +7,8 @@ battery power.
 
 from __future__ import annotations
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from matplotlib.figure import Figure
+import numpy as np
 
 
 def plot_trip(result):
@@ -19,7 +16,8 @@ def plot_trip(result):
     tr = result.trace
     info = result.info
     hours = tr["time_s"].to_numpy() / 3600.0
-    fig, axes = plt.subplots(4, 1, figsize=(10, 10), sharex=True)
+    fig = Figure(figsize=(10, 10))
+    axes = fig.subplots(4, 1, sharex=True)
     ax = axes[0]
     ax.plot(hours, tr["speed_ref_mps"] * 3.6, color="tab:grey", lw=0.6, label="reference (driven cycle)")
     ax.plot(hours, tr["speed_mps"] * 3.6, color="tab:blue", lw=0.6, label="vehicle")

@@ -2,26 +2,25 @@
 
 from __future__ import annotations
 
-import matplotlib
+from matplotlib import colormaps
+from matplotlib.figure import Figure
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from ecobench.fit.result import FitResult  # noqa: E402
+from ecobench.fit.result import FitResult
 from ecobench.fit.tyre_sensitivity import HORIZON_ERROR_PCT
 from ecobench.data.force_slip import ForceSlip
-from ecobench.fit.magic_formula import load_groups  # noqa: E402
-from ecobench.models.tyre import magic_formula_fy  # noqa: E402
+from ecobench.fit.magic_formula import load_groups
+from ecobench.models.tyre import magic_formula_fy
 
 
 def plot_pacejka(d: ForceSlip, result: FitResult):
     """Normalised force Fy/Fz against slip per load (zero-camber points and fitted curve), residuals below."""
     v = result.values
     groups = load_groups(d.fz_n)
-    fig, (ax, axr) = plt.subplots(2, 1, figsize=(7, 6.5), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
+    fig = Figure(figsize=(7, 6.5))
+    (ax, axr) = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1]})
     grid = np.linspace(d.alpha_rad.min(), d.alpha_rad.max(), 300)
-    colours = plt.cm.viridis(np.linspace(0, 0.9, groups.max() + 1))
+    colours = colormaps["viridis"](np.linspace(0, 0.9, groups.max() + 1))
     gam0 = float(d.gamma_rad[np.argmin(np.abs(d.gamma_rad))])
     for g in range(groups.max() + 1):
         m = (groups == g) & np.isclose(d.gamma_rad, gam0)
@@ -42,10 +41,11 @@ def plot_pacejka(d: ForceSlip, result: FitResult):
     return fig
 
 
-def plot_sensitivity(result) -> plt.Figure:
+def plot_sensitivity(result) -> Figure:
     """Error curves of each swept coefficient, and the running yaw error of a-priori versus tuned."""
     names = [k for k in result.curves if k != "running_yaw_error_pct"]
-    fig, axes = plt.subplots(len(names) + 1, 1, figsize=(7, 2.2 * (len(names) + 1)))
+    fig = Figure(figsize=(7, 2.2 * (len(names) + 1)))
+    axes = fig.subplots(len(names) + 1, 1)
     axes = np.atleast_1d(axes)
     rows = {row["coefficient"]: row for row in result.extra["table"]}
     for ax, name in zip(axes, names):

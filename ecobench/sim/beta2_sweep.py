@@ -74,3 +74,9 @@ def sweep_table(params: ParameterSet, cycles: Sequence[str], grid: Sequence[floa
     if distance_km is not None:
         table["reaches_distance"] = table["expected_autonomy_km"] >= distance_km
     return table
+
+
+def xi_monotone(table: pd.DataFrame, tol_ws_per_m: float = 1e-9) -> dict[str, bool]:
+    """Per ``cycle:part``: whether xi never rises with beta2 (thesis Fig. 4.10, Table 5.5)."""
+    return {f"{c}:{p}": bool((g["xi_ws_per_m"].diff().dropna() <= tol_ws_per_m).all())
+            for (c, p), g in table.groupby(["cycle", "part"], sort=False)}

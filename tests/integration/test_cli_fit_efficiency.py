@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import strip_envelope
 from scipy.io import savemat
 
 from ecobench.data.cycles import load_cycle
@@ -69,7 +70,7 @@ def test_json_equals_the_library_summary(cli, tmp_path, grid_file, params):
         trace_points=load_operating_points(trace, veh.wheel_radius_m), trace_name=str(trace),
     ).summary()
     assert doc.pop("params_file") == str(params)
-    assert doc == json.loads(json.dumps(expected))
+    assert strip_envelope(doc) == json.loads(json.dumps(expected))
     analysis = doc["error_analysis"]
     assert set(analysis) == {"map", "cycle", "operating_points"}
     assert analysis["operating_points"]["n_total"] == 3 and analysis["operating_points"]["n_in_region"] == 2

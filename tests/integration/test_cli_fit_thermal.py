@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import strip_envelope
 
 from ecobench.data.files import file_sha256
 from ecobench.fit.thermal import fit_thermal_log
@@ -31,7 +32,7 @@ def test_writes_thermal_table_and_json_equals_library(cli, logs, tmp_path):
     out = cli.json("fit-thermal", train, "--component", "inverter", "--params", params, "--validate", val)
     lib = fit_thermal_log(load_thermal_log(train), validation=load_thermal_log(val), stages="3")["junction"].summary()
     assert out.pop("params_file") == str(params)
-    assert json.loads(json.dumps(lib)) == out
+    assert json.loads(json.dumps(lib)) == strip_envelope(out)
     section = load_params(params).thermal["inverter"]
     assert len(section.stages) == 3
     assert section.total_resistance_k_per_w == pytest.approx(0.85, rel=0.02)

@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import strip_envelope
 
 from ecobench.data.files import file_sha256
 from ecobench.fit.torque_limit import fit_torque_limit_log
@@ -42,7 +43,7 @@ def test_writes_torque_limit_and_keeps_other_tables(cli, tmp_path, log_file):
 def test_json_equals_the_library_summary(cli, log_file):
     doc = cli.json("fit-torque-limit", log_file, "--torque-max-nm", "98", "--lines", "4")
     expected = fit_torque_limit_log(load_torque_limit_input(log_file), torque_max_nm=98.0, n_lines=4).summary()
-    assert doc == json.loads(json.dumps(expected))
+    assert strip_envelope(doc) == json.loads(json.dumps(expected))
     assert doc["quality"]["n_lines"] == 4 and doc["quality"]["n_lines_chosen_by"] == "given"
 
 

@@ -6,6 +6,7 @@ import hashlib
 
 import pandas as pd
 import pytest
+from conftest import strip_envelope
 
 from ecobench.jsonable import jsonable
 from ecobench.params import load_preset, save_params
@@ -36,7 +37,7 @@ def test_json_equals_the_library_summary_and_files_are_written(cli, params_file,
     out = cli.json("run-trip", "--params", params_file, *SHORT, "--trace-out", trace, "--plot", plot)
     lib = run_trip(load_preset("forest-litio"), TripConfig(initial_soc=0.02, distance_km=4.4, beta2=0.0, seed=3))
     expected = jsonable(without_timing(lib.summary()))
-    got = without_timing({k: v for k, v in out.items() if k not in ("trace_file", "plot_file")})
+    got = without_timing(strip_envelope(out, "checks", "trace_file", "plot_file"))
     assert got == expected
     assert out["trace_file"] == str(trace) and out["plot_file"] == str(plot)
     frame = pd.read_csv(trace)

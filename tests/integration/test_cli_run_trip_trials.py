@@ -34,12 +34,12 @@ def _one_line_error(code, err, match):
     (["--workers", "2"], "--trials"),
     (["--driven-cycles", "wltc-class-1:1"], "--trials"),
     (["--ambient-range-c", "15:35"], "--trials"),
-    (["--trials", "2", "--driven-cycles", ""], "no cycles"),
-    (["--trials", "2", "--driven-cycles", "wltc-class-1:-1"], "weights"),
+    (["--trials", "2", "--driven-cycles", ""], "nothing given"),
+    (["--trials", "2", "--driven-cycles", "wltc-class-1:-1"], "weight of"),
     (["--trials", "2", "--driven-cycles", "wltc-class-1:0,wltc-class-2:0"], "positive sum"),
     (["--trials", "2", "--driven-cycles", "no-such-cycle:1"], "unknown cycle 'no-such-cycle'"),
     (["--trials", "2", "--driven-cycles", "wltc-class-1:1", "--driven-cycle", "wltc-class-2"], "either"),
-    (["--trials", "2", "--ambient-range-c", "35:15"], "LOW <= HIGH"),
+    (["--trials", "2", "--ambient-range-c", "35:15"], "above HIGH"),
     (["--trials", "2", "--ambient-range-c", "warm"], "LOW:HIGH"),
     (["--trials", "2", "--ambient-range-c", "15:35", "--ambient-c", "20"], "either"),
     (["--trials", "2", "--phase-max-s", "-1"], "phase"),
@@ -51,7 +51,7 @@ def test_bad_trial_options_exit_2(cli, args, match):
 
 def test_bad_results_file_exit_2_and_untouched(cli, tmp_path):
     code, _, err = cli("run-trip", "--trials", "2", "--results-out", tmp_path / "r.txt")
-    _one_line_error(code, err, ".csv or .parquet")
+    _one_line_error(code, err, "expected one of .csv, .parquet")
     existing = tmp_path / "r.csv"
     existing.write_text("trial,run_seed,run_key\n0,1,abc\n")
     before = file_sha256(existing)

@@ -4,18 +4,14 @@ from __future__ import annotations
 
 import pytest
 
-from ecobench.cli.sweep_beta2 import parse_grid
-from ecobench.errors import InputError
 from ecobench.params import load_preset
 from ecobench.sim.beta2_sweep import sweep_table
 
 
-def test_grid_parsing():
-    assert parse_grid("0:2:0.5") == [0.0, 0.5, 1.0, 1.5, 2.0]
-    assert parse_grid("1,0,0.5") == [0.0, 0.5, 1.0]
-    for bad in ("0:2:0", "2:0:0.5", "a,b", "-1,0"):
-        with pytest.raises(InputError, match="--beta2"):
-            parse_grid(bad)
+@pytest.mark.parametrize("bad", ["0:2:0", "2:0:0.5", "a,b", "-1,0", "0:1e12:1e-6", "nan"])
+def test_bad_grids_are_refused_before_any_work(cli, bad):
+    code, _, err = cli("sweep-beta2", "--beta2", bad)
+    assert code == 2 and "--beta2" in err and len(err.strip().splitlines()) == 1
 
 
 def test_xi_falls_with_beta2_and_autonomy_grows():

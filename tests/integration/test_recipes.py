@@ -19,8 +19,7 @@ THROTTLE_STEP = """
 [[steps]]
 name = "throttle"
 command = "calibrate-throttle"
-args = ["{datasets}/bench/throttle_sweep.csv"]
-options = { max-rms = 0.5 }
+inputs = { data = "{datasets}/bench/throttle_sweep.csv", max_rms = 0.5 }
 """
 
 
@@ -48,12 +47,15 @@ def test_bench_recipe_covers_the_pipeline_and_the_table_5_6_grid(cli):
 
 BAD = {
     "unknown command": ('[[steps]]\ncommand = "fit-everything"\n', "unknown command 'fit-everything'"),
-    "unknown option": ('[[steps]]\ncommand = "calibrate-throttle"\nargs = ["{datasets}/bench/throttle_sweep.csv"]\n'
-                       'options = { max-rmss = 0.5 }\n', "no option --max-rmss"),
-    "missing input file": ('[[steps]]\ncommand = "calibrate-throttle"\nargs = ["{datasets}/bench/no_such_sweep.csv"]\n',
+    "unknown input": ('[[steps]]\ncommand = "calibrate-throttle"\n'
+                      'inputs = { data = "{datasets}/bench/throttle_sweep.csv", max_rmss = 0.5 }\n', "unknown input 'max_rmss'"),
+    "missing input file": ('[[steps]]\ncommand = "calibrate-throttle"\ninputs = { data = "{datasets}/bench/no_such_sweep.csv" }\n',
                            "no_such_sweep.csv not found"),
+    "a flag name, not an input name": ('[[steps]]\ncommand = "calibrate-throttle"\n'
+                                       'inputs = { data = "{datasets}/bench/throttle_sweep.csv", max-rms = 0.5 }\n',
+                                       "unknown input 'max-rms'"),
     "duplicate step names": (THROTTLE_STEP + THROTTLE_STEP, "repeated: throttle"),
-    "unknown key": ('[[steps]]\ncommand = "calibrate-throttle"\nargz = []\n', "unknown key"),
+    "unknown key": ('[[steps]]\ncommand = "calibrate-throttle"\nargs = []\n', "unknown key"),
     "compare names no step": (THROTTLE_STEP + '[[compare]]\nlabel = "x"\nthesis = 1\nvalue = "nope.values.x"\n', "names no step"),
 }
 
@@ -96,17 +98,16 @@ def test_quick_recipe_runs_end_to_end(cli, tmp_path):
 
 
 def test_failing_second_step_stops_the_recipe_and_keeps_the_first(cli, tmp_path):
-    body = THROTTLE_STEP.replace("max-rms = 0.5 }", 'max-rms = 0.5, plot = "{out}/throttle.png" }') + """
+    body = THROTTLE_STEP.replace("max_rms = 0.5 }", 'max_rms = 0.5, plot = "{out}/throttle.png" }') + """
 [[steps]]
 name = "too-strict"
 command = "fit-torque-limit"
-args = ["{datasets}/bench/rotor_blocking.csv"]
-options = { torque-max-nm = 98, lines = "0" }
+inputs = { log = "{datasets}/bench/rotor_blocking.csv", torque_max_nm = 98, lines = "0" }
 
 [[steps]]
 name = "never"
 command = "params validate"
-args = ["{params}"]
+inputs = { file = "{params}" }
 """
     path = _write(tmp_path, body)
     out = tmp_path / "out"
@@ -121,7 +122,7 @@ args = ["{params}"]
 
 
 def test_failing_check_step_exits_1_and_names_the_step(cli, tmp_path):
-    body = THROTTLE_STEP.replace("max-rms = 0.5", "max-rms = 0.001")
+    body = THROTTLE_STEP.replace("max_rms = 0.5", "max_rms = 0.001")
     path = _write(tmp_path, body)
     code, _, err = cli("recipe", "run", path, "--out", tmp_path / "out")
     assert code == 1
