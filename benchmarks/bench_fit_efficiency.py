@@ -1,8 +1,8 @@
 """Benchmark of fit-efficiency: speed on a 30,000-point map, accuracy on seeded maps, real maps.
 
-Run: ``/work/venv/bin/python benchmarks/bench_fit_efficiency.py [--seeds N] [--repeats N]``
+Run: ``python benchmarks/bench_fit_efficiency.py [--seeds N] [--repeats N]``
 
-Prints (issue 3 figures):
+Prints (figures in ``benchmarks/RESULTS.md``):
 
 1. time to fit a 30,000-point map (200 speeds x 150 torques, exact paraboloid + 0.5 % noise):
    nonlinear five-parameter fit (target < 0.3 s), centroid method, and the full

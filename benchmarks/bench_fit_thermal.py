@@ -1,4 +1,4 @@
-"""Benchmark of fit-thermal (issue 6): speed on a 7,000-sample log and recovery figures.
+"""Benchmark of fit-thermal: speed on a 7,000-sample log and recovery figures.
 
 Prints, for the simulated 3-stage inverter network (tau 3 / 90 / 3000 s, 0.1 K noise, power steps
 for training, random levels for validation), over several seeds and regular/irregular sampling:

@@ -1,9 +1,9 @@
 """Benchmark of fit-torque-limit: speed of the fit and accuracy on seeded synthetic logs.
 
-Run: ``/work/venv/bin/python benchmarks/bench_fit_torque_limit.py [--seeds N]``
+Run: ``python benchmarks/bench_fit_torque_limit.py [--seeds N]``
 
 Prints, per noise configuration, the time of steady detection + envelope fit per log (median and
-max over seeds) and the accuracy figures of issue 5: fitted-minus-true envelope RMS over the
+max over seeds) and the accuracy figures: fitted-minus-true envelope RMS over the
 measured speed range (target <= 1.5 Nm) and zero-torque speed error (target <= 2 %); then the
 time to load and fit the shipped log and to evaluate the envelope on a million speeds.
 """

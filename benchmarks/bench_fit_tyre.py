@@ -1,6 +1,6 @@
-"""Benchmark of fit-tyre (issue 7): sweep speed, magic-formula recovery, sweep outcome per reference.
+"""Benchmark of fit-tyre: sweep speed, magic-formula recovery, sweep outcome per reference.
 
-Run: /work/venv/bin/python benchmarks/bench_fit_tyre.py [--repeats 3] [--seeds 10]
+Run: ``python benchmarks/bench_fit_tyre.py [--repeats 3] [--seeds 10] [--skip-outcomes]``
 
 Prints: wall and CPU time of the full Table 3.9 sweep (2,104 simulations of the 100 s shipped
 variable-speed reference, 20 Hz samples, 25 ms steps); B*C*D error and force-curve RMS (% of D)

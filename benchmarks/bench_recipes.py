@@ -9,10 +9,11 @@ Usage::
         --cycle datasets/bench/wltc-class-1-bench.csv --soc 0.25,0.125,0.05
 
 Prints the wall time of each run, the time of every step, and for each ``trip-*`` step the
-required and obtained distance, the signed distance error and whether the issue's criterion
-applies (required distance <= 90 % of the estimator's autonomy at the largest beta2, from
-:func:`ecobench.sim.trip.estimated_distance_km` on the run's parameter set and the step's trip
-config, the same estimate ``run-trip --distance-of-estimate`` uses) and holds (|error| <= 1.5 %).
+required and obtained distance, the signed distance error and whether the thesis's criterion
+(Tables 4.10 and 5.6) applies (required distance <= 90 % of the estimator's autonomy at the
+largest beta2, from :func:`ecobench.sim.trip.estimated_distance_km` on the run's parameter set
+and the step's trip config, the same estimate ``run-trip --distance-of-estimate`` uses) and
+holds (|error| <= 1.5 %).
 
 ``--distances PARAMS`` instead prints the estimator's autonomy per SoC at beta2 = 0, --middle-beta2
 and beta2_max, and the grid distances the recipes ask ``run-trip --distance-of-estimate`` for (the

@@ -9,7 +9,7 @@ Usage::
 The energy coefficient at a constant speed v is the chemical power the pack gives at steady state
 (wheel torque = road load x wheel radius, the paraboloid motor efficiency, inverter losses at the
 DC-link current, R0 losses) divided by v, at SoC 80 % and 25 C: what the thesis's staircase test
-integrates step by step (§5.2.6, "torque region 0-10 Nm").
+integrates step by step (thesis §5.2.6, "torque region 0-10 Nm").
 """
 
 from __future__ import annotations
