@@ -5,7 +5,7 @@ credibility (a parameter on a bound, a singular covariance, a sign convention, a
 picture mostly unreadable...); a *threshold* check is a limit the user asked for (a largest RMS
 error, a distance error). A result whose checks do not all pass is not an estimate the tool can
 stand behind: the command exits 1, names the first failed check and what to try, and writes no
-parameter set. Every ``--json`` document lists the checks as ``{"name", "value", "limit",
+parameter set. Every the JSON document document lists the checks as ``{"name", "value", "limit",
 "passed"}`` rows (plus the ``kind`` and, for a failed check, the ``message``).
 
 Example

@@ -2,7 +2,7 @@
 
 Every error a user can cause is an :class:`EcobenchError` with a one-line message that names the
 file, key, column or value and says what was expected. The CLI prints that line and exits with
-the error's ``exit_code``; a traceback only appears with ``--debug``.
+the error's ``exit_code``; a traceback only appears in debug mode.
 
 Exit codes (relied on by CI pipelines, documented in the README):
 
@@ -10,7 +10,7 @@ Exit codes (relied on by CI pipelines, documented in the README):
 * 1 a requested check or threshold failed, or a fit did not converge (:class:`CheckFailed`,
   :class:`FitFailed`)
 * 2 bad input or usage (:class:`InputError`)
-* 3 internal error (a bug in ecobench; rerun with ``--debug`` and report it)
+* 3 internal error (a bug in ecobench; rerun in debug mode and report it)
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ class InputError(EcobenchError, ValueError):
 
 
 class CheckFailed(EcobenchError):
-    """A check the user asked for (``--max-rms``, ``--check-error-pct``...) did not pass."""
+    """A check the user asked for (a largest RMS error, a distance error...) did not pass."""
 
     exit_code = EXIT_CHECK_FAILED
 

@@ -1,4 +1,4 @@
-"""JSON-safe values: what every ``--json`` document and results file is made of."""
+"""JSON-safe values: what every the JSON document document and results file is made of."""
 
 from __future__ import annotations
 

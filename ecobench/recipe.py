@@ -155,6 +155,14 @@ class RecipeRun:
     def passed(self) -> bool:
         return self.exit_code == 0
 
+    def compare_rows(self) -> list[dict]:
+        """The thesis-versus-ecobench rows with the measured values filled in."""
+        return compare_rows(self)
+
+    def expand(self, value: Any) -> Any:
+        """An input value with the placeholders of this run replaced."""
+        return _expand(value, _mapping(self.path, self.out_dir, self.params_path))
+
     def summary(self) -> dict:
         from ecobench import __version__
 

@@ -65,7 +65,7 @@ class FitResult:
         return first_failure(self.checks)
 
     def summary(self) -> dict[str, Any]:
-        """JSON-ready dict of the result (what ``--json`` prints)."""
+        """JSON-ready dict of the result (what the JSON document prints)."""
         return jsonable({
             "kind": self.kind,
             "success": self.success,

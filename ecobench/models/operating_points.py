@@ -78,7 +78,7 @@ def cycle_operating_points(cycle, vehicle, route=None, dt_s: float = 1.0, gear_r
         and ``speed_rpm`` are at the motor.
     """
     if not gear_ratio > 0:
-        raise InputError(f"--gear-ratio {gear_ratio:g}: must be > 0")
+        raise InputError(f"`gear_ratio` {gear_ratio:g}: must be > 0")
     c = cycle.resample(dt_s)
     t, v = c.time_s, np.maximum(c.speed_mps, 0.0)
     accel = np.gradient(v, t) if t.size > 1 else np.zeros_like(v)

@@ -359,7 +359,7 @@ class ParameterSet(Strict):
         if missing:
             raise InputError(
                 "parameter set lacks table(s) " + ", ".join(f"[{m}]" for m in missing)
-                + " (start from a preset: ecobench params preset --help)"
+                + " (start from a preset: see `ecobench params preset` and its list)"
             )
 
     def to_toml_dict(self) -> dict[str, Any]:

@@ -84,7 +84,6 @@ def _verdict(run, running: bool) -> tuple[bool, str]:
 def report_markdown(run, *, running: bool = False) -> tuple[str, list[Path]]:
     """The Markdown of the report and the figures it shows."""
     from ecobench import __version__
-    from ecobench.recipe import compare_rows
 
     r = run.recipe.recipe
     ok, verdict = _verdict(run, running)
@@ -92,7 +91,7 @@ def report_markdown(run, *, running: bool = False) -> tuple[str, list[Path]]:
     lines = [f"# {r.name}", "", f"**{verdict}**", "", r.description, "",
              f"ecobench {__version__}; recipe `{run.path.name}` (sha256 `{file_sha256(run.path)[:16]}`); "
              f"parameter set `{run.params_path.name}`.", ""]
-    rows = compare_rows(run)
+    rows = run.compare_rows()
     if rows:
         lines += ["## Thesis versus ecobench", "", "| quantity | thesis | ecobench | difference | why |",
                   "|---|---|---|---|---|"]
@@ -147,15 +146,12 @@ def report_html(markdown: str, pictures: list[Path], out_dir: Path) -> str:
 
 def _files(run) -> list[tuple[str, Path]]:
     """(input name, path) of every file named in the steps' inputs (after placeholders)."""
-    from ecobench.recipe import _expand, _mapping
-
-    mapping = _mapping(run.path, run.out_dir, run.params_path)
     found = []
     for s in run.steps:
         for name, value in s.inputs.items():
             for item in (value if isinstance(value, list) else [value]):
                 if isinstance(item, str):
-                    found.append((name, Path(_expand(item, mapping))))
+                    found.append((name, Path(run.expand(item))))
     return found
 
 

@@ -80,7 +80,7 @@ def check_plant_params(params: ParameterSet) -> None:
         missing += [f"[{section}].{k}" for k in keys if getattr(table, k, None) is None]
     if missing:
         raise InputError("parameter set lacks what the trip plant needs: " + ", ".join(missing)
-                         + " (start from a preset: ecobench params preset --help)")
+                         + " (start from a preset: see `ecobench params preset` and its list)")
 
 
 class _Temperature:

@@ -67,7 +67,7 @@ class ResultsJournal:
             raise InputError(f"{self.path}: folder for the results file does not exist")
         existing = [p for p in {self.path, self.journal} if p.exists()]
         if existing and not resume:
-            raise InputError(f"{existing[0]} exists; pass --resume to continue that run, or choose another file")
+            raise InputError(f"{existing[0]} exists; pass `resume` to continue that run, or choose another file")
         self._keep_bytes: int | None = None
         self.previous = self._read_previous()
         self.columns: list[str] | None = list(self.previous.columns) if len(self.previous.columns) else None

@@ -92,7 +92,7 @@ class TrialSpec:
             if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
                 raise InputError(f"ambient temperature range must be finite with low <= high, got {self.ambient_c_range}")
         if not (np.isfinite(self.phase_max_s) and self.phase_max_s >= 0):
-            raise InputError(f"estimator-window phase range (phase_max_s, --phase-max-s) must be >= 0 s, got {self.phase_max_s}")
+            raise InputError(f"estimator-window phase range `phase_max_s` must be >= 0 s, got {self.phase_max_s}")
         if not (np.isfinite(self.tolerance_pct) and self.tolerance_pct >= 0):
             raise InputError(f"tolerance must be >= 0 %, got {self.tolerance_pct}")
 
@@ -447,7 +447,7 @@ def _solve_stats(t: pd.DataFrame) -> dict:
 
 def run_key(params: ParameterSet, config: Any, spec: TrialSpec, seed: int, trip_fn: Callable) -> str:
     """A short hash of everything that decides the trials' outcomes (not the trial count), the code
-    included, so ``--resume`` never mixes rows of two code versions."""
+    included, so ``resume`` never mixes rows of two code versions."""
     blob = json.dumps({
         "code": source_fingerprint(),
         "params": params.model_dump(mode="json", exclude={"meta"}),
@@ -491,7 +491,7 @@ def run_trip_trials(params: ParameterSet, config: Any, *, trials: int, seed: int
         file of another run; Dask missing or unreachable.
     """
     if isinstance(trials, bool) or not isinstance(trials, (int, np.integer)) or trials < 1:
-        raise InputError(f"--trials must be a positive integer, got {trials!r}")
+        raise InputError(f"`trials` must be a positive integer, got {trials!r}")
     seed = check_seed(seed)
     spec = spec or TrialSpec()
     spec = dataclasses.replace(spec, tolerance_pct=float(getattr(config, "tolerance_pct", spec.tolerance_pct)))
@@ -501,9 +501,9 @@ def run_trip_trials(params: ParameterSet, config: Any, *, trials: int, seed: int
     if scheduler is None:
         n_workers = resolve_workers(workers)
     elif workers is not None:
-        raise InputError("give either --workers (local processes) or --scheduler (Dask cluster), not both")
+        raise InputError("give either `workers` (local processes) or `scheduler` (Dask cluster), not both")
     if resume and results_path is None:
-        raise InputError("--resume needs --results-out (the file of the run to continue)")
+        raise InputError("`resume` needs `results_out` (the file of the run to continue)")
     key = run_key(params, config, spec, seed, trip_fn)
     journal = ResultsJournal(results_path, key, resume=resume) if results_path is not None else None
     previous = journal.previous if journal is not None else pd.DataFrame()

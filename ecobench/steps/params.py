@@ -28,7 +28,7 @@ class PresetInputs:
 
 
 def show(inputs: ShowInputs, context: StepContext | None = None) -> StepOutcome:
-    """The parameter set as plain tables (what ``--json`` prints)."""
+    """The parameter set as plain tables (what the JSON document prints)."""
     from ecobench.params.io import load_params
 
     data = load_params(inputs.file).to_toml_dict()

@@ -273,7 +273,7 @@ def test_existing_or_foreign_results_refused_and_untouched(params, tmp_path):
     out = tmp_path / "trials.csv"
     run(params, trials=4, results_path=out)
     before = file_sha256(out)
-    with pytest.raises(InputError, match="--resume"):
+    with pytest.raises(InputError, match="`resume`"):
         run(params, trials=4, results_path=out)
     with pytest.raises(InputError, match="another run"):
         run(params, trials=4, seed=6, results_path=out, resume=True)
