@@ -1,4 +1,4 @@
-"""Shared fixtures: fixed seeds, a CLI runner, paths to bundled and shared data."""
+"""Shared fixtures: fixed seeds, a CLI runner, the real public data copied into the repo."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ from typer.testing import CliRunner
 matplotlib.use("Agg")
 
 REPO = Path(__file__).resolve().parents[1]
-#: the real public data beside the repo (present in a clone next to shared/, as in CI)
-SHARED_DATA = Path(os.environ.get("ECOBENCH_SHARED_DATA", REPO.parent / "shared" / "data"))
+#: real public data copied into the repo with their licences (tests/data/public/README.md)
+PUBLIC_DATA = REPO / "tests" / "data" / "public"
 
 
 #: keys every --json document carries around the library's result (the step's verdict)
@@ -37,9 +37,8 @@ def seed() -> int:
 
 @pytest.fixture
 def shared_data() -> Path:
-    if not SHARED_DATA.is_dir():
-        pytest.skip(f"shared data folder {SHARED_DATA} not present")
-    return SHARED_DATA
+    """The real public data the tests read (inside the repo)."""
+    return PUBLIC_DATA
 
 
 class Cli:
