@@ -4,7 +4,7 @@ One trip is a loop over stepping objects, once per control step (1 s)::
 
     speed seen   = plant speed + speed-sensor noise
     style        = StyleEstimator.make_step(t, speed seen)          (every 100 s window)
-    beta2        = fixed, or EnergyLoop.make_step(...)              (every 1000 s)
+    beta2        = outer controller .make_step(state)              (fixed, or the energy loop every 1000 s)
     torque       = NmpcController.make_step([d, v seen, e], preview of the driven cycle, beta2)
     plant        = Plant.make_step(torque + actuator noise, 1 s)    (ten 0.1 s substeps)
 
@@ -16,33 +16,11 @@ required distance by more than the tolerance with energy left cannot be complete
 is stopped there (``outcome = "surplus"``) and its autonomy extrapolated from the measured xi,
 unless ``run_to_empty`` asks for the full protocol.
 
-The energy loop chooses beta2 from a forecast of xi(beta2) over the rest of the trip
-(:mod:`ecobench.control.road_forecast`): the road categories ahead (the driven cycle's urban and
-rural parts, or ``TripConfig.road_category``) walked with one curve per category, the estimated
-cycle's part of that category (:func:`ecobench.sim.xi_curves.xi_curve`, open-loop runs with the
-trip's disturbances). The profile starts as ``TripConfig.cycle`` and follows the style
-estimator: window estimates are counted by cycle over the trip, and the curves change only when
-another cycle leads. At each update after the first, when the curves' xi for the beta2 in use
-differs from the xi measured over the last period by more than 10 Ws/m, the estimator's
-urban/rural guess is replaced by the road category of the route (thesis §4.4.1).
-
-Calibration (``calibrate_curve``, on by default): beta2 is constant between two updates, so the
-driving measures the real energy per road category at each beta2. At each update every road's
-curve is scaled by its ``energy measured / energy predicted`` over the finished road stretches
-(cumulative; a category with little driving yet takes the overall factor) before the forecast and
-the loop's 1-D search. A stretch is a whole run of one road category of the driven cycle (WLTC
-class 1's rural part, say), because the curves are averages over whole parts: cut at the
-updates, a period that held the costly start of a part read as an overspend of 4-5 % that
-vanished one period later, and the loop saved for it. The curves give the shape; the measurement removes their bias (a wrongly
-estimated style, a grade, noise, temperature). ``road_forecast=False`` uses one curve of the
-estimated profile for every road (the thesis's loop).
-
-Energy account (``energy_account``, on by default; :mod:`ecobench.control.energy_account`): the
-curves are measured at one SoC, but the battery's losses per Ws grow as the OCV falls towards
-empty (noise-free WLTC class 1 from 20 % SoC: xi +2.3 % at beta2 = 0 and +3.8 % at beta2 = 2
-from the first to the last pass). The loop counts the energy drawn and left in Ws at the curves'
-battery losses, with the battery's loss share measured on the trip, so its required xi for the
-last periods holds the rising losses.
+beta2 comes from the trip's *outer controller* (:mod:`ecobench.control.energy_supervisor`): a fixed
+value, or the energy supervisor (the thesis's energy loop with the road forecast, the profile
+following the style estimator, the road-category fallback, the calibration over whole road
+stretches and the energy account; docs/method.md §8). The trip gives it the plant's states and a
+source of xi(beta2) curves (open-loop runs of the nominal model, :func:`ecobench.sim.xi_curves.xi_curve`).
 """
 
 from __future__ import annotations
@@ -57,6 +35,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ecobench.control.energy_supervisor import ALL_ROADS
 from ecobench.data.cycles import Cycle, Route, load_profile, load_route
 from ecobench.errors import InputError
 from ecobench.models.torque_limit import torque_limit_nm
@@ -68,8 +47,6 @@ from ecobench.sim.open_loop import reference_period
 from ecobench.sim.xi_curves import default_beta2_grid, estimate_soc, xi_curve
 
 DEFAULT_TOLERANCE_PCT = 1.5
-#: the forecast's single road category when the road forecast is off
-ALL_ROADS = "all"
 #: margin (fraction of the limit, plus 1 Nm) before a cycle's torque demand is called infeasible
 FEASIBILITY_MARGIN = 0.02
 #: summary keys (inside ``"nmpc"``) that measure the machine, not the trip
@@ -241,14 +218,24 @@ def estimated_distance_km(params: ParameterSet, config: TripConfig, beta2: float
         raise InputError(f"distance fraction {fraction:g}: expected a value in (0, 10]")
     if beta2 < 0:
         raise InputError(f"beta2 {beta2:g}: must be >= 0")
+    from ecobench.control.energy_supervisor import forecast_of
+
     config = replace(config, beta2=None)
-    run = _TripLoop(params, config, _prepare(params, config), None, None)
-    usable = run.plant.usable_energy_ws
+    setup = _prepare(params, config)
+    ts = controller_section(params).sample_time_s
+    steps = len(reference_period(setup.driven, ts))
+    shift = int(round(config.start_offset_s / ts)) % steps
+    plant = Plant(params, initial_soc=config.initial_soc, route=setup.route, grade_pct=config.grade_pct,
+                  substep_s=config.substep_s, ambient_c=config.ambient_c)
+    usable = plant.usable_energy_ws
+    segments = _road_segments(config, _driven_roads(setup.driven, steps, ts, shift), ts)
+    curves = _Curves(params, config, plant.soc_min, None, setup.notes)
+    forecast = forecast_of(str(config.cycle), segments, config.road_forecast, curves, required=True)
     # the forecast depends on the distance (where the trip ends): fixed point, started from the
     # long-trip average so the answer does not depend on the config's own distance
-    distance = usable / run.forecast.curve_ahead(0.0, 1e12).xi_at(beta2)
+    distance = usable / forecast.curve_ahead(0.0, 1e12).xi_at(beta2)
     for _ in range(100):
-        new = usable / run.forecast.curve_ahead(0.0, distance).xi_at(beta2)
+        new = usable / forecast.curve_ahead(0.0, distance).xi_at(beta2)
         if abs(new - distance) <= 1e-12 * distance:
             break
         distance = new
@@ -298,6 +285,50 @@ def run_trip(params: ParameterSet, config: TripConfig, progress: Callable[[float
     return _TripLoop(params, config, setup, controller, progress, controller_factory, model).run()
 
 
+class _Curves:
+    """The trip's curve source: xi(beta2) of a profile by open-loop runs of the nominal model
+    (:func:`ecobench.sim.xi_curves.xi_curve`, cached), at the middle of the trip's SoC range; ``None``
+    (and a note) when a curve cannot be had and is not ``required``."""
+
+    def __init__(self, model: ParameterSet, config: TripConfig, soc_min: float, factory, notes: list[str]) -> None:
+        self.model, self.config, self.factory, self.notes = model, config, factory, notes
+        self.grid = tuple(config.beta2_grid) if config.beta2_grid else default_beta2_grid(model)
+        self.soc = 0.5 * (config.initial_soc + soc_min)
+        self.used: dict[str, dict] = {}
+
+    def __call__(self, profile: str, grid=None, required: bool = True):
+        grid = tuple(grid or self.grid)
+        try:
+            curve = xi_curve(self.model, profile, grid, initial_soc=self.soc, substep_s=self.config.substep_s,
+                             controller_factory=self.factory, noise=self.config.noise)
+        except InputError as exc:
+            if required:
+                raise
+            self.notes.append(f"no xi estimate for '{profile}': {exc}")
+            return None
+        self.used[profile] = curve.summary()
+        if len(curve.beta2) < len(grid):
+            self.notes.append(f"xi(beta2) of '{profile}' stops at beta2 = {curve.beta2[-1]:g}: in open loop the "
+                              "controller does not follow the profile at larger beta2, so the energy loop stays below it")
+        return curve
+
+
+def _driven_roads(driven: Cycle, steps: int, ts: float, shift: int) -> list[str]:
+    """The road category of each control step of the driven cycle, started ``shift`` steps in."""
+    return list(np.roll(driven.road_at(np.arange(steps) * ts + driven.time_s[0]), -shift))
+
+
+def _road_segments(config: TripConfig, driven_road: list[str], ts: float) -> list:
+    """The forecast's road segments: the driven cycle's categories, the configured one, or one for all."""
+    from ecobench.control.road_forecast import road_segments
+
+    if config.road_forecast:
+        roads = [config.road_category] * len(driven_road) if config.road_category else driven_road
+    else:
+        roads = [ALL_ROADS] * len(driven_road)
+    return road_segments(roads, ts)
+
+
 class _TripLoop:
     """The state of one trip while it runs (kept apart so :func:`run_trip` reads in one screen)."""
 
@@ -316,7 +347,7 @@ class _TripLoop:
         self.ref = reference_period(setup.driven, self.ts)
         shift = int(round(config.start_offset_s / self.ts)) % len(self.ref)
         self.ref = np.roll(self.ref, -shift)
-        self.driven_road = list(np.roll(setup.driven.road_at(np.arange(len(self.ref)) * self.ts + setup.driven.time_s[0]), -shift))
+        self.driven_road = _driven_roads(setup.driven, len(self.ref), self.ts, shift)
         self.est_road = list(setup.estimated.road_at(np.arange(len(self.ref)) * self.ts + setup.estimated.time_s[0]))
         self.torque_noise, self.speed_noise = params_noises(params, config.seed, config.noise)
         self._init_outer_loops(csec)
@@ -324,230 +355,30 @@ class _TripLoop:
     # -- outer loops ---------------------------------------------------------------------------
     def _init_outer_loops(self, csec) -> None:
         from ecobench.control.energy_account import EnergyAccount
-        from ecobench.control.energy_loop import EnergyLoop
-        from ecobench.control.road_forecast import road_segments
+        from ecobench.control.energy_supervisor import EnergySupervisor, FixedBeta2, SupervisorSettings
         from ecobench.control.style_estimator import StyleEstimator
 
         cfg = self.config
-        self.grid = tuple(cfg.beta2_grid) if cfg.beta2_grid else default_beta2_grid(self.model)
-        self.curve_soc = 0.5 * (cfg.initial_soc + self.plant.soc_min)
+        self.curves = _Curves(self.model, cfg, self.plant.soc_min, self.factory, self.setup.notes)
+        self.curves_used = self.curves.used
         self.profile = str(cfg.cycle)
-        self.curves_used: dict[str, dict] = {}
         self.style = StyleEstimator(window_s=csec.style_window_s, road=self.est_road[0])
-        self.window_profiles: list[str] = []
-        self.loop = None
-        self.curve = None
-        self._xi_memo = (None, float("nan"), float("nan"))
-        self.forecast = None
-        self.calibrations: list[dict] = []
-        self.factor = 1.0
-        # finished road stretches, what the calibration and the profile guard compare with the
-        # curves: (beta2, distance and energy on the stretch's road category), one entry per beta2
-        # driven on the stretch. A stretch is a whole run of one road category of the driven cycle
-        # (a part such as WLTC class 1's rural part), closed when the road changes, or at each
-        # update when the forecast has one category: the curves are averages over whole parts, and
-        # a period's cut through a part (its costly start, say) is not one.
-        self.stretches: list[tuple[float, dict[str, float], dict[str, float]]] = []
-        self._open_road: str | None = None
-        self._open_chunks: dict[float, list[float]] = {}   # beta2 -> [distance, energy] of the open stretch
-        # the last period's distance and energy per road category (the road-fallback check)
-        self.period_road_m: dict[str, float] = {}
-        self.period_road_ws: dict[str, float] = {}
-        self.family_counts: Counter = Counter()   # window profiles seen so far, by cycle
-        # time, distance, energy drawn, SoC and battery losses at the previous control step
-        self._last_step = (0.0, 0.0, 0.0, cfg.initial_soc, 0.0)
-        # the loop's energy counted at the curves' battery losses (energy_account.py); without a
-        # loop (fixed beta2) the plain chemical energy
-        self.account = None
-        if cfg.road_forecast:
-            roads = [cfg.road_category] * len(self.driven_road) if cfg.road_category else self.driven_road
-        else:
-            roads = [ALL_ROADS] * len(self.driven_road)
-        self.segments = road_segments(roads, self.ts)
+        self.segments = _road_segments(cfg, self.driven_road, self.ts)
         if cfg.beta2 is None:
+            # the loop's energy counted at the curves' battery losses (energy_account.py)
             ocv = self.plant.battery.ocv_table
-            self.account = EnergyAccount(ocv.soc, ocv.volts, soc_ref=estimate_soc(self.curve_soc),
-                                         soc_min=self.plant.soc_min)
-            self.forecast = self._forecast(self.profile, required=True)
-            self.curve = self.forecast.curve_ahead(0.0, self.required_m, profile=self.profile)
-            self.loop = EnergyLoop(self.curve, period_s=csec.energy_loop_period_s, gain=csec.energy_loop_gain,
-                                   beta2_min=csec.beta2_min, beta2_max=csec.beta2_max,
-                                   min_period_s=csec.energy_loop_min_period_s)
-        elif cfg.estimate_autonomy:
-            self.curve = self._curve(self.profile, grid=(float(cfg.beta2),), required=False)
-        self.next_update_s = 0.0
-        self.last_update_m = 0.0   # distance at the previous update
+            account = EnergyAccount(ocv.soc, ocv.volts, soc_ref=estimate_soc(self.curves.soc), soc_min=self.plant.soc_min)
+            settings = SupervisorSettings(profile=self.profile, required_m=self.required_m, initial_soc=cfg.initial_soc,
+                                          sample_time_s=self.ts, road_forecast=cfg.road_forecast,
+                                          road_category=cfg.road_category, calibrate_curve=cfg.calibrate_curve,
+                                          energy_account=cfg.energy_account)
+            self.outer = EnergySupervisor(settings, style=self.style, driven_road=self.driven_road, segments=self.segments,
+                                          curve_source=self.curves, controller=csec, account=account,
+                                          remaining_energy_ws=self.plant.remaining_energy_ws, soc_min=self.plant.soc_min)
+        else:
+            curve = self.curves(self.profile, grid=(float(cfg.beta2),), required=False) if cfg.estimate_autonomy else None
+            self.outer = FixedBeta2(cfg.beta2, curve, self.plant.remaining_energy_ws)
 
-    def _curve(self, profile: str, grid=None, required: bool = True):
-        """xi(beta2) of a profile; ``None`` (and a note) when it cannot be had and is not ``required``."""
-        grid = tuple(grid or self.grid)
-        try:
-            curve = xi_curve(self.model, profile, grid, initial_soc=self.curve_soc, substep_s=self.config.substep_s,
-                             controller_factory=self.factory, noise=self.config.noise)
-        except InputError as exc:
-            if required:
-                raise
-            self.setup.notes.append(f"no xi estimate for '{profile}': {exc}")
-            return None
-        self.curves_used[profile] = curve.summary()
-        if len(curve.beta2) < len(grid):
-            self.setup.notes.append(f"xi(beta2) of '{profile}' stops at beta2 = {curve.beta2[-1]:g}: in open loop the "
-                                    "controller does not follow the profile at larger beta2, so the energy loop stays below it")
-        return curve
-
-    def road_profiles(self, profile: str) -> dict[str, str]:
-        """Road category -> the profile whose xi curve forecasts it: the part of ``profile``'s cycle
-        on that road when the cycle has one, else ``profile`` itself (one curve for every road
-        without the road forecast)."""
-        roads = {r for r, _ in self.segments}
-        if not self.config.road_forecast:
-            return {ALL_ROADS: profile}
-        from ecobench.data.cycles import split_profile
-
-        name, _ = split_profile(profile)
-        has = {p.road for p in load_profile(name).parts}
-        return {r: (f"{name}:{r}" if r in has else profile) for r in sorted(roads)}
-
-    def _forecast(self, profile: str, required: bool = False):
-        """The road forecast of a profile (``None`` when a curve cannot be had and is not required)."""
-        from ecobench.control.road_forecast import RoadForecast
-
-        curves = {}
-        for road, prof in self.road_profiles(profile).items():
-            curve = self._curve(prof, required=required)
-            if curve is None:
-                return None
-            curves[road] = curve
-        return RoadForecast(curves, self.segments)
-
-    def _road_key(self, time_s: float) -> str:
-        """The forecast's road category of the step starting at ``time_s``."""
-        if not self.config.road_forecast:
-            return ALL_ROADS
-        return self.config.road_category or self._road_now(time_s)
-
-    def _beta2(self, s) -> float:
-        if self.loop is None:
-            return float(self.config.beta2)
-        self._book_step(s)
-        if s.time_s >= self.next_update_s - 1e-9:   # between updates the loop keeps its beta2
-            self._outer_update(s)
-            # the loop sees the trip in the account's Ws: drawn since the start, and left down to soc_min
-            self.loop.make_step(s.time_s, s.energy_drawn_ws * self.account.factor(self.config.initial_soc, s.soc),
-                                s.distance_m, self._remaining_ws(s.soc), max(self.required_m - s.distance_m, 0.0))
-            self.next_update_s = self.loop.next_update_s  # the loop refines its period near the end
-        return self.loop.beta2
-
-    def _book_step(self, s) -> None:
-        """Book the control step that led to ``s``: the account's measurement, and the step's
-        distance and energy (account Ws) on its road, for the period and for the open stretch."""
-        t_prev, d_prev, e_prev, soc_prev, loss_prev = self._last_step
-        loss = s.energy_by_component_ws["battery"]
-        self._last_step = (s.time_s, s.distance_m, s.energy_drawn_ws, s.soc, loss)
-        if s.time_s <= 0:
-            return
-        drawn = s.energy_drawn_ws - e_prev
-        self.account.measure(drawn, loss - loss_prev, 0.5 * (soc_prev + s.soc))
-        drawn_ref = drawn * self.account.factor(soc_prev, s.soc)
-        road = self._road_key(t_prev)
-        step_m = s.distance_m - d_prev
-        self.period_road_m[road] = self.period_road_m.get(road, 0.0) + step_m
-        self.period_road_ws[road] = self.period_road_ws.get(road, 0.0) + drawn_ref
-        if road != self._open_road:
-            self._close_stretch()
-            self._open_road = road
-        chunk = self._open_chunks.setdefault(self.loop.beta2, [0.0, 0.0])   # the beta2 of this step
-        chunk[0] += step_m
-        chunk[1] += drawn_ref
-
-    def _outer_update(self, s) -> None:
-        """At an energy-loop update: road fallback check, profile of the recent windows, calibration,
-        and the forecast of the rest of the trip handed to the loop."""
-        d0 = self.last_update_m
-        beta2_used = self.loop.beta2
-        xi_period = float("nan")
-        if s.time_s > 0 and s.distance_m - d0 > 1.0 and beta2_used is not None:
-            xi_period = sum(self.period_road_ws.values()) / (s.distance_m - d0)
-            road = self.config.road_category or self._road_now(s.time_s)
-            xi_open_loop = sum(self.forecast.energy_ws(self.period_road_m, beta2_used).values()) / (s.distance_m - d0)
-            if not self.style.road_fallback and self.style.apply_road_fallback(xi_open_loop, xi_period, road):
-                self.window_profiles.append(self.style.profile)
-            if len(self.forecast.curves) == 1:
-                self._close_stretch()
-        if self.window_profiles:
-            self._follow_style()
-        if self.config.calibrate_curve and self.stretches:
-            self.factor = self._calibration()
-            self.calibrations.append({"time_s": s.time_s, "profile": self.profile, "beta2": beta2_used,
-                                      "xi_period_ws_per_m": xi_period, "factor": dict(self.factor)})
-        remaining_m = max(self.required_m - s.distance_m, 0.0)
-        self.curve = self.forecast.curve_ahead(s.time_s, remaining_m, self.factor, profile=self.profile)
-        self.loop.set_curve(self.curve)
-        self.window_profiles = []
-        self.period_road_m, self.period_road_ws = {}, {}
-        self.last_update_m = s.distance_m
-        if self.config.energy_account:
-            self.account.update()   # the battery's loss share measured so far, for the loop's inputs
-
-    def _follow_style(self) -> None:
-        """Take the profile the style windows point to, once their cycle is the most frequent so far.
-
-        Windows are counted by cycle over the whole trip (a single window is right ~72 % of the
-        time, ~500 s of evidence 88 %, thesis §4.4.1), so one period of odd windows does not swap the
-        curves; within the winning cycle the most frequent profile of the recent windows is taken
-        (ties go to the most recent). The new profile is taken only when its curves explain the
-        energy measured over the finished road stretches better than the current ones: the style windows
-        classify speed and acceleration, not energy, and on a scaled test bench (half-speed WLTC)
-        they call every window "relaxed", whose full-size profile predicts twice the energy drawn.
-        """
-        from ecobench.data.cycles import split_profile
-
-        self.family_counts.update(split_profile(p)[0] for p in self.window_profiles)
-        current = split_profile(self.profile)[0]
-        best = max(self.family_counts.values())
-        if self.family_counts.get(current, 0) == best:
-            return
-        family = next(f for f, n in self.family_counts.most_common() if n == best)
-        recent = [p for p in self.window_profiles if split_profile(p)[0] == family] or [family]
-        counts = Counter(recent)
-        profile = next(p for p in reversed(recent) if counts[p] == max(counts.values()))
-        if self.road_profiles(profile) != self.road_profiles(self.profile):
-            forecast = self._forecast(profile)
-            if forecast is not None and self._prediction_error(forecast) < self._prediction_error(self.forecast):
-                self.profile, self.forecast = profile, forecast
-
-    def _close_stretch(self) -> None:
-        """The open road stretch is finished: hand it to the calibration."""
-        for beta2, (m, ws) in self._open_chunks.items():
-            self.stretches.append((beta2, {self._open_road: m}, {self._open_road: ws}))
-        self._open_chunks = {}
-
-    def _period_energy(self, forecast) -> tuple[Counter, Counter]:
-        """Per road category over the finished road stretches: energy ``forecast``'s unscaled curves
-        predict at each stretch's beta2, and energy measured."""
-        predicted: Counter = Counter()
-        measured: Counter = Counter()
-        for beta2, road_m, road_ws in self.stretches:
-            predicted.update(forecast.energy_ws(road_m, beta2))
-            measured.update(road_ws)
-        return predicted, measured
-
-    def _prediction_error(self, forecast) -> float:
-        """``|energy predicted / energy measured - 1|`` over the finished stretches (unscaled curves)."""
-        predicted, measured = (sum(c.values()) for c in self._period_energy(forecast))
-        return abs(predicted / measured - 1.0) if measured > 0 else 0.0
-
-    def _calibration(self) -> dict[str, float]:
-        """Per road category: energy measured / energy the curves predict over the finished stretches."""
-        predicted, measured = self._period_energy(self.forecast)
-        total_predicted = sum(predicted.values())
-        total = sum(measured.values()) / total_predicted if total_predicted > 0 else 1.0
-        # a road with little driving yet (or with regeneration dominating) takes the overall factor
-        return {r: (measured[r] / predicted[r] if predicted[r] > 0.1 * total_predicted and measured[r] > 0
-                    else total) for r in self.forecast.curves}
-
-    def _road_now(self, time_s: float) -> str:
-        return self.driven_road[int(round(time_s / self.ts)) % len(self.driven_road)]
 
     # -- the loop ------------------------------------------------------------------------------
     def run(self) -> TripResult:
@@ -564,8 +395,8 @@ class _TripLoop:
             v_seen = s.speed_mps + self.speed_noise.make_step(s.time_s)
             estimate = self.style.make_step(s.time_s, v_seen)
             if estimate is not None:
-                self.window_profiles.append(estimate.profile or self.profile)
-            beta2 = self._beta2(s)
+                self.outer.observe_window(estimate)
+            beta2 = self.outer.make_step(s)
             preview = ref[(k + offsets) % n_ref]
             grade = self._grade_preview(s)
             step = ctrl.make_step(np.array([s.distance_m, v_seen, s.energy_drawn_ws]), preview, beta2, grade)
@@ -598,33 +429,18 @@ class _TripLoop:
 
     def _row(self, s, v_ref, v_seen, cmd, beta2, estimate, fallback) -> tuple:
         xi = s.energy_drawn_ws / s.distance_m if s.distance_m > 1.0 else float("nan")
-        xi_est = self._xi_estimate(beta2)
-        expected = s.distance_m + self._remaining_ws(s.soc) / xi_est if xi_est > 0 else float("nan")
+        xi_est = self.outer.xi_estimate(beta2)
+        expected = s.distance_m + self.outer.remaining_ws(s.soc) / xi_est if xi_est > 0 else float("nan")
         latest = self.style.latest
         return (s.time_s, s.distance_m, s.speed_mps, v_seen, v_ref, cmd, s.torque_nm, s.battery_power_w, s.soc,
                 s.energy_drawn_ws, s.temperatures_c["battery"], s.temperatures_c["inverter"], s.grade_pct, beta2,
                 xi, xi_est, expected, latest.style if latest else "", fallback)
 
-    def _remaining_ws(self, soc: float) -> float:
-        """Usable energy left as the xi estimate counts it (the account's Ws with the loop)."""
-        remaining = self.plant.remaining_energy_ws()
-        return remaining * self.account.factor(soc, self.plant.soc_min) if self.account is not None else remaining
-
-    def _xi_estimate(self, beta2: float) -> float:
-        """The current curve's xi at ``beta2`` (kept between changes: beta2 moves every period)."""
-        if self.curve is None:
-            return float("nan")
-        curve, b, xi = self._xi_memo
-        if curve is not self.curve or b != beta2:
-            xi = self.curve.xi_at(beta2)
-            self._xi_memo = (self.curve, beta2, xi)
-        return xi
-
     # -- results -------------------------------------------------------------------------------
     def _result(self, rows, solve_times, failures, fallbacks, outcome_stop) -> TripResult:
         trace = pd.DataFrame(rows, columns=TRACE_COLUMNS)
         info = _summarise(self, trace, solve_times, failures, fallbacks, outcome_stop)
-        history = list(self.loop.history) if self.loop is not None else []
+        history = list(self.outer.loop.history) if self.outer.loop is not None else []
         styles = [{"time_s": e.time_s, "style": e.style, "road": e.road, "profile": e.profile,
                    "mean_speed_mps": e.mean_speed_mps, "max_accel_mps2": e.max_accel_mps2,
                    "road_fallback": e.road_fallback} for e in self.style.estimates]
@@ -667,8 +483,8 @@ def _summarise(run: _TripLoop, trace: pd.DataFrame, solve_times, failures, fallb
         notes.append(f"stopped at the time limit {run.setup.max_time_s:g} s before the energy ran out; autonomy extrapolated")
     if plant.limited_s > 0:
         notes.append(f"the pack's power/current limit reduced the torque for {plant.limited_s:.1f} s")
-    if run.curve is not None and getattr(run.curve, "repaired", False):
-        notes.append(f"xi(beta2) of '{run.curve.profile}' was not monotone in open loop; repaired by a running minimum")
+    if run.outer.curve is not None and getattr(run.outer.curve, "repaired", False):
+        notes.append(f"xi(beta2) of '{run.outer.curve.profile}' was not monotone in open loop; repaired by a running minimum")
     return {
         "cycle": str(cfg.cycle), "driven_cycle": str(cfg.driven_cycle or cfg.cycle),
         "route": run.setup.route.name if run.setup.route is not None else None, "grade_pct": cfg.grade_pct,
@@ -691,9 +507,9 @@ def _summarise(run: _TripLoop, trace: pd.DataFrame, solve_times, failures, fallb
         "style_counts": dict(Counter(e.style for e in run.style.estimates)),
         "road_fallback": bool(run.style.road_fallback),
         "xi_curves": run.curves_used,
-        "xi_curve_calibration": list(run.calibrations),
-        "energy_account": ({"soc_ref": run.account.soc_ref, "battery_loss_share": run.account.loss_share}
-                           if run.account is not None else None),
+        "xi_curve_calibration": list(run.outer.calibrations),
+        "energy_account": ({"soc_ref": run.outer.account.soc_ref, "battery_loss_share": run.outer.account.loss_share}
+                           if run.outer.account is not None else None),
         # failures: solves that did not converge (the NMPC then applies its feasible plan, or falls
         # back to the shifted previous plan, counted in fallbacks)
         "nmpc": {"steps": len(solve_times), "failures": int(failures), "fallbacks": int(fallbacks),

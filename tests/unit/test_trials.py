@@ -299,7 +299,7 @@ def test_results_of_other_code_are_not_resumed(params, tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("kwargs,match", [
     ({"trials": 0}, "trials"), ({"seed": -1}, "seed"), ({"workers": 0}, "workers"),
-    ({"workers": 2, "scheduler": "tcp://localhost:1"}, "either"), ({"resume": True}, "results-out"),
+    ({"workers": 2, "scheduler": "tcp://localhost:1"}, "either"), ({"resume": True}, "results_out"),
 ])
 def test_bad_arguments(params, kwargs, match):
     kw = {"trials": 3, "seed": 1, "workers": 1, **kwargs}
