@@ -8,6 +8,7 @@ from ecobench.params import load_preset
 from ecobench.sim.trip import TripConfig, estimated_distance_km
 
 
+@pytest.mark.slow
 def test_required_distance_is_the_fraction_of_the_estimate(cli):
     pset = load_preset("forest-litio")
     quiet = TripConfig(initial_soc=0.03, noise=False)   # the estimate expects the trip's disturbances

@@ -338,5 +338,5 @@ def test_gear_ratio_scales_motor_speed_and_torque():
     np.testing.assert_allclose(geared.wheel_torque_nm, hub.torque_nm)
     # mechanical power is the same at the wheel and at the motor
     np.testing.assert_allclose(geared.torque_nm * geared.speed_rpm, hub.torque_nm * hub.speed_rpm)
-    with pytest.raises(InputError, match="gear-ratio"):
+    with pytest.raises(InputError, match="gear_ratio"):
         cycle_operating_points(load_cycle("ece-15"), veh, gear_ratio=0.0)

@@ -123,6 +123,7 @@ def _profiles_used(summary: dict) -> set[str]:
     return {h["profile"] for h in summary["energy_loop_history"]}
 
 
+@pytest.mark.slow
 def test_style_profile_taken_only_when_it_explains_the_energy_better(pset, tmp_path):
     """A half-speed WLTC (a scaled test bench) reads as 'relaxed' in every window; the relaxed
     profile's full-size curves predict far more energy than is drawn, so the trip keeps its own
@@ -249,6 +250,7 @@ def test_open_loop_xi_never_rises_with_beta2(pset):
     assert xi[-1] < 0.95 * xi[0], text
 
 
+@pytest.mark.slow
 def test_controller_and_estimate_use_the_model_parameters(pset):
     """The plant runs the truth; the controller and xi(beta2) see the nominal model."""
     heavy = pset.model_copy(update={"vehicle": pset.vehicle.model_copy(update={"mass_kg": 250.0})})
@@ -266,6 +268,7 @@ def test_controller_and_estimate_use_the_model_parameters(pset):
     assert truth["xi_ws_per_m"] > nominal["xi_ws_per_m"]
 
 
+@pytest.mark.slow
 def test_xi_curve_cache_on_disk_is_bit_identical(pset, tmp_path, monkeypatch):
     """A curve read back from the disk cache equals the computed one exactly; a damaged file is recomputed."""
     from ecobench.sim import xi_curves
@@ -291,6 +294,7 @@ def test_xi_curve_cache_on_disk_is_bit_identical(pset, tmp_path, monkeypatch):
     assert xi_curves.cache_dir() is None
 
 
+@pytest.mark.slow
 def test_calibration_compares_whole_road_stretches_with_the_curves(pset):
     """The curves are averages over whole parts of the cycle and an update falls anywhere in a
     part. Measured over whole road stretches, a noise-free trip's calibration factors move
@@ -304,6 +308,7 @@ def test_calibration_compares_whole_road_stretches_with_the_curves(pset):
     assert max(jumps) < 0.005, cal
     assert all(abs(f - 1.0) < 0.02 for c in settled for f in c.values()), cal
 
+@pytest.mark.slow
 def test_without_the_road_forecast_one_profile_curve_serves_every_road(pset):
     """``road_forecast=False`` is the thesis's loop: one xi(beta2) of the estimated profile."""
     s = trip(pset, initial_soc=0.1, distance_km=20.0, road_forecast=False).summary()
