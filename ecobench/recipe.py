@@ -183,11 +183,38 @@ class RecipeRun:
 # reading and checking
 
 
+def recipes_root() -> Path:
+    """The shipped recipes: ``recipes/`` beside the package in a source tree, else the installed
+    ``ecobench.recipes``."""
+    source_tree = Path(__file__).resolve().parents[1] / "recipes"
+    if (source_tree / "quick.toml").is_file():
+        return source_tree
+    from importlib import resources
+
+    return Path(str(resources.files("ecobench.recipes")))
+
+
+def shipped_recipes() -> dict[str, Path]:
+    """Name -> file of every shipped recipe."""
+    return {p.stem: p for p in sorted(recipes_root().glob("*.toml"))}
+
+
+def recipe_path(name_or_path: str | os.PathLike) -> Path:
+    """A recipe file: the path given when it exists, else the shipped recipe of that name
+    (``quick`` or ``quick.toml``)."""
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    shipped = shipped_recipes()
+    stem = p.name[:-5] if p.name.endswith(".toml") else p.name
+    if p.parent == Path(".") and stem in shipped:
+        return shipped[stem]
+    raise InputError(f"{p}: recipe not found (a file, or a shipped recipe: {', '.join(shipped)})")
+
+
 def load_recipe(path: str | os.PathLike) -> Recipe:
-    """Read and validate a recipe file (errors name the key path)."""
-    p = Path(path)
-    if not p.is_file():
-        raise InputError(f"{p}: recipe not found")
+    """Read and validate a recipe file or a shipped recipe by name (errors name the key path)."""
+    p = recipe_path(path)
     try:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except UnicodeDecodeError:
@@ -252,10 +279,11 @@ def step_inputs(step: Step, mapping: dict[str, str], out_dir: Path, params_path:
 
 def check_recipe(path: str | os.PathLike, out_dir: str | os.PathLike | None = None) -> Recipe:
     """Validate a recipe without running it: schema, commands, inputs, input files, output paths."""
+    path = recipe_path(path)
     recipe = load_recipe(path)
     out = Path(out_dir) if out_dir is not None else Path("out") / recipe.recipe.name
     params_path = out / recipe.recipe.params
-    mapping = _mapping(Path(path), out, params_path)
+    mapping = _mapping(path, out, params_path)
     for step in recipe.steps:
         inputs = step_inputs(step, mapping, out, params_path)
         for name, raw in step.inputs.items():   # inputs made by earlier steps ({out}, {params}) cannot be checked yet
@@ -306,6 +334,7 @@ def run_recipe(path: str | os.PathLike, out_dir: str | os.PathLike | None = None
     from ecobench.data.files import atomic_write_text
     from ecobench.report.recipe import write_report
 
+    path = recipe_path(path)
     recipe = check_recipe(path, out_dir)
     out = Path(out_dir) if out_dir is not None else Path("out") / recipe.recipe.name
     if out.exists() and not out.is_dir():

@@ -1,0 +1,1 @@
+"""The recipes shipped with ecobench (TOML files; ``ecobench recipe list``)."""
