@@ -55,7 +55,7 @@ def command(
     speed_window: Annotated[Range | None, typer.Option(help="Fit only speeds in MIN MAX (rpm).")] = None,
     torque_window: Annotated[Range | None, typer.Option(help="Fit only torques in MIN MAX (Nm, |T| for generating).")] = None,
     weight: Annotated[str, typer.Option(help="none (every point alike, the thesis) or efficiency (favour the high-efficiency region).")] = "none",
-    floor_pct: Annotated[float, typer.Option(help="Lower clip of the model in simulation (%), recorded in [efficiency].")] = 5.0,
+    floor_pct: Annotated[float, typer.Option(help="Lower clip of the model in simulation (%), recorded in \\[efficiency].")] = 5.0,
     island_drop: Annotated[float, typer.Option(help="Centroid method: island = points within this many % of the top of the map.")] = 2.0,
     max_evaluations: Annotated[int | None, typer.Option(help="Most residual evaluations of the nonlinear fit.")] = None,
     cycle: Annotated[str | None, typer.Option(help="Drive cycle (name or CSV) for error analysis (b); needs --params with \\[vehicle].")] = None,

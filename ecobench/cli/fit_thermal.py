@@ -33,8 +33,8 @@ Examples:
 
 def command(
     log: Annotated[Path, typer.Argument(metavar="LOG", help="CSV temperature log.", show_default=False)],
-    component: Annotated[str | None, typer.Option("--component", "-c", help="Component name of the [thermal.NAME] table (battery, inverter, motor...).")] = None,
-    params: Annotated[Path | None, typer.Option("--params", "-p", help="Parameter set to write [thermal.NAME] into (created if missing).")] = None,
+    component: Annotated[str | None, typer.Option("--component", "-c", help="Component name of the \\[thermal.NAME] table (battery, inverter, motor...).")] = None,
+    params: Annotated[Path | None, typer.Option("--params", "-p", help="Parameter set to write \\[thermal.NAME] into (created if missing).")] = None,
     stages: Annotated[str, typer.Option(help="Number of RC stages (1-8) or 'auto'.")] = "3",
     criterion: Annotated[str, typer.Option(help="Order criterion for --stages auto: bic or aic.")] = "bic",
     max_stages: Annotated[int, typer.Option(help="Highest order tried by --stages auto.")] = 4,

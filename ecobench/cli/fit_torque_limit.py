@@ -37,12 +37,12 @@ Examples:
 
 def command(
     log: Annotated[Path, typer.Argument(help="Rotor-blocking log CSV (time series), or steady points (no time_s).", show_default=False)],
-    params: Annotated[Path | None, typer.Option("--params", "-p", help="Parameter set to write [torque_limit] into (created if missing).")] = None,
+    params: Annotated[Path | None, typer.Option("--params", "-p", help="Parameter set to write \\[torque_limit] into (created if missing).")] = None,
     lines: Annotated[str, typer.Option("--lines", help="Number of lines K, or 'auto' (chosen by --criterion).")] = "auto",
     criterion: Annotated[str, typer.Option(help="Information criterion for --lines auto: bic or aic (AICc).")] = "bic",
     torque_max_nm: Annotated[float | None, typer.Option(help="Motor maximum torque T_max (default from --params).")] = None,
     speed_max_mps: Annotated[float | None, typer.Option(help="Maximum speed for the 30% safety rule (default: fitted zero-torque speed).")] = None,
-    wheel_radius_m: Annotated[float | None, typer.Option(help="Wheel radius: converts speed_rpm and the eq. 4.6 curve (default from --params [vehicle]).")] = None,
+    wheel_radius_m: Annotated[float | None, typer.Option(help="Wheel radius: converts speed_rpm and the eq. 4.6 curve (default from --params \\[vehicle]).")] = None,
     torque_per_amp: Annotated[float | None, typer.Option(help="Brake model: Nm per A of brake_current_a.")] = None,
     friction_nm: Annotated[float, typer.Option(help="Brake model: friction torque added to the current term.")] = 0.0,
     window_s: Annotated[float, typer.Option(help="Steady detection: window over which speed and load must not drift.")] = 2.0,
