@@ -29,7 +29,7 @@ jobs:
         with:
           python-version: "3.11"
       - name: Install ecobench
-        run: pip install ecobench
+        run: pip install "ecobench-twowheeler==0.2.0"   # the import package and the command are `ecobench`
       - name: Start from the test-bench preset
         run: |
           mkdir -p artefacts

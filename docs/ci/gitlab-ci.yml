@@ -19,7 +19,7 @@ stages:
 default:
   image: python:3.11-slim
   before_script:
-    - pip install ecobench
+    - pip install "ecobench-twowheeler==0.2.0"   # the import package and the command are `ecobench`
     - mkdir -p artefacts
 
 refit:

@@ -90,8 +90,10 @@ def dask_client(scheduler: Any):
     try:
         from distributed import Client
     except ImportError as exc:
-        raise InputError("a Dask `scheduler` needs dask.distributed, an optional dependency: "
-                         "install ecobench with its dask extra") from exc
+        from ecobench import DISTRIBUTION
+
+        raise InputError(f"a Dask `scheduler` needs dask.distributed, an optional dependency: "
+                         f"pip install '{DISTRIBUTION}[dask]'") from exc
     if isinstance(scheduler, Client):
         return scheduler, False
     address = str(scheduler)

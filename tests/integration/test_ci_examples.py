@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 
+from ecobench import DISTRIBUTION, __version__
+
 REPO = Path(__file__).resolve().parents[2]
 CI_FILES = [REPO / "docs" / "ci" / "github-actions.yml", REPO / "docs" / "ci" / "gitlab-ci.yml"]
 BENCH = REPO / "datasets" / "bench"
@@ -68,7 +70,7 @@ def test_both_pipelines_run_the_same_ecobench_commands():
 def test_pipelines_install_ecobench_and_keep_artefacts():
     for path in CI_FILES:
         text = path.read_text(encoding="utf-8")
-        assert "pip install ecobench" in text
+        assert f'pip install "{DISTRIBUTION}=={__version__}"' in text   # this project's name, pinned
         assert "artefacts/" in text and ("if: always()" in text or "when: always" in text)
         assert "://" not in text  # no host named: the package comes from the installer's default index
 

@@ -318,7 +318,7 @@ def test_dask_missing_or_unreachable(params, monkeypatch):
     with pytest.raises(InputError, match="tcp://"):
         executors.dask_client("localhost:8786")
     monkeypatch.setitem(__import__("sys").modules, "distributed", None)
-    with pytest.raises(InputError, match="dask extra"):
+    with pytest.raises(InputError, match=r"ecobench-twowheeler\[dask\]"):
         run_trip_trials(params, FakeConfig(), trials=2, seed=1, scheduler="tcp://127.0.0.1:1", trip_fn=fake_trip)
 
 
