@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import json
+import re
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -47,7 +48,7 @@ def cli_errors(debug: bool = False) -> Iterator[None]:
     except EcobenchError as exc:
         if debug:
             raise
-        stderr.print(f"error: {exc}", markup=False)
+        stderr.print(f"error: {flag_names(str(exc))}", markup=False)
         raise typer.Exit(exc.exit_code) from None
     except KeyboardInterrupt:
         stderr.print("interrupted", markup=False)
@@ -58,6 +59,24 @@ def cli_errors(debug: bool = False) -> Iterator[None]:
         first = str(exc).splitlines()[0] if str(exc) else ""
         stderr.print(f"internal error: {type(exc).__name__}: {first} (rerun with --debug and report it)", markup=False)
         raise typer.Exit(EXIT_INTERNAL) from None
+
+
+def flag_names(message: str) -> str:
+    """A library message with its inputs named in backticks (```wheel_radius_m```) as options (``--wheel-radius-m``)."""
+    return re.sub(r"`([a-z][a-z0-9_]*)`", lambda m: "--" + m.group(1).replace("_", "-"), message)
+
+
+def raise_for_checks(result: Any) -> None:
+    """Exit 1 with one stderr line when a fit's self-check failed (before anything is written).
+
+    The line is ``error: check NAME failed (value V, limit L): message``.
+    """
+    from ecobench.checks import failure_line
+    from ecobench.errors import CheckFailed
+
+    failed = getattr(result, "failed_check", None)
+    if failed is not None:
+        raise CheckFailed(failure_line(failed))
 
 
 def emit(result: dict[str, Any], *, as_json: bool, quiet: bool, render: Callable[[Console], None]) -> None:

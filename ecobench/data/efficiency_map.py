@@ -39,7 +39,7 @@ import numpy as np
 import pandas as pd
 
 from ecobench.data.files import atomic_write_text
-from ecobench.data.tables import numeric_column, pick_column, read_table
+from ecobench.data.tables import numeric_column, pick_column, read_table, read_text, sniff_format
 from ecobench.errors import InputError
 
 RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
@@ -365,7 +365,12 @@ def detect_format(path: str | os.PathLike, columns: tuple[str | None, ...] = ())
         return "mat"
     if suffix in (".xlsx", ".xls", ".ods"):
         raise InputError(f"{p}: spreadsheet files are not read; save the sheet as CSV (comma-separated)")
-    header = [c.strip() for c in next(csv.reader([_first_line(p)]))]
+    first = _first_line(p)
+    try:
+        sep, decimal = sniff_format(p.read_text(encoding="utf-8-sig"))
+    except (InputError, UnicodeDecodeError):
+        sep, decimal = ",", "."
+    header = [c.strip().replace(",", ".") if decimal == "," else c.strip() for c in next(csv.reader([first], delimiter=sep))]
     names = {*TIDY_SPEED, *TIDY_TORQUE, *TIDY_EFFICIENCY, *(c for c in columns if c)}
     rest = [c for c in header[1:] if c]
     if rest and sum(_is_number(c) for c in rest) >= 0.8 * len(rest):
@@ -531,8 +536,10 @@ def _monotonic_axis(values: np.ndarray, *, where: str, what: str) -> tuple[np.nd
     raise InputError(f"{where}: {what} value {values[bad + 1]:g} is {kind}; the axis must be strictly increasing or decreasing")
 
 
-def _cell(text: str, *, where: str, row: int, col: int) -> float:
+def _cell(text: str, *, where: str, row: int, col: int, decimal: str = ".") -> float:
     t = text.strip().rstrip("%").strip()
+    if decimal == ",":
+        t = t.replace(",", ".")
     if t.lower() in _MISSING:
         return math.nan
     try:
@@ -541,17 +548,17 @@ def _cell(text: str, *, where: str, row: int, col: int) -> float:
         raise InputError(f"{where}: row {row} column {col}: '{t}' is not a number (blank or NaN marks an infeasible cell)") from None
 
 
-def _grid_rows(path: Path) -> list[list[str]]:
-    text = path.read_text(encoding="utf-8-sig")
+def _grid_rows(path: Path) -> tuple[list[list[str]], str]:
+    """The grid's cells and its decimal mark (separator and decimal comma detected)."""
+    text = read_text(path, what="a grid efficiency map")
     lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
     if not lines:
         raise InputError(f"{path}: file is empty (expected a grid efficiency map)")
-    header = lines[0]
-    if "," not in header:
-        for sep, name in ((";", "semicolons"), ("\t", "tabs")):
-            if sep in header:
-                raise InputError(f"{path}: cells are separated by {name}; ecobench reads comma-separated files")
-    return list(csv.reader(io.StringIO("\n".join(lines))))
+    try:
+        sep, decimal = sniff_format("\n".join(lines))
+    except InputError as exc:
+        raise InputError(f"{path}: {exc}") from None
+    return list(csv.reader(io.StringIO("\n".join(lines)), delimiter=sep)), decimal
 
 
 def read_grid(
@@ -574,14 +581,14 @@ def read_grid(
     if not p.exists():
         raise InputError(f"{p}: file not found")
     where = str(p)
-    table = _grid_rows(p)
+    table, decimal = _grid_rows(p)
     header = [c.strip() for c in table[0]]
     while header and header[-1] == "":
         header.pop()
     width = len(header)
     if width < 2 or len(table) < 2:
         raise InputError(f"{where}: a grid needs a header row of axis values and at least one data row")
-    col_axis = np.array([_cell(c, where=where, row=1, col=j + 1) for j, c in enumerate(header[1:], start=1)])
+    col_axis = np.array([_cell(c, where=where, row=1, col=j + 1, decimal=decimal) for j, c in enumerate(header[1:], start=1)])
     if np.isnan(col_axis).any():
         j = int(np.flatnonzero(np.isnan(col_axis))[0]) + 2
         raise InputError(f"{where}: header column {j} is blank; every column needs an axis value")
@@ -594,11 +601,11 @@ def read_grid(
         if len(cells) != width:
             raise InputError(f"{where}: row {r} has {len(cells)} cells but the header has {width} (ragged grid); "
                              "keep blank cells as empty fields")
-        first = _cell(cells[0], where=where, row=r, col=1)
+        first = _cell(cells[0], where=where, row=r, col=1, decimal=decimal)
         if math.isnan(first):
             raise InputError(f"{where}: row {r}: the first cell (axis value) is blank")
         row_axis.append(first)
-        body.append([_cell(c, where=where, row=r, col=j) for j, c in enumerate(cells[1:], start=2)])
+        body.append([_cell(c, where=where, row=r, col=j, decimal=decimal) for j, c in enumerate(cells[1:], start=2)])
     values = np.array(body)
     row_vals, row_order = _monotonic_axis(np.array(row_axis), where=where, what="row axis")
     col_vals, col_order = _monotonic_axis(col_axis, where=where, what="header axis")

@@ -9,6 +9,7 @@ Columns: ``time_s``, ``vx_mps`` (or ``vx_kmh``), ``vy_mps``, ``yaw_rad`` (or ``y
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,13 +49,14 @@ def _opt_angle(frame, base: str, size: int) -> np.ndarray:
     return np.zeros(size) if got is None else got
 
 
-def load_reference(path: str | os.PathLike) -> ReferenceRun:
+def load_reference(path: str | os.PathLike, *, columns: Mapping[str, str] | None = None) -> ReferenceRun:
     """Read a reference run.
 
     Columns: ``time_s``, ``vx_mps`` (or ``vx_kmh``), ``vy_mps``, ``yaw_rad`` (or ``yaw_deg``),
     ``steer_rad``, ``roll_rad`` (or ``_deg``), optional ``torque_nm`` (wheel torque; without it the
     longitudinal speed follows ``vx`` and its error is zero), ``grade_rad``, ``bank_rad``,
-    ``yaw_rate_radps``.
+    ``yaw_rate_radps``. ``columns`` maps these names to the file's own
+    (:func:`~ecobench.data.tables.read_table`).
 
     Raises
     ------
@@ -62,8 +64,8 @@ def load_reference(path: str | os.PathLike) -> ReferenceRun:
         Missing columns, time not strictly increasing, a speed <= 0 (the model divides by vx),
         steering/roll/grade/bank in a ``_rad`` column that look like degrees.
     """
-    frame = read_table(path, min_rows=3)
-    where = str(path)
+    frame = read_table(path, min_rows=3, columns=columns)
+    where = frame.attrs["path"]
     time_s = numeric_column(frame, pick_column(frame, ["time_s"], what="time"))
     require_increasing(time_s, where=where, column="time_s")
     vcol = pick_column(frame, ["vx_mps", "vx_kmh"], what="longitudinal speed")

@@ -11,12 +11,13 @@ line naming the file, column and row.
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
-from ecobench.data.tables import numeric_column, pick_column, read_table, require_increasing
+from ecobench.data.tables import numeric_column, pick_column, read_table, require_increasing, speed_column
 from ecobench.errors import InputError
 
 #: a load reading this far below zero is a sign error, not noise around a zero load
@@ -70,15 +71,8 @@ class SteadyPoints:
         })
 
 
-def _speed(frame: pd.DataFrame, where: str, wheel_radius_m: float | None) -> tuple[np.ndarray, str]:
-    col = pick_column(frame, ["speed_mps", "speed_kmh", "speed_rpm"], what="wheel speed")
-    speed = numeric_column(frame, col)
-    if col == "speed_kmh":
-        speed = speed / 3.6
-    elif col == "speed_rpm":
-        if wheel_radius_m is None:
-            raise InputError(f"{where}: column 'speed_rpm' needs the wheel radius `wheel_radius_m` to convert to m/s")
-        speed = speed * 2 * np.pi / 60 * wheel_radius_m
+def _speed(frame: pd.DataFrame, where: str, wheel_radius_m: float | None, pole_pairs: int | None = None) -> tuple[np.ndarray, str]:
+    speed, col = speed_column(frame, wheel_radius_m=wheel_radius_m, pole_pairs=pole_pairs)
     if (speed < 0).any():
         row = int(np.flatnonzero(speed < 0)[0]) + 2
         raise InputError(f"{where}: column '{col}' row {row}: negative speed {speed[row - 2]:g}; expected >= 0")
@@ -108,6 +102,8 @@ def load_rotor_blocking_log(
     wheel_radius_m: float | None = None,
     torque_per_amp: float | None = None,
     friction_nm: float = 0.0,
+    pole_pairs: int | None = None,
+    columns: Mapping[str, str] | None = None,
 ) -> RotorBlockingLog:
     """Read a rotor-blocking time series.
 
@@ -116,14 +112,15 @@ def load_rotor_blocking_log(
     InputError
         Missing columns, NaN gaps or text cells (with the row), unsorted or repeated time,
         negative speeds or torques, ``speed_rpm`` without a wheel radius, ``brake_current_a``
-        without a brake model.
+        without a brake model. ``columns`` maps canonical names to the file's (:func:`read_table`);
+        ``erpm`` needs ``pole_pairs`` (:func:`~ecobench.data.tables.speed_column`).
     """
-    frame = read_table(path, min_rows=2)
-    where = str(path)
+    frame = read_table(path, min_rows=2, columns=columns)
+    where = frame.attrs["path"]
     time_col = pick_column(frame, ["time_s", "time_ms"], what="time")
     time = numeric_column(frame, time_col) * (1e-3 if time_col == "time_ms" else 1.0)
     require_increasing(time, where=where, column=time_col)
-    speed, _ = _speed(frame, where, wheel_radius_m)
+    speed, _ = _speed(frame, where, wheel_radius_m, pole_pairs)
     torque, load_col = _torque(frame, where, torque_per_amp, friction_nm)
     return RotorBlockingLog(time, speed, torque, load_col, where)
 
@@ -134,14 +131,16 @@ def load_steady_points(
     wheel_radius_m: float | None = None,
     torque_per_amp: float | None = None,
     friction_nm: float = 0.0,
+    pole_pairs: int | None = None,
+    columns: Mapping[str, str] | None = None,
 ) -> SteadyPoints:
     """Read already-reduced steady points: a speed column, a load column, optional spreads.
 
     Optional columns ``speed_sd_mps``, ``torque_sd_nm`` (standard deviations) and ``n_samples``.
     """
-    frame = read_table(path, min_rows=1)
-    where = str(path)
-    speed, _ = _speed(frame, where, wheel_radius_m)
+    frame = read_table(path, min_rows=1, columns=columns)
+    where = frame.attrs["path"]
+    speed, _ = _speed(frame, where, wheel_radius_m, pole_pairs)
     torque, _ = _torque(frame, where, torque_per_amp, friction_nm)
     n = speed.size
 
@@ -163,7 +162,7 @@ def load_steady_points(
 
 def load_torque_limit_input(path: str | os.PathLike, **kwargs) -> RotorBlockingLog | SteadyPoints:
     """A time series when the file has a ``time_s`` (or ``time_ms``) column, otherwise steady points."""
-    header = read_table(path, min_rows=1).columns
+    header = read_table(path, min_rows=1, columns=kwargs.get("columns")).columns
     if "time_s" in header or "time_ms" in header:
         return load_rotor_blocking_log(path, **kwargs)
     return load_steady_points(path, **kwargs)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Mapping
 import re
 from dataclasses import dataclass
 
@@ -55,12 +56,14 @@ def load_thermal_log(
     *,
     resistance_ohm: float | None = None,
     ambient_c: float | None = None,
+    columns: Mapping[str, str] | None = None,
 ) -> ThermalLog:
     """Read and check a temperature log.
 
     Columns: ``time_s``; ``power_w`` (or ``current_a`` with ``resistance_ohm``, ``P = I^2 R``);
     ``temperature_c`` or several ``temperature_<node>_c``; ``ambient_c`` unless ``ambient_c`` is
-    given (the option wins over the column).
+    given (the option wins over the column). ``columns`` maps these names to the file's own
+    (:func:`~ecobench.data.tables.read_table`).
 
     Raises
     ------
@@ -68,8 +71,8 @@ def load_thermal_log(
         Missing columns, NaN gaps or text, time running backwards or repeated, negative power,
         a temperature that falls while the power is on and ambient fixed (wrong column).
     """
-    frame = read_table(path, min_rows=2)
-    where = str(path)
+    frame = read_table(path, min_rows=2, columns=columns)
+    where = frame.attrs["path"]
     time = numeric_column(frame, pick_column(frame, ["time_s"], what="sample time"))
     require_increasing(time, where=where, column="time_s")
     power = _power(frame, where, resistance_ohm)

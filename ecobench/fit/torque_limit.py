@@ -110,6 +110,7 @@ def find_steady_segments(
     min_duration_s: float = 3.0,
     z: float = 4.0,
     trim_fraction: float = 0.2,
+    keep_standstill: bool = False,
 ) -> SteadyDetection:
     """Find the held-load, settled-speed segments of a log and reduce each to one point.
 
@@ -120,7 +121,8 @@ def find_steady_segments(
     where its mean speed or torque changes by more than ``z + 1`` standard errors (a load step
     too small for the window test, binary segmentation); the first ``trim_fraction`` of each run
     is left out (the tail of the speed transient); adjacent runs at the same level are merged;
-    segments with the rotor at rest (under 2 % of the top speed) are left out.
+    segments with the rotor at rest (under 2 % of the top speed) are left out unless
+    ``keep_standstill`` (a throttle series, whose points at rest locate the dead band).
 
     Returns
     -------
@@ -149,7 +151,7 @@ def find_steady_segments(
             runs.append((a2 + int(trim_fraction * (b2 - a2)), b2))
     runs = _merge_runs(runs, v, T, z, h, s_v, s_T, abs_v, abs_T)
     # a rotor at rest (before the throttle, after the test) is steady but not on the limit curve
-    moving = [(a, b) for a, b in runs if v[a:b].mean() > STANDSTILL_FRACTION * float(v.max())]
+    moving = [(a, b) for a, b in runs if keep_standstill or v[a:b].mean() > STANDSTILL_FRACTION * float(v.max())]
     standstill = len(runs) - len(moving)
     runs = moving
     mask = np.zeros(v.size, dtype=bool)

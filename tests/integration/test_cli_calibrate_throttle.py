@@ -89,7 +89,6 @@ def test_speed_rpm_needs_wheel_radius(cli, tmp_path):
 
 BAD_FILES = {
     "empty": ("", "file is empty"),
-    "semicolons": ("voltage_v;speed_mps\n1.0;0\n2.0;5\n", "separated by semicolons"),
     "misspelt": ("voltage_v,sped_mps\n1.0,0\n2.0,5\n", "did you mean 'sped_mps'"),
     "missing_voltage": ("volts,speed_mps\n1.0,0\n2.0,5\n", "missing column 'voltage_v'"),
     "text_cell": ("voltage_v,speed_mps\n1.5,1\n2.0,abc\n2.2,6\n", "row 3: 'abc' is not a number"),

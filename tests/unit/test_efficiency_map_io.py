@@ -83,12 +83,12 @@ def test_decreasing_axes_are_sorted(tmp_path):
     ("torque_nm\\speed_rpm,100,200,300\n10,80,-1,82\n20,84,85,86\n", "row 2 column 3: efficiency -1 is negative"),
     ("torque_nm\\speed_rpm,100,200,300\n10,,,\n20,nan,NaN,\n", "every efficiency value is blank"),
     ("torque_nm\\speed_rpm,100,200,300\n10,80,abc,82\n20,84,85,86\n", "row 2 column 3: 'abc' is not a number"),
-    ("torque_nm;speed_rpm;100;200\n10;80;81\n", "semicolons"),
+    ("torque_nm\\speed_rpm;100;200;300\n10;80;81\n20;84;85;86\n", "row 2 has 3 cells but the header has 4"),
 ])
 def test_bad_grids_are_refused_with_the_place(tmp_path, text, match):
     (tmp_path / "bad.csv").write_text(text)
     with pytest.raises(InputError, match=match):
-        load_efficiency_map(tmp_path / "bad.csv", fmt="grid" if "semicolons" in match else "auto")
+        load_efficiency_map(tmp_path / "bad.csv", fmt="auto")
 
 
 def test_trailing_empty_cells_are_tolerated(tmp_path):
@@ -338,3 +338,17 @@ def test_grid_write_read_round_trip(tmp_path_factory, n_speed, n_torque, rows, u
     np.testing.assert_allclose(back.speed_axis_rpm, original.speed_axis_rpm, rtol=1e-5)
     np.testing.assert_allclose(back.torque_axis_nm, original.torque_axis_nm, rtol=1e-6)
     np.testing.assert_allclose(back.grid_pct(), original.grid_pct(), rtol=1e-6)
+
+
+def test_semicolon_grid_with_decimal_commas(tmp_path):
+    # a spreadsheet export in a locale with decimal commas: ';' between cells, ',' in numbers
+    (tmp_path / "g.csv").write_text("torque_nm\\speed_rpm;100;200,5\n10;80,5;81\n20;84;85,25\n")
+    m = load_efficiency_map(tmp_path / "g.csv")
+    assert sorted(set(m.speed_rpm.tolist())) == [100.0, 200.5]
+    assert m.interpolate(np.array([200.5]), np.array([20.0]))[0] == pytest.approx(85.25)
+
+
+def test_tab_separated_tidy_map(tmp_path):
+    (tmp_path / "t.tsv").write_text("speed_rpm\ttorque_nm\tefficiency_pct\n100\t10\t80,5\n200\t10\t82\n100\t20\t84\n200\t20\t85\n")
+    m = load_efficiency_map(tmp_path / "t.tsv", fmt="tidy")
+    assert m.efficiency_pct[0] == pytest.approx(80.5)
