@@ -7,14 +7,17 @@ from typing import Annotated
 
 import typer
 
-from ecobench.cli.common import DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, emit, info, kv_table, require_writable
+from ecobench.cli.common import (ColumnOpt, DebugOpt, JsonOpt, PlotOpt, PolePairsOpt, QuietOpt, cli_errors, emit, info, kv_table,
+                                 raise_for_checks, require_writable)
 from ecobench.errors import CheckFailed, InputError
 from ecobench.params.io import load_params, make_provenance, update_section
 
 HELP = """Fit the throttle voltage <-> wheel speed line from steady-state points (SPEC §7).
 
-DATA is a CSV with columns voltage_v and speed_mps (or speed_kmh, or speed_rpm with
---wheel-radius-m). The line is fitted robustly; the dead band (lowest voltage that moves the
+DATA is a CSV (or - for standard input) with columns voltage_v and speed_mps (or speed_kmh,
+or speed_rpm with --wheel-radius-m, or erpm with --pole-pairs and --wheel-radius-m); other
+names are mapped with --column KEY=NAME. A file with a time_s column is a time series, reduced
+to its steady points first. The line is fitted robustly; the dead band (lowest voltage that moves the
 motor) and the saturation voltage are found from the data. With --params the \\[throttle] table
 of that parameter set is written (other tables are kept).
 
@@ -34,6 +37,8 @@ def command(
     wheel_radius_m: Annotated[float | None, typer.Option(help="Wheel radius to convert speed_rpm to m/s.")] = None,
     max_rms: Annotated[float | None, typer.Option(help="Exit 1 when the RMS speed error (m/s) is above this.")] = None,
     inverse: Annotated[float | None, typer.Option(help="Print the voltage to command for this speed (m/s) and exit.")] = None,
+    column: ColumnOpt = None,
+    pole_pairs: PolePairsOpt = None,
     plot: PlotOpt = None,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
@@ -54,10 +59,13 @@ def command(
         require_writable(plot, "plot")
         if params is not None and params.exists():
             load_params(params)  # refuse an invalid parameter set before doing any work
-        volts, speed = load_throttle_points(data, wheel_radius_m)
+        from ecobench.data.tables import parse_column_options
+
+        volts, speed = load_throttle_points(data, wheel_radius_m, pole_pairs=pole_pairs, columns=parse_column_options(column))
         result = fit_throttle(volts, speed)
         if isinstance(result, FailedEstimate):
             result.raise_for_failure(str(data))
+        raise_for_checks(result)
         summary = result.summary()
         if params is not None:
             section = throttle_section(result) | {"provenance": make_provenance(input_file=data, quality=result.quality)}

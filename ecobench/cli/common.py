@@ -32,6 +32,8 @@ JsonOpt = Annotated[bool, typer.Option("--json", help="Print the result as one J
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="Print nothing but errors.")]
 DebugOpt = Annotated[bool, typer.Option("--debug", help="Show full tracebacks on errors.")]
 ParamsOpt = Annotated[Path, typer.Option("--params", "-p", help="Parameter-set TOML file to update (created if missing).")]
+ColumnOpt = Annotated[list[str] | None, typer.Option("--column", help="KEY=NAME: read the column ecobench calls KEY from the file's column NAME (repeatable).")]
+PolePairsOpt = Annotated[int | None, typer.Option("--pole-pairs", help="Motor pole pairs, to turn an erpm column (electrical rpm) into a speed.")]
 PlotOpt = Annotated[Path | None, typer.Option("--plot", help="Write a figure (PNG) to this file.")]
 
 stdout = Console(soft_wrap=True)

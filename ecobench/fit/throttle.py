@@ -132,6 +132,8 @@ def fit_throttle(volts: np.ndarray, speed_mps: np.ndarray) -> FitResult | Failed
     if cov is not None:
         stderr = {"volts_per_mps": float(np.sqrt(cov[0, 0])), "offset_v": float(np.sqrt(cov[1, 1]))}
     full_model = np.where(volts < dead_band, 0.0, np.clip((np.minimum(volts, saturation_v) - c_ls) / k_ls, 0.0, None))
+    checks = throttle_checks(volts, speed_mps, linear, float(k_ls), float(c_ls), float(dead_band), saturation_v,
+                             resid_lin, out.params, stationary_seen=first_moving > 0)
     return FitResult(
         kind="throttle",
         values={
@@ -149,7 +151,56 @@ def fit_throttle(volts: np.ndarray, speed_mps: np.ndarray) -> FitResult | Failed
         },
         extra={"region": region.tolist(), "saturation_observed": saturation_seen},
         warnings=warnings,
+        checks=checks,
     )
+
+
+#: largest RMS error of the linear region, in multiples of the noise estimated from the data
+RMS_NOISE_LIMIT = 5.0
+#: fewest residual runs along the voltage (z score); a sweep has tens of points, not hundreds
+RUNS_Z_LIMIT = -3.0
+
+
+def throttle_checks(volts, speed_mps, linear, k, c, dead_band, saturation_v, resid_lin, params, *, stationary_seen: bool) -> list:
+    """Self-checks of a throttle fit (physical ranges, fit quality, residual structure).
+
+    ``dead_band_v_nonnegative``: a throttle voltage is >= 0; a negative dead band is a line
+    extrapolated far below the data (binned ride data with no point at rest, whose slow bins
+    tilt the line). ``dead_band_below_saturation`` and ``volts_per_mps_positive`` hold the
+    clipped line of thesis §5.2.3 in shape; ``dead_band_within_data`` refuses a dead band
+    extrapolated more than the voltage span of the data below the lowest point;
+    ``speed_sat_mps_off_bound`` the saturation speed pinned on its search bound;
+    ``rms_vs_noise`` and ``residual_runs`` judge the linear region against its own noise.
+    """
+    from ecobench.checks import at_least, holds
+    from ecobench.fit.selfchecks import difference_noise, noise_ratio_check, off_bound_checks, runs_check
+
+    span = float(np.ptp(volts))
+    checks = [
+        at_least("volts_per_mps_positive", k, 1e-12, "speed must rise with the throttle voltage (check the columns)"),
+        at_least("dead_band_v_nonnegative", dead_band, 0.0,
+                 f"the line reaches zero speed at {c:.4g} V, below 0 V: the data do not show the dead band "
+                 "(no point at rest, or binned ride data whose slow bins tilt the line); add points at rest "
+                 "and a sweep from 0 V, or give steady bench points"),
+        holds("dead_band_below_saturation", dead_band < saturation_v, value=dead_band, limit=saturation_v,
+              message=f"dead band {dead_band:.4g} V is not below the saturation {saturation_v:.4g} V: the line is not a throttle "
+                      "curve (check the columns)"),
+    ]
+    if not stationary_seen:
+        low = float(volts[0]) - span
+        checks.append(at_least("dead_band_within_data", dead_band, low,
+                               f"dead band {dead_band:.4g} V extrapolated more than the data's span below the lowest point "
+                               f"{volts[0]:.4g} V; add points at rest"))
+    checks += off_bound_checks(params, ["speed_sat_mps"], what="throttle")
+    lin_v, lin_s = volts[linear], speed_mps[linear]
+    if lin_v.size >= 6:
+        noise = difference_noise(lin_s, lin_v)
+        rms = float(np.sqrt(np.mean(resid_lin**2)))
+        # the noise estimate is a floor: a reading resolution of 1 % of the speed range
+        noise = max(noise, 0.01 * float(np.ptp(lin_s)))
+        checks.append(noise_ratio_check(rms, noise, limit=RMS_NOISE_LIMIT, what="throttle line", unit=" m/s"))
+        checks.append(runs_check(resid_lin, lin_v, what="throttle line", limit=RUNS_Z_LIMIT, negligible=0.5 * noise))
+    return checks
 
 
 def throttle_section(result: FitResult) -> dict:

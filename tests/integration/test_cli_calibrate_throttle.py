@@ -1,15 +1,18 @@
-"""``ecobench calibrate-throttle`` end to end, including every bad-input case of issue #2."""
+"""``ecobench calibrate-throttle`` end to end, including every bad-input case."""
 
 from __future__ import annotations
 
 import hashlib
+import json
 
+import numpy as np
 import pytest
 
 from ecobench.fit.throttle import fit_throttle
 
 from ecobench.data.throttle_points import load_throttle_points
 from ecobench.params import load_params, load_preset, save_params
+from ecobench.models.throttle import throttle_speed
 from ecobench.synth.throttle import throttle_sweep
 
 
@@ -143,3 +146,75 @@ def test_debug_shows_traceback(cli, tmp_path):
 
     with _pytest.raises(InputError):
         cli("calibrate-throttle", tmp_path / "nope.csv", "--debug")
+
+
+# --- other loggers' files, self-checks ---------------------------------------------------------
+
+def _sweep_text(sep=",", decimal="."):
+    pts = throttle_sweep(seed=1)
+    rows = [sep.join(f"{x:.4f}".replace(".", decimal) for x in row) for row in zip(pts.voltage_v, pts.speed_mps * 3.6)]
+    return f"U_gas{sep}v_kmh\n" + "\n".join(rows) + "\n"
+
+
+def test_semicolon_decimal_comma_with_column_mapping(cli, tmp_path):
+    path = tmp_path / "logger.csv"
+    path.write_text(_sweep_text(";", ","))
+    ref = tmp_path / "ref.csv"
+    ref.write_text(_sweep_text())
+    args = ("--column", "voltage_v=U_gas", "--column", "speed_kmh=v_kmh")
+    a = cli.json("calibrate-throttle", path, *args)
+    b = cli.json("calibrate-throttle", ref, *args)
+    assert a["values"] == pytest.approx(b["values"], rel=1e-9)
+    assert a["values"]["volts_per_mps"] == pytest.approx(1 / 9.23, rel=0.02)
+
+
+def test_stdin_dash(cli, tmp_path):
+    result = cli.runner.invoke(cli.app, ["calibrate-throttle", "-", "--column", "voltage_v=U_gas", "--column", "speed_kmh=v_kmh",
+                                         "--json"], input=_sweep_text("\t"), catch_exceptions=False)
+    assert result.exit_code == 0, result.stderr
+    assert json.loads(result.stdout)["values"]["volts_per_mps"] == pytest.approx(1 / 9.23, rel=0.02)
+
+
+def test_erpm_needs_pole_pairs_by_option_name(cli, tmp_path):
+    path = tmp_path / "ride.csv"
+    pts = throttle_sweep(seed=1)
+    erpm = pts.speed_mps / 0.3 * 60 / (2 * np.pi) * 23
+    path.write_text("voltage_v,erpm\n" + "\n".join(f"{v},{e}" for v, e in zip(pts.voltage_v, erpm)) + "\n")
+    code, _, err = cli("calibrate-throttle", path, "--wheel-radius-m", "0.3")
+    assert code == 2 and "--pole-pairs" in err
+    out = cli.json("calibrate-throttle", path, "--wheel-radius-m", "0.3", "--pole-pairs", "23")
+    assert out["values"]["volts_per_mps"] == pytest.approx(1 / 9.23, rel=0.02)
+
+
+def test_time_series_is_reduced_to_steady_points(cli, tmp_path):
+    # a bench log: the voltage held in steps of 8 s, the speed settling with a 0.8 s lag, 10 Hz
+    rng = np.random.default_rng(7)
+    levels = np.round(np.arange(0.5, 4.01, 0.25), 2)
+    t = np.arange(0, 8 * levels.size, 0.1)
+    volts = levels[(t // 8).astype(int)]
+    target = throttle_speed(volts, 0.108, 1.35, 1.35, 3.5)
+    speed = np.empty_like(t)
+    speed[0] = target[0]
+    for i in range(1, t.size):
+        speed[i] = speed[i - 1] + (target[i] - speed[i - 1]) * (1 - np.exp(-0.1 / 0.8))
+    speed = np.clip(speed + rng.normal(0, 0.03, t.size), 0, None)
+    path = tmp_path / "log.csv"
+    path.write_text("time_s;voltage_v;speed_mps\n" + "\n".join(f"{a:.1f};{b:.2f};{c:.4f}".replace(".", ",")
+                                                              for a, b, c in zip(t, volts, speed)) + "\n")
+    out = cli.json("calibrate-throttle", path)
+    assert out["values"]["volts_per_mps"] == pytest.approx(0.108, rel=0.02)
+    assert out["values"]["dead_band_v"] == pytest.approx(1.35, abs=0.25)
+
+
+def test_failed_check_exits_1_and_writes_nothing(cli, tmp_path):
+    rng = np.random.default_rng(3)
+    volts = np.round(np.arange(1.2, 4.21, 0.2), 2)
+    speed = 5.5 + 0.5 * volts + rng.normal(0, 0.15, volts.size)
+    path = tmp_path / "binned.csv"
+    path.write_text("voltage_v,speed_mps\n" + "\n".join(f"{v},{s:.4f}" for v, s in zip(volts, speed)) + "\n")
+    params = tmp_path / "p.toml"
+    code, out, err = cli("calibrate-throttle", path, "--params", params)
+    assert code == 1
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: check dead_band_v_nonnegative failed (value -11")
+    assert not params.exists()

@@ -59,3 +59,61 @@ def test_inverse_map_clips_and_inverts():
     volts = throttle_voltage(speeds, **p)
     assert volts[0] == 0.0 and volts[-1] == p["saturation_v"]
     assert throttle_speed(volts[1:3], **p) == pytest.approx(speeds[1:3])
+
+
+# --- self-checks -----------------------------------------------------------------------------
+
+def _checks(result):
+    return {c.name: c for c in result.checks}
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_bench_sweeps_pass_every_check(seed):
+    pts = throttle_sweep(seed=seed)
+    res = fit_throttle(pts.voltage_v.to_numpy(), pts.speed_mps.to_numpy())
+    assert res.passed, res.failed_check
+
+
+def test_binned_ride_data_with_a_negative_intercept_fails_dead_band():
+    # mean ride speed per 0.2 V bin: the road, not the throttle, sets most of the speed, so the
+    # line through the bins reaches zero speed far below 0 V (the old fit wrote that as the dead band)
+    rng = np.random.default_rng(3)
+    volts = np.round(np.arange(1.2, 4.21, 0.2), 2)
+    speed = 5.5 + 0.5 * volts + rng.normal(0, 0.15, volts.size)
+    res = fit_throttle(volts, speed)
+    checks = _checks(res)
+    assert res.values["dead_band_v"] < 0
+    assert not checks["dead_band_v_nonnegative"].passed and not res.passed
+    assert "dead band" in checks["dead_band_v_nonnegative"].message
+
+
+def test_dead_band_far_below_the_data_fails():
+    volts = np.round(np.arange(10, 12.01, 0.2), 2)
+    res = fit_throttle(volts, 2 * (volts - 5))
+    checks = _checks(res)
+    assert checks["dead_band_v_nonnegative"].passed
+    assert not checks["dead_band_within_data"].passed
+
+
+def test_curved_response_fails_fit_quality_and_runs():
+    # a motor whose speed grows with the square of the voltage is not the clipped line
+    volts = np.round(np.arange(1.0, 4.01, 0.1), 2)
+    res = fit_throttle(volts, np.where(volts < 1.3, 0, 2.0 * (volts - 1.3) ** 2))
+    checks = _checks(res)
+    assert not checks["rms_vs_noise"].passed
+    assert not checks["residual_runs"].passed
+
+
+def test_shape_checks_on_their_own():
+    import lmfit
+
+    from ecobench.fit.throttle import throttle_checks
+
+    params = lmfit.Parameters()
+    params.add("speed_sat_mps", value=20.0, min=0.05, max=20.0)
+    volts = np.linspace(1, 4, 10)
+    checks = {c.name: c for c in throttle_checks(volts, volts, np.ones(10, bool), -1.0, 0.5, 3.0, 2.0, np.zeros(10), params,
+                                                 stationary_seen=True)}
+    assert not checks["volts_per_mps_positive"].passed
+    assert not checks["dead_band_below_saturation"].passed
+    assert not checks["speed_sat_mps_off_bound"].passed
