@@ -38,6 +38,15 @@ from ecobench.errors import InputError
 LATERAL_KEYS = ("PCY1", "PDY1", "PDY2", "PDY3", "PEY1", "PEY2", "PEY3", "PEY4", "PKY1", "PKY2", "PKY3",
                 "PHY1", "PHY2", "PHY3", "PVY1", "PVY2", "PVY3", "PVY4")
 SCALING_KEYS = ("LFZO", "LCY", "LMUY", "LEY", "LKY", "LHY", "LVY", "LGAY")
+#: ``[MODEL] PROPERTY_FILE_FORMAT`` values whose pure-slip lateral force is the PAC2002 formula read here
+READ_FORMATS = ("PAC2002", "MF_05", "MF_52", "MF_5.2")
+#: ``FITTYP`` codes of those formats (5: MF-Tyre 5.0/5.1, 6: MF 5.2 / PAC2002)
+READ_FITTYP = (5, 6)
+#: formats recognised but not read, with the reason given to the user
+REFUSED_FORMATS = {
+    "MF_61": "MF 6.1", "MF_62": "MF 6.2", "MF_60": "MF 6.0", "MF_6.1": "MF 6.1", "MF_6.2": "MF 6.2",
+}
+REFUSED_FITTYP = {60: "MF 6.0", 61: "MF 6.1", 62: "MF 6.2"}
 _LINE = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*=\s*(.*?)\s*$")
 
 
@@ -99,6 +108,39 @@ def read_tir(path: str | os.PathLike) -> TirFile:
     return tir
 
 
+def check_format(tir: TirFile) -> str:
+    """The file's ``PROPERTY_FILE_FORMAT`` when it is one this reader reads (``PAC2002`` when the
+    file does not say, as files with only the lateral coefficients do).
+
+    MF 6.x files (``'MF_61'``, ``'MF_62'``, ``FITTYP = 61/62``) have lateral terms the PAC2002
+    formula lacks (inflation pressure PPY1-5, the camber stiffness PKY4-7): fitting them as
+    PAC2002 would give a different tyre, so they are refused by name, as are unknown formats.
+
+    Raises
+    ------
+    InputError
+        An MF 6.x file, or a format or ``FITTYP`` code not in :data:`READ_FORMATS` / :data:`READ_FITTYP`.
+    """
+    where = tir.path or ".tir"
+    raw = tir.get("MODEL", "PROPERTY_FILE_FORMAT")
+    fmt = str(raw).strip().upper() if raw is not None else None
+    fittyp = tir.get("MODEL", "FITTYP")
+    code = int(fittyp) if isinstance(fittyp, float) and float(fittyp).is_integer() else fittyp
+    by_name = REFUSED_FORMATS.get(fmt or "")
+    mf6 = by_name or (REFUSED_FITTYP.get(code) if isinstance(code, int) else None)
+    if mf6:
+        stated = f"PROPERTY_FILE_FORMAT '{raw}'" if by_name else f"FITTYP {code}"
+        raise InputError(f"{where}: {stated} is {mf6}, which ecobench does not read (its pressure and camber terms "
+                         "PPY1-5, PKY4-7 are not in the PAC2002 formula); export the tyre as PAC2002 or MF 5.2")
+    if fmt is not None and fmt not in READ_FORMATS:
+        raise InputError(f"{where}: PROPERTY_FILE_FORMAT '{raw}' is not a format ecobench reads "
+                         f"(it reads {', '.join(READ_FORMATS)})")
+    if code is not None and code not in READ_FITTYP:
+        raise InputError(f"{where}: FITTYP {code} is not a Magic Formula version ecobench reads (it reads FITTYP "
+                         f"{', '.join(map(str, READ_FITTYP))}: MF 5.x / PAC2002)")
+    return fmt or "PAC2002"
+
+
 @dataclass(frozen=True)
 class Pac2002Lateral:
     """The pure-slip lateral coefficients of a ``.tir`` file (missing ones are 0, scalings 1)."""
@@ -114,10 +156,12 @@ class Pac2002Lateral:
         Raises
         ------
         InputError
-            Units other than newton / radian, no [LATERAL_COEFFICIENTS], no positive FNOMIN,
+            A format other than PAC2002 / MF 5.x (:func:`check_format`, MF 6.x refused by name),
+            units other than newton / radian, no [LATERAL_COEFFICIENTS], no positive FNOMIN,
             PCY1 or PDY1 missing, non-numeric coefficients.
         """
         where = tir.path or ".tir"
+        check_format(tir)
         for key, want in (("FORCE", "newton"), ("ANGLE", "radian")):
             unit = str(tir.get("UNITS", key, want)).lower()
             if not unit.startswith(want):

@@ -95,7 +95,41 @@ def _per_load(d: ForceSlip, groups: np.ndarray, c: float, camber: float) -> list
     return rows
 
 
-def fit_pacejka(d: ForceSlip, nominal_load_n: float | None = None) -> FitResult | FailedEstimate:
+CONVENTIONS = ("auto", "sae", "iso")
+
+
+def zero_slip_slope(d: ForceSlip) -> float:
+    """Slope of ``Fy / Fz`` against slip at small slip (1/rad), camber accounted for.
+
+    Positive in ecobench's convention (force with the slip angle, :mod:`ecobench.models.tyre`),
+    negative in the ISO-W one (:mod:`ecobench.data.tir`).
+    """
+    fn = d.fy_n / d.fz_n
+    small = np.abs(d.alpha_rad) <= max(0.02, float(np.quantile(np.abs(d.alpha_rad), 0.15)))
+    if small.sum() < 3:
+        small = np.ones(d.alpha_rad.size, dtype=bool)
+    design = np.column_stack([d.alpha_rad[small], d.gamma_rad[small], np.ones(small.sum())])
+    return float(np.linalg.lstsq(design, fn[small], rcond=None)[0][0])
+
+
+def to_ecobench_convention(d: ForceSlip, convention: str = "auto") -> tuple[ForceSlip, str, float]:
+    """The points in ecobench's sign convention, the convention they were in, and the zero-slip slope.
+
+    ``"iso"`` (ISO-W: lateral force opposite to the slip angle, inclination the other way):
+    slip and camber are negated, the force kept, as :func:`ecobench.data.tir.pac2002_fy` does.
+    ``"sae"``: ecobench's own (force with the slip angle), kept. ``"auto"``: found from the sign
+    of the slope at zero slip.
+    """
+    if convention not in CONVENTIONS:
+        raise InputError(f"`convention` {convention}: expected one of {', '.join(CONVENTIONS)}")
+    slope = zero_slip_slope(d)
+    found = convention if convention != "auto" else ("iso" if slope < 0 else "sae")
+    if found == "iso":
+        d = ForceSlip(-d.alpha_rad, -d.gamma_rad, d.fz_n, d.fy_n, d.where)
+    return d, found, slope
+
+
+def fit_pacejka(d: ForceSlip, nominal_load_n: float | None = None, *, convention: str = "auto") -> FitResult | FailedEstimate:
     """Fit the magic formula with camber term across loads (see module docstring).
 
     Parameters
@@ -104,6 +138,10 @@ def fit_pacejka(d: ForceSlip, nominal_load_n: float | None = None) -> FitResult 
         Force-slip points (:func:`load_force_slip`).
     nominal_load_n
         Load at which the linear coefficients are given; defaults to the median load (a warning says so).
+    convention
+        Sign convention of the data: ``"sae"`` (ecobench's: force with the slip angle), ``"iso"``
+        (ISO-W: force against it) or ``"auto"`` (from the slope at zero slip); stated in
+        ``extra["convention"]`` and checked (``sign_convention``).
 
     Returns
     -------
@@ -125,6 +163,8 @@ def fit_pacejka(d: ForceSlip, nominal_load_n: float | None = None) -> FitResult 
         return FailedEstimate("tyre_pacejka", "all points have the same slip angle; need a slip sweep", cause="data")
     if d.alpha_rad.size < 5:
         return FailedEstimate("tyre_pacejka", f"only {d.alpha_rad.size} points; need at least 5", cause="data")
+    d_in = d
+    d, found, slope = to_ecobench_convention(d, convention)
     warnings: list[str] = []
     camber_free = bool(np.ptp(d.gamma_rad) > 1e-6 or np.any(np.abs(d.gamma_rad) > 1e-6))
     if not camber_free:
@@ -166,9 +206,70 @@ def fit_pacejka(d: ForceSlip, nominal_load_n: float | None = None) -> FitResult 
             "aic": float(out.aic), "bic": float(out.bic), "n_points": int(d.alpha_rad.size),
             "n_loads": int(groups.max() + 1), "camber_identified": camber_free,
         },
-        extra={"per_load": per_load, "correlation_order": free},
+        extra={"per_load": per_load, "correlation_order": free, "convention": found, "zero_slip_slope_per_rad": slope},
         warnings=warnings,
+        checks=pacejka_checks(d, d_in, out, resid, v, convention, found, slope),
     )
+
+
+#: least R^2 of the force over all points
+R_SQUARED_LIMIT = 0.9
+#: largest RMS force error in multiples of the noise estimated from the data
+RMS_NOISE_LIMIT = 5.0
+#: resolution of the simple magic formula, as a fraction of the peak force: it has no
+#: load-dependent shape, and across 0.5-1.5 x the nominal load of the real Chrono tyre files it
+#: leaves 3-7 % of the peak force RMS (1-3 % at one load); the noise estimate is floored here
+MODEL_RESOLUTION_FRACTION = 0.02
+#: residual structure below this RMS fraction of the peak force is the model's approximation
+NEGLIGIBLE_FRACTION_OF_D = 0.10
+
+
+def pacejka_checks(d: ForceSlip, d_in: ForceSlip, out, resid: np.ndarray, v: dict, convention: str, found: str, slope: float) -> list:
+    """Self-checks of a magic-formula fit (thesis §3.4).
+
+    ``sign_convention``: the slope at zero slip is positive once the data are in ecobench's
+    convention (an ISO-sign file read as SAE fits a curve pinned on its bounds with R^2 ~ 0);
+    ``<param>_off_bound`` for B, C, mu, camber (E may rest on its physical limit 1; B, C and
+    mu have positive lower bounds, so the stiffness B*C*mu is > 0 when they are off them);
+    ``r_squared``; ``rms_vs_noise`` (noise from the second
+    differences of each load-camber sweep); ``residual_runs`` along slip within each sweep.
+    """
+    from ecobench.checks import at_least, holds
+    from ecobench.fit.selfchecks import difference_noise, noise_ratio_check, off_bound_checks, runs_z
+
+    after = zero_slip_slope(d)
+    other = "sae" if found == "iso" else "iso"
+    checks = [holds(
+        "sign_convention", after > 0, value=found, limit="force rises with slip at zero slip",
+        message=(f"the lateral force falls with the slip angle at zero slip (slope {slope:.3g} /rad) though the data were "
+                 f"declared `convention` {convention}: pass `convention` {other} or auto" if convention != "auto"
+                 else f"no slope at zero slip (slope {slope:.3g} /rad): the data do not show the linear region; give a slip sweep through 0"),
+    )]
+    checks += off_bound_checks(out.params, ["b", "c", "mu", "camber_per_n"], what="magic formula")
+    ss_tot = float(np.sum((d.fy_n - d.fy_n.mean()) ** 2))
+    r2 = 1.0 - float(np.sum(resid**2)) / ss_tot if ss_tot > 0 else 0.0
+    checks.append(at_least("r_squared", r2, R_SQUARED_LIMIT,
+                           f"the magic formula explains R^2 = {r2:.3g} of the force: check the sign convention, the columns and units"))
+    # each sweep (one load, one camber) ordered along slip: its own noise and residual pattern
+    keys = np.round(d.fz_n, 3) + 1e6 * np.round(d.gamma_rad, 6)
+    noises, zs = [], []
+    for key in np.unique(keys):
+        m = keys == key
+        if m.sum() >= 8:
+            noises.append(difference_noise(d.fy_n[m], d.alpha_rad[m]))
+            zs.append((runs_z(resid[m], d.alpha_rad[m]), int(m.sum())))
+    peak = float(np.max(np.abs(d.fy_n)))
+    rms = float(np.sqrt(np.mean(resid**2)))
+    if noises:
+        noise = max(float(np.median(noises)), MODEL_RESOLUTION_FRACTION * peak)
+        checks.append(noise_ratio_check(rms, noise, limit=RMS_NOISE_LIMIT, what="magic formula", unit=" N"))
+        # Stouffer combination of the per-sweep runs tests
+        z = float(sum(zi * np.sqrt(n) for zi, n in zs) / np.sqrt(sum(n for _, n in zs))) if zs else 0.0
+        negligible = NEGLIGIBLE_FRACTION_OF_D * peak
+        checks.append(at_least("residual_runs", z if rms > negligible else max(z, -3.0), -3.0,
+                               f"the residuals run in long same-sign stretches along the slip (runs-test z = {z:.3g}) and are "
+                               f"{rms:.3g} N RMS: the magic formula misses the shape of the data (camber or load effects, units)"))
+    return checks
 
 
 def _proportionality_warning(per_load: list[dict], nominal_load_n: float) -> list[str]:

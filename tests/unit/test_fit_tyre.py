@@ -285,3 +285,82 @@ def test_several_references_average_the_errors(vehicle, tmp_path):
     assert both.extra["a_priori"]["yaw_horizon_s"] == min(ra.extra["a_priori"]["yaw_horizon_s"], rb.extra["a_priori"]["yaw_horizon_s"])
     assert [r["reference"] for r in both.extra["per_reference"]] == [a.where, b.where]
     assert both.quality["n_references"] == 2
+
+
+# --- sign convention and self-checks of the magic-formula fit ----------------------------------
+
+DATASETS = Path(__file__).resolve().parents[2] / "datasets" / "tyre"
+REAL_TYRES = Path(__file__).resolve().parents[1] / "data" / "tyres"
+
+
+def _named(result):
+    return {c.name: c for c in result.checks}
+
+
+@pytest.mark.parametrize("axle", ["front", "rear"])
+@pytest.mark.parametrize("flip", ["force", "angles"])
+def test_iso_sign_data_gives_the_same_stiffness(axle, flip):
+    d = load_force_slip(DATASETS / f"force_slip_{axle}.csv")
+    sae = fit_pacejka(d, 1359.3)
+    iso_data = (ForceSlip(d.alpha_rad, d.gamma_rad, d.fz_n, -d.fy_n) if flip == "force"
+                else ForceSlip(-d.alpha_rad, -d.gamma_rad, d.fz_n, d.fy_n))
+    iso = fit_pacejka(iso_data, 1359.3)
+    assert sae.extra["convention"] == "sae" and iso.extra["convention"] == "iso"
+    assert iso.passed and sae.passed, (iso.failed_check, sae.failed_check)
+    k_sae, k_iso = sae.values["cornering_stiffness_n_per_rad"], iso.values["cornering_stiffness_n_per_rad"]
+    assert abs(k_iso / k_sae - 1) < 0.005
+    assert fit_pacejka(iso_data, 1359.3, convention="iso").values["cornering_stiffness_n_per_rad"] == pytest.approx(k_iso, rel=1e-9)
+
+
+@pytest.mark.parametrize("name", ["335_65R22_5_G275MSA_40psi.tir", "Generic_Pac02Tire.tir", "Polaris_Pac02Tire.tir"])
+def test_iso_sign_samples_of_real_tyres(name):
+    from ecobench.data.tir import force_slip_from_tir, read_tir_lateral
+
+    lat = read_tir_lateral(REAL_TYRES / name)
+    fz0 = lat.nominal_load_n
+    t = force_slip_from_tir(lat, [f * fz0 for f in (0.5, 1.0, 1.5)], (0.0, 0.05))
+    d = ForceSlip(*(t[c].to_numpy() for c in ("slip_angle_rad", "camber_rad", "fz_n", "fy_n")))
+    # the file's own ISO-W axes: slip and inclination negated, the same force
+    iso = ForceSlip(-d.alpha_rad, -d.gamma_rad, d.fz_n, d.fy_n)
+    a, b = fit_pacejka(d, fz0), fit_pacejka(iso, fz0)
+    assert a.passed and b.passed, (a.failed_check, b.failed_check)
+    assert b.extra["convention"] == "iso"
+    assert abs(b.values["cornering_stiffness_n_per_rad"] / a.values["cornering_stiffness_n_per_rad"] - 1) < 0.005
+
+
+def test_iso_data_declared_sae_fails_the_sign_check_and_bounds():
+    d = load_force_slip(DATASETS / "force_slip_front.csv")
+    iso = ForceSlip(d.alpha_rad, d.gamma_rad, d.fz_n, -d.fy_n)
+    res = fit_pacejka(iso, 1359.3, convention="sae")
+    checks = _named(res)
+    assert not res.passed
+    assert not checks["sign_convention"].passed and "pass `convention` iso" in checks["sign_convention"].message
+    for name in ("b_off_bound", "c_off_bound", "mu_off_bound", "r_squared"):
+        assert not checks[name].passed, name
+
+
+def test_unknown_convention_is_refused():
+    d = load_force_slip(DATASETS / "force_slip_front.csv")
+    with pytest.raises(InputError, match="`convention` left"):
+        fit_pacejka(d, 1359.3, convention="left")
+
+
+def test_force_the_magic_formula_cannot_follow_fails_quality_and_runs():
+    # one load, a curve with a wobble of 30 % of the peak, three half-waves over the sweep (not a tyre)
+    alpha = np.linspace(-0.25, 0.25, 81)
+    fz = np.full(alpha.size, 1500.0)
+    fy = magic_formula_fy(alpha, fz, 12.0, 1.4, 1.1, 0.2) + 0.3 * 1.1 * 1500 * np.sin(alpha / 0.25 * 3 * np.pi)
+    res = fit_pacejka(ForceSlip(alpha, np.zeros_like(alpha), fz, fy), 1500.0)
+    checks = _named(res)
+    assert not checks["rms_vs_noise"].passed
+    assert not checks["residual_runs"].passed
+
+
+def test_camber_bound_is_checked():
+    # camber thrust beyond the camber coefficient's search range (10 per radian)
+    alpha = np.tile(np.linspace(-0.2, 0.2, 41), 2)
+    gamma = np.repeat([0.0, 0.05], 41)
+    fz = np.full(alpha.size, 1500.0)
+    fy = magic_formula_fy(alpha, fz, 12.0, 1.4, 1.1, 0.2) + 40.0 * fz * gamma
+    checks = _named(fit_pacejka(ForceSlip(alpha, gamma, fz, fy), 1500.0))
+    assert not checks["camber_per_n_off_bound"].passed

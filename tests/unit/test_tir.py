@@ -101,3 +101,54 @@ def test_bad_tir_files(tmp_path, text, msg):
         read_tir_lateral(p)
     with pytest.raises(InputError, match="not found"):
         read_tir(tmp_path / "missing.tir")
+
+
+# --- formats -----------------------------------------------------------------------------------
+
+REPO_TYRES = Path(__file__).resolve().parents[1] / "data" / "tyres"
+
+
+@pytest.mark.parametrize("name, fmt", [("335_65R22_5_G275MSA_40psi.tir", "MF_05"), ("Generic_Pac02Tire.tir", "PAC2002"),
+                                       ("Polaris_Pac02Tire.tir", "PAC2002")])
+def test_pac2002_and_mf05_files_are_read(name, fmt):
+    from ecobench.data.tir import check_format
+
+    tir = read_tir(REPO_TYRES / name)
+    assert check_format(tir) == fmt
+    assert read_tir_lateral(REPO_TYRES / name).coeffs["PKY1"] < 0
+
+
+def _with_model(tmp_path, lines: dict[str, str]) -> Path:
+    """The Generic PAC2002 file with its [MODEL] keys replaced (an MF 6.x header made by hand)."""
+    text = (REPO_TYRES / "Generic_Pac02Tire.tir").read_text(encoding="latin-1").splitlines()
+    out = []
+    for line in text:
+        key = line.split("=", 1)[0].strip().upper()
+        if key in lines:
+            continue
+        out.append(line)
+        if line.strip().upper() == "[MODEL]":
+            out += [f"{k:<24} = {v}" for k, v in lines.items()]
+    path = tmp_path / "edited.tir"
+    path.write_text("\n".join(out) + "\n")
+    return path
+
+
+@pytest.mark.parametrize("model, match", [
+    ({"PROPERTY_FILE_FORMAT": "'MF_61'"}, r"PROPERTY_FILE_FORMAT 'MF_61' is MF 6.1, which ecobench does not read"),
+    ({"PROPERTY_FILE_FORMAT": "'MF_62'", "FITTYP": "62"}, r"'MF_62' is MF 6.2"),
+    ({"FITTYP": "61"}, r"FITTYP 61 is MF 6.1"),
+    ({"PROPERTY_FILE_FORMAT": "'SWIFT'"}, r"PROPERTY_FILE_FORMAT 'SWIFT' is not a format ecobench reads"),
+    ({"FITTYP": "7"}, r"FITTYP 7 is not a Magic Formula version ecobench reads"),
+])
+def test_other_formats_are_refused_by_name(tmp_path, model, match):
+    path = _with_model(tmp_path, model)
+    with pytest.raises(InputError, match=match) as err:
+        read_tir_lateral(path)
+    assert "\n" not in str(err.value)
+
+
+def test_mf61_refused_on_the_command_line(cli, tmp_path):
+    path = _with_model(tmp_path, {"PROPERTY_FILE_FORMAT": "'MF_61'", "FITTYP": "61"})
+    code, _, err = cli("fit-tyre", "pacejka", path)
+    assert code == 2 and err.count("\n") == 1 and "MF 6.1" in err
