@@ -7,7 +7,8 @@ from typing import Annotated
 
 import typer
 
-from ecobench.cli.common import DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, emit, info, kv_table, require_writable
+from ecobench.cli.common import (ColumnOpt, DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, emit, info, kv_table, raise_for_checks,
+                                 require_writable)
 from ecobench.errors import CheckFailed, InputError
 from ecobench.fit.result import FailedEstimate
 
@@ -20,7 +21,8 @@ app = typer.Typer(
 PACEJKA_HELP = """Fit the magic formula (B, C, mu with D = mu Fz, E, camber thrust) to force-slip data (SPEC §6).
 
 DATA is a CSV with slip_angle_rad (or slip_angle_deg), fy_n, fz_n and optionally camber_rad
-(or camber_deg), or a .tir file (its pure lateral force is sampled at 0.5-1.5 x its nominal load
+(or camber_deg), other names mapped with --column KEY=NAME (- reads standard input), in either
+sign convention (--convention, found from the data by default), or a PAC2002 / MF 5.x .tir file (its pure lateral force is sampled at 0.5-1.5 x its nominal load
 and fitted). Reports B*C*D per load and the linear coefficients at the nominal load (C1 = B C D,
 C2 = camber thrust x load). With --params, \\[tyre] (this axle's linear coefficients) and
 \\[tyre.pacejka_<axle>] / \\[tyre.pacejka] are written; other tables are kept.
@@ -72,6 +74,8 @@ def pacejka(
     nominal_load_n: Annotated[float | None, typer.Option(help="Load for the linear coefficients (default: static axle load from --params, else the .tir nominal load, else the median load).")] = None,
     tir_out: Annotated[Path | None, typer.Option(help="Also write the fitted tyre as a PAC2002 .tir file.")] = None,
     max_rms_fraction: Annotated[float | None, typer.Option(help="Exit 1 when the RMS force error / D is above this.")] = None,
+    convention: Annotated[str, typer.Option(help="Sign convention of the data: sae (force with the slip angle), iso (ISO-W, force against it) or auto (from the slope at zero slip).")] = "auto",
+    column: ColumnOpt = None,
     plot: PlotOpt = None,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
@@ -90,11 +94,15 @@ def pacejka(
         require_writable(plot, "plot")
         require_writable(tir_out, ".tir file")
         pset = load_params(params) if params is not None and params.exists() else None
-        d, tir_load = _force_slip(data, load_force_slip)
+        from ecobench.data.tables import parse_column_options
+
+        columns = parse_column_options(column)
+        d, tir_load = _force_slip(data, lambda path: load_force_slip(path, columns=columns))
         nominal = nominal_load_n or _axle_load(pset, axle) or tir_load
-        result = fit_pacejka(d, nominal)
+        result = fit_pacejka(d, nominal, convention=convention)
         if isinstance(result, FailedEstimate):
             result.raise_for_failure(str(data))
+        raise_for_checks(result)
         summary = result.summary()
         if params is not None:
             existing = pset.tyre.model_dump(mode="json", exclude_none=True) if pset is not None and pset.tyre else None
@@ -169,13 +177,15 @@ def sensitivity(
     max_step_s: Annotated[float, typer.Option(help="Largest integration step (s).")] = 0.025,
     update: Annotated[bool, typer.Option("--update", help="Write the tuned coefficients to \\[tyre] of --params.")] = False,
     max_yaw_error_pct: Annotated[float | None, typer.Option(help="Exit 1 when the tuned yaw error (%) is above this.")] = None,
+    column: ColumnOpt = None,
     plot: PlotOpt = None,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
     debug: DebugOpt = False,
 ) -> None:
     with cli_errors(debug):
-        from ecobench.fit.tyre_sensitivity import TABLE_3_9, parse_range, sensitivity_sweep, tuned_tyre_section
+        from ecobench.fit.tyre_sensitivity import TABLE_3_9, sensitivity_sweep, tuned_tyre_section
+        from ecobench.fit.tyre_sensitivity import parse_coefficient_range as parse_range
         from ecobench.data.reference_run import load_reference
         from ecobench.models.lateral import LateralVehicle
         from ecobench.params.io import make_provenance, update_section
@@ -191,7 +201,10 @@ def sensitivity(
         w = _weights(weights)
         pset, source = _params_or_preset(params)
         pset.require("tyre")
-        runs = [load_reference(r) for r in references]
+        from ecobench.data.tables import parse_column_options
+
+        columns = parse_column_options(column)
+        runs = [load_reference(r, columns=columns) for r in references]
         vehicle = LateralVehicle.from_params(pset)
         t = pset.tyre
         a_priori = {"cf1": t.front_cornering_n_per_rad, "cr1": t.rear_cornering_n_per_rad, "cf2": t.front_camber_n_per_rad, "cr2": t.rear_camber_n_per_rad}
@@ -199,6 +212,7 @@ def sensitivity(
         result = sensitivity_sweep(vehicle, runs if len(runs) > 1 else runs[0], a_priori, grid, weights=w, passes=passes, max_step_s=max_step_s)
         if isinstance(result, FailedEstimate):
             result.raise_for_failure(", ".join(map(str, references)))
+        raise_for_checks(result)
         summary = result.summary()
         if update:
             existing = t.model_dump(mode="json", exclude_none=True)

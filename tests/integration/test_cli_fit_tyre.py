@@ -174,3 +174,39 @@ def test_sensitivity_several_references(cli, reference, tmp_path):
     frame[frame.time_s <= 10.0].to_csv(second, index=False)
     out = cli.json("fit-tyre", "sensitivity", reference, second, "--sweep", "cf1", "--range", "cf1=10000:50000:10000")
     assert out["quality"]["n_references"] == 2 and len(out["per_reference"]) == 2
+
+
+# --- sign conventions, other loggers' files, failed checks ---------------------------------------
+
+FRONT = Path(__file__).resolve().parents[2] / "datasets" / "tyre" / "force_slip_front.csv"
+
+
+def _iso_logger_file(tmp_path):
+    """The shipped front-tyre data as an ISO-sign rig would log it: ';' with decimal commas,
+    its own column names, slip in degrees, the force opposite to the slip angle."""
+    d = pd.read_csv(FRONT)
+    path = tmp_path / "rig.csv"
+    rows = [f"{np.degrees(a):.6f};{np.degrees(g):.6f};{fz:.3f};{-fy:.6f}".replace(".", ",")
+            for a, g, fz, fy in zip(d.slip_angle_rad, d.camber_rad, d.fz_n, d.fy_n)]
+    path.write_text("alpha_deg;gamma_deg;Fz;Fy\n" + "\n".join(rows) + "\n")
+    return path
+
+
+COLUMNS = ("--column", "slip_angle_deg=alpha_deg", "--column", "camber_deg=gamma_deg", "--column", "fz_n=Fz", "--column", "fy_n=Fy")
+
+
+def test_iso_logger_file_gives_the_sae_stiffness(cli, tmp_path):
+    sae = cli.json("fit-tyre", "pacejka", FRONT, "--nominal-load-n", "1359.3")
+    iso = cli.json("fit-tyre", "pacejka", _iso_logger_file(tmp_path), *COLUMNS, "--nominal-load-n", "1359.3")
+    assert iso["convention"] == "iso" and sae["convention"] == "sae"
+    ratio = iso["values"]["cornering_stiffness_n_per_rad"] / sae["values"]["cornering_stiffness_n_per_rad"]
+    assert abs(ratio - 1) < 0.005
+
+
+def test_wrong_convention_exits_1_and_writes_nothing(cli, tmp_path):
+    params = tmp_path / "p.toml"
+    code, out, err = cli("fit-tyre", "pacejka", _iso_logger_file(tmp_path), *COLUMNS, "--convention", "sae", "--params", params)
+    assert code == 1 and not params.exists()
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: check sign_convention failed")
+    assert "pass --convention iso or auto" in lines[0]
