@@ -7,7 +7,8 @@ from typing import Annotated
 
 import typer
 
-from ecobench.cli.common import DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, emit, kv_table, require_writable
+from ecobench.cli.common import (ColumnOpt, DebugOpt, JsonOpt, PlotOpt, PolePairsOpt, QuietOpt, cli_errors, emit, kv_table,
+                                 raise_for_checks, require_writable)
 from ecobench.errors import InputError
 from ecobench.fit.result import FailedEstimate
 from ecobench.params.io import load_params, make_provenance, update_section
@@ -104,6 +105,8 @@ def command(
     eta_bat: Annotated[float | None, typer.Option(help="Mean battery efficiency for eq. 4.6 (fraction).")] = None,
     eta_inv: Annotated[float | None, typer.Option(help="Mean inverter efficiency for eq. 4.6 (fraction).")] = None,
     eta_mot: Annotated[float | None, typer.Option(help="Mean motor efficiency for eq. 4.6 (fraction).")] = None,
+    column: ColumnOpt = None,
+    pole_pairs: PolePairsOpt = None,
     plot: PlotOpt = None,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
@@ -124,11 +127,15 @@ def command(
         t_max = _torque_max(torque_max_nm, pset)
         radius = _wheel_radius(wheel_radius_m, pset)
         power = _power_limit(power_max_w, eta_bat, eta_inv, eta_mot, radius)
-        data = load_torque_limit_input(log, wheel_radius_m=radius, torque_per_amp=torque_per_amp, friction_nm=friction_nm)
+        from ecobench.data.tables import parse_column_options
+
+        data = load_torque_limit_input(log, wheel_radius_m=radius, torque_per_amp=torque_per_amp, friction_nm=friction_nm,
+                                       pole_pairs=pole_pairs, columns=parse_column_options(column))
         result = fit_torque_limit_log(data, torque_max_nm=t_max, n_lines=n_lines, criterion=criterion, speed_max_mps=speed_max_mps,
                                       window_s=window_s, min_duration_s=min_duration_s, power_limit=power)
         if isinstance(result, FailedEstimate):
             result.raise_for_failure(str(log))
+        raise_for_checks(result)
         summary = result.summary()
         if params is not None:
             section = torque_limit_section(result) | {"provenance": make_provenance(input_file=log, quality=result.quality)}

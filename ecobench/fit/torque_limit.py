@@ -453,7 +453,9 @@ def fit_torque_limit(
     order = np.argsort(points.speed_mps, kind="stable")
     fits = {k: _fit_k(points, order, k) for k in candidates}
     table = [{"n_lines": k, "chi_square": f.chi2, **_information(f.chi2, n, k)} for k, f in fits.items()]
-    chosen = min(table, key=lambda row: (row[criterion], row["n_lines"]))["n_lines"]
+    # a line through fewer than two points is not determined: such a K is no candidate of its own
+    identified = [row for row in table if all(c is not None for c in fits[row["n_lines"]].covs)] or table
+    chosen = min(identified, key=lambda row: (row[criterion], row["n_lines"]))["n_lines"]
     return _result(points, order, fits[chosen], torque_max_nm, criterion, table, auto=len(candidates) > 1)
 
 
@@ -522,8 +524,55 @@ def _result(points, order, fit: _LinesFit, torque_max_nm, criterion, table, *, a
         "breakpoints_mps": [x for nm, x, _ in derived if nm.startswith("breakpoint")], "zero_torque_speed_mps": v0,
         "selection": table, "steady_points": steady.to_dict(orient="records"),
     }
+    checks = torque_limit_checks(points, order, m, b, resid, quality, theta_cov if known else None)
     return FitResult("torque_limit", values, stderr, correlation_from_covariance(cov), resid, quality, extra,
-                     message=f"{k} line(s) fitted to {n} steady points", warnings=warnings)
+                     message=f"{k} line(s) fitted to {n} steady points", warnings=warnings, checks=checks)
+
+
+#: largest reduced chi-square (residuals against the segments' own spread)
+REDUCED_CHI2_LIMIT = 10.0
+#: largest RMS error in multiples of the noise estimated from the points (no spreads given)
+RMS_NOISE_LIMIT = 5.0
+#: fewest residual runs along the speed (z score)
+RUNS_Z_LIMIT = -3.0
+
+
+def torque_limit_checks(points: SteadyPoints, order: np.ndarray, m: np.ndarray, b: np.ndarray, resid: np.ndarray,
+                        quality: dict, cov: np.ndarray | None) -> list:
+    """Self-checks of the torque-limit lines (thesis §5.2.4).
+
+    ``slope_<i>_negative`` and ``intercept_<i>_positive``: each line of the limit curve loses
+    torque with speed from a positive torque at standstill (a positive slope is a load read with
+    the wrong sign or a mixed-up column); ``covariance_nonsingular``; fit quality:
+    ``reduced_chi_square`` against the segments' own spread when the points carry one, else
+    ``rms_vs_noise`` against the noise estimated from the points; ``residual_runs`` along speed.
+    """
+    from ecobench.checks import at_most, holds
+    from ecobench.fit.selfchecks import covariance_check, difference_noise, noise_ratio_check, runs_check
+
+    checks = []
+    for g, (mg, bg) in enumerate(zip(m, b), start=1):
+        checks.append(holds(f"slope_{g}_negative", bool(mg < 0), value=float(mg), limit="< 0",
+                            message=f"line {g} gains torque with speed ({mg:.4g} Nm per m/s): the limit curve falls with speed; "
+                                    "check the sign of the load column and the brake model, or fit fewer lines"))
+        checks.append(holds(f"intercept_{g}_positive", bool(bg > 0), value=float(bg), limit="> 0",
+                            message=f"line {g} meets zero speed at {bg:.4g} Nm, not a positive torque; check the load column "
+                                    "and the brake model"))
+    # the lines' own parameters (the derived breakpoints are functions of them, singular by construction)
+    checks.append(covariance_check(cov, what="torque-limit lines (a line with fewer than 3 points, too many --lines?)"))
+    v, T = points.speed_mps[order], points.torque_nm[order]
+    rms = quality["rms_error_nm"]
+    if np.any(points.torque_sd_nm > 0) and quality["reduced_chi_square"] is not None:
+        rc = float(quality["reduced_chi_square"])
+        checks.append(at_most("reduced_chi_square", rc, REDUCED_CHI2_LIMIT,
+                              f"the lines miss the points by {np.sqrt(rc):.3g} times their own spread: the envelope does not follow "
+                              "the data (more --lines, or segments from different tests mixed)"))
+    elif v.size >= 6:
+        noise = max(difference_noise(T, v), 0.005 * float(np.ptp(T)))
+        checks.append(noise_ratio_check(rms, noise, limit=RMS_NOISE_LIMIT, what="torque-limit lines", unit=" Nm"))
+    if v.size >= 8:
+        checks.append(runs_check(resid, v, what="torque-limit lines", limit=RUNS_Z_LIMIT))
+    return checks
 
 
 def _line_table(m, b, pieces, assign) -> list[dict]:

@@ -130,3 +130,31 @@ def test_bad_options_exit_2(cli, log_file, args, message):
 def test_torque_max_needed_without_params(cli, log_file):
     code, _, err = cli("fit-torque-limit", log_file)
     assert code == 2 and "--torque-max-nm" in err
+
+
+def test_logger_file_with_erpm_semicolons_and_own_names(cli, tmp_path):
+    frame = rotor_blocking_log(1)
+    ref = tmp_path / "ref.csv"
+    frame.to_csv(ref, index=False)
+    # a hub-motor controller's log: electrical rpm, ';' and decimal commas, its own column names
+    erpm = frame.speed_mps / 0.29 * 60 / (2 * np.pi) * 23
+    path = tmp_path / "vesc.csv"
+    rows = [f"{t:.3f};{e:.3f};{q:.4f}".replace(".", ",") for t, e, q in zip(frame.time_s, erpm, frame.torque_nm)]
+    path.write_text("t_s;ERPM;load_Nm\n" + "\n".join(rows) + "\n")
+    cols = ("--column", "time_s=t_s", "--column", "erpm=ERPM", "--column", "torque_nm=load_Nm")
+    a = cli.json("fit-torque-limit", path, "--torque-max-nm", "98", "--wheel-radius-m", "0.29", "--pole-pairs", "23", *cols)
+    b = cli.json("fit-torque-limit", ref, "--torque-max-nm", "98")
+    assert a["values"]["zero_torque_speed_mps"] == pytest.approx(b["values"]["zero_torque_speed_mps"], rel=1e-3)
+    code, _, err = cli("fit-torque-limit", path, "--torque-max-nm", "98", "--wheel-radius-m", "0.29", *cols)
+    assert code == 2 and "--pole-pairs" in err
+
+
+def test_failed_check_exits_1_and_writes_nothing(cli, tmp_path):
+    # a strongly bent limit curve forced onto one line
+    speed = np.linspace(1, 13, 24)
+    path = tmp_path / "points.csv"
+    path.write_text("speed_mps,torque_nm\n" + "\n".join(f"{v:.3f},{80 - 0.45 * v**2:.3f}" for v in speed) + "\n")
+    params = tmp_path / "p.toml"
+    code, _, err = cli("fit-torque-limit", path, "--torque-max-nm", "98", "--lines", "1", "--params", params)
+    assert code == 1 and not params.exists()
+    assert err.startswith("error: check rms_vs_noise failed") and err.count("\n") == 1

@@ -220,3 +220,49 @@ def test_swapped_speed_and_load_columns_are_flagged(seed):
     swapped = RotorBlockingLog(frame.time_s.to_numpy(), frame.torque_nm.to_numpy(), frame.speed_mps.to_numpy())
     result = fit_torque_limit_log(swapped, torque_max_nm=98.0)
     assert any("swapped" in w for w in result.warnings)
+
+
+# --- self-checks -------------------------------------------------------------------------------
+
+def _pts(speed, torque, sd=0.0):
+    n = len(speed)
+    return SteadyPoints(np.asarray(speed, float), np.asarray(torque, float), np.zeros(n), np.full(n, sd), np.ones(n),
+                        np.full(n, np.nan), np.full(n, np.nan))
+
+
+def _named(res):
+    return {c.name: c for c in res.checks}
+
+
+def test_synthetic_points_pass_every_check():
+    for seed in (1, 2, 3, 4):
+        f = steady_points(seed=seed)
+        pts = SteadyPoints(*(f[c].to_numpy() for c in ("speed_mps", "torque_nm", "speed_sd_mps", "torque_sd_nm")),
+                           np.ones(len(f)), np.full(len(f), np.nan), np.full(len(f), np.nan))
+        res = fit_torque_limit(pts, torque_max_nm=98.0)
+        assert res.passed, (seed, res.failed_check)
+
+
+def test_rising_line_and_negative_intercept_fail():
+    v = np.linspace(2, 12, 10)
+    checks = _named(fit_torque_limit(_pts(v, 20 + 3 * v), torque_max_nm=98.0, n_lines=1))
+    assert not checks["slope_1_negative"].passed and checks["intercept_1_positive"].passed
+    checks = _named(fit_torque_limit(_pts(v, -5 + 0.0 * v - 0.5 * v), torque_max_nm=98.0, n_lines=1))
+    assert checks["slope_1_negative"].passed and not checks["intercept_1_positive"].passed
+
+
+def test_one_line_through_a_curve_fails_quality_and_runs():
+    # a smooth, strongly bent limit fitted with one line, with and without segment spreads
+    v = np.linspace(1, 13, 24)
+    T = 80 - 0.45 * v**2
+    plain = _named(fit_torque_limit(_pts(v, T), torque_max_nm=98.0, n_lines=1))
+    assert not plain["rms_vs_noise"].passed and not plain["residual_runs"].passed
+    spread = _named(fit_torque_limit(_pts(v, T, sd=0.3), torque_max_nm=98.0, n_lines=1))
+    assert not spread["reduced_chi_square"].passed
+
+
+def test_line_through_too_few_points_fails_covariance():
+    v = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0])
+    T = np.array([60, 59, 58, 57, 56, 40, 30, 20, 10.0])
+    res = fit_torque_limit(_pts(v, T), torque_max_nm=98.0, n_lines=4)
+    assert not _named(res)["covariance_nonsingular"].passed
