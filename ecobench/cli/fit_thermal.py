@@ -8,7 +8,7 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from ecobench.cli.common import DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, emit, kv_table, require_writable
+from ecobench.cli.common import ColumnOpt, DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, emit, kv_table, raise_for_checks, require_writable
 from ecobench.errors import CheckFailed, InputError
 from ecobench.fit.result import FailedEstimate
 from ecobench.params.io import load_or_new, load_params, make_provenance, save_params, with_section
@@ -51,6 +51,7 @@ def command(
     constant_power: Annotated[float | None, typer.Option(help="Datasheet check: constant power (W) from ambient...")] = None,
     limit_c: Annotated[float | None, typer.Option(help="...against this maximum temperature (C); exit 1 when the peak exceeds it.")] = None,
     duration_s: Annotated[float | None, typer.Option(help="Duration of the datasheet check (default 10 x the slowest tau).")] = None,
+    column: ColumnOpt = None,
     plot: PlotOpt = None,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
@@ -65,8 +66,12 @@ def command(
         require_writable(plot, "plot")
         if params is not None and params.exists():
             load_params(params)  # refuse an invalid parameter set before doing any work
-        log = load_thermal_log(log_file, resistance_ohm=resistance_ohm, ambient_c=ambient_c)
-        other = load_thermal_log(validate, resistance_ohm=resistance_ohm, ambient_c=ambient_c) if validate is not None else None
+        from ecobench.data.tables import parse_column_options
+
+        columns = parse_column_options(column)
+        log = load_thermal_log(log_file, resistance_ohm=resistance_ohm, ambient_c=ambient_c, columns=columns)
+        other = (load_thermal_log(validate, resistance_ohm=resistance_ohm, ambient_c=ambient_c, columns=columns)
+                 if validate is not None else None)
         results = fit_thermal_log(
             log, node=node, validation=other, constant_power_w=constant_power, limit_c=limit_c, duration_s=duration_s,
             stages=stages, criterion=criterion, max_stages=max_stages, tau_min_s=tau_min_s, tau_max_s=tau_max_s,
@@ -75,6 +80,7 @@ def command(
         for res in results.values():
             if isinstance(res, FailedEstimate):
                 res.raise_for_failure(str(log_file))
+            raise_for_checks(res)
         single = len(results) == 1
         summary = next(iter(results.values())).summary() if single else {"nodes": {n: r.summary() for n, r in results.items()}}
         if params is not None:

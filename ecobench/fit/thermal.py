@@ -46,6 +46,8 @@ MAX_AUTO_STAGES = 4
 #: fewest samples per fitted parameter
 SAMPLES_PER_PARAMETER = 10
 CRITERIA = ("bic", "aic")
+#: a stage whose resistance is below this fraction of the total carries no heat
+ZERO_STAGE_FRACTION = 1e-6
 
 
 def _params_from(r: np.ndarray, tau: np.ndarray, rise0: float, tau_min: float, tau_max: float) -> lmfit.Parameters:
@@ -285,7 +287,13 @@ def fit_foster(
             break  # the criterion got worse: a further stage will not pay for itself either
     if not fits:
         return FailedEstimate("thermal", "no stage count could be fitted", cause="fit")
-    n = min(fits, key=lambda k: (getattr(fits[k], criterion), k))
+    # an order with a stage of (nearly) zero resistance is a smaller order in disguise: not a candidate
+    def carries_heat(k: int) -> bool:
+        r = _unpack(fits[k].params.valuesdict(), k, data.tau_min)[0]
+        return bool(np.all(r >= ZERO_STAGE_FRACTION * r.sum()))
+
+    candidates = [k for k in fits if carries_heat(k)] or list(fits)
+    n = min(candidates, key=lambda k: (getattr(fits[k], criterion), k))
     if n - 1 in fits:  # fitted to a loose tolerance for the comparison: refine the winner
         fits[n] = _minimise(data, n, fits[n].params)
     return _result(data, fits[n], n, table, criterion, bootstrap, seed, node)
@@ -345,7 +353,49 @@ def _result(data: _Data, out, n: int, table: list, criterion: str, bootstrap: in
     }
     return FitResult(kind="thermal", values=vals, stderr=stderr, correlation=correlation_from_covariance(cov),
                      residuals=resid, quality=quality, extra=extra, warnings=warnings,
-                     message="fit converged" if out.success else f"fit stopped: {out.message}")
+                     message="fit converged" if out.success else f"fit stopped: {out.message}",
+                     checks=thermal_checks(data, r, tau, resid, getattr(out, "covar", None), quality["noise_estimate_k"]))
+
+
+#: largest RMS error in multiples of the noise estimated from the log (sample-to-sample spread)
+RMS_NOISE_LIMIT = 3.0
+#: fewest residual runs along time (z score); logs have thousands of samples
+RUNS_Z_LIMIT = -4.0
+#: a time constant this close to an end of the search range (ratio) is on it
+EDGE_RATIO = 1.02
+
+
+def thermal_checks(data: _Data, r: np.ndarray, tau: np.ndarray, resid: np.ndarray, cov, noise_k: float) -> list:
+    """Self-checks of a Foster network fit (thesis §3.3).
+
+    ``tau_fastest_s_within_sampling`` / ``tau_slowest_s_within_log``: the time constants lie
+    inside what the log resolves (not on the search range's ends: half the sample period and
+    the log's duration); ``resistance_<i>_nonzero``: every stage carries heat (a zero stage means
+    fewer stages describe the log); ``covariance_nonsingular``; ``rms_vs_noise`` (against the
+    sample-to-sample noise of the log); ``residual_runs`` along time.
+    """
+    from ecobench.checks import at_least, at_most
+    from ecobench.fit.selfchecks import covariance_check, noise_ratio_check, runs_check
+
+    checks = [
+        at_least("tau_fastest_s_within_sampling", float(tau[0]), EDGE_RATIO * data.tau_min,
+                 f"the fastest time constant {tau[0]:.4g} s sits on the bottom of the range ({data.tau_min:g} s): faster than "
+                 "the sampling resolves; sample faster or fit fewer stages"),
+        at_most("tau_slowest_s_within_log", float(tau[-1]), data.tau_max / EDGE_RATIO,
+                f"the slowest time constant {tau[-1]:.4g} s sits on the top of the range ({data.tau_max:g} s): the log is too "
+                "short to see it settle; record longer (until the temperature levels off)"),
+    ]
+    total = float(r.sum())
+    for i, ri in enumerate(r, start=1):
+        checks.append(at_least(f"resistance_{i}_nonzero", float(ri), ZERO_STAGE_FRACTION * total,
+                               f"stage {i} has (nearly) zero resistance ({ri:.3g} K/W): fewer stages describe this log "
+                               "(--stages auto)"))
+    # the fitted parameters' own covariance (R, C and the totals derive from them)
+    checks.append(covariance_check(cov, what="thermal network"))
+    rms = float(np.sqrt(np.mean(resid**2)))
+    checks.append(noise_ratio_check(rms, max(noise_k, 1e-3), limit=RMS_NOISE_LIMIT, what="thermal network", unit=" K"))
+    checks.append(runs_check(resid, data.time_s, what="thermal network", limit=RUNS_Z_LIMIT, negligible=max(noise_k, 1e-3)))
+    return checks
 
 
 def _edge_warnings(r: np.ndarray, tau: np.ndarray, data: _Data) -> list[str]:

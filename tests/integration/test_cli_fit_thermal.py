@@ -157,3 +157,28 @@ def test_current_column_needs_resistance(cli, tmp_path, seed):
     assert code == 2 and "--resistance-ohm" in err
     out = cli.json("fit-thermal", path, "--resistance-ohm", "0.02")
     assert out["values"]["total_resistance_k_per_w"] == pytest.approx(0.85, rel=0.02)
+
+
+def test_tab_separated_logger_file_with_its_own_names(cli, tmp_path, seed):
+    frame = training_log(INVERTER_TRUTH, seed=seed)
+    ref = tmp_path / "ref.csv"
+    frame.to_csv(ref, index=False)
+    path = tmp_path / "logger.tsv"
+    rows = [f"{t:.3f}\t{p:.3f}\t{x:.4f}\t{a:.2f}".replace(".", ",")
+            for t, p, x, a in zip(frame.time_s, frame.power_w, frame.temperature_c, frame.ambient_c)]
+    path.write_text("Zeit [s]\tP [W]\tT_igbt\tT_amb\n" + "\n".join(rows) + "\n")
+    cols = ("--column", "time_s=Zeit [s]", "--column", "power_w=P [W]", "--column", "temperature_c=T_igbt",
+            "--column", "ambient_c=T_amb")
+    a = cli.json("fit-thermal", path, *cols, "--stages", "3")
+    b = cli.json("fit-thermal", ref, "--stages", "3")
+    assert a["values"]["total_resistance_k_per_w"] == pytest.approx(b["values"]["total_resistance_k_per_w"], rel=1e-4)
+
+
+def test_failed_check_exits_1_and_writes_nothing(cli, tmp_path):
+    truth = {"resistances_k_per_w": [0.5], "taus_s": [200.0], "dt_s": 2.0, "n_samples": 2000, "power_w": 30.0}
+    path = tmp_path / "log.csv"
+    training_log(truth, seed=1).to_csv(path, index=False)
+    params = tmp_path / "p.toml"
+    code, _, err = cli("fit-thermal", path, "--stages", "4", "-c", "inverter", "--params", params)
+    assert code == 1 and not params.exists()
+    assert err.startswith("error: check resistance_4_nonzero failed") and err.count("\n") == 1

@@ -245,3 +245,36 @@ def test_over_ordered_fit_warns_and_the_table_stays_valid(seed):
     stages = with_section(ParameterSet(), "thermal.x", section).thermal["x"].stages
     assert len(stages) in (1, 2, 3, 4)
     assert sum(s.resistance_k_per_w for s in stages) == pytest.approx(0.5, rel=1e-3)
+
+
+# --- self-checks -------------------------------------------------------------------------------
+
+def _failed(res):
+    return {c.name for c in res.checks if not c.passed}
+
+
+@pytest.mark.parametrize("truth", [INVERTER_TRUTH, BATTERY_TRUTH], ids=["inverter", "battery"])
+def test_bench_logs_pass_every_check(truth, seed):
+    res = _fit(training_log(truth, seed=seed))
+    assert res.passed, res.failed_check
+
+
+def test_log_too_short_for_the_slowest_stage_fails():
+    truth = {"resistances_k_per_w": [0.2, 0.5], "taus_s": [20.0, 3000.0], "dt_s": 1.0, "n_samples": 1000, "power_w": 30.0}
+    assert "tau_slowest_s_within_log" in _failed(_fit(training_log(truth, seed=1), stages=2))
+
+
+def test_stage_faster_than_the_sampling_fails():
+    truth = {"resistances_k_per_w": [0.3, 0.5], "taus_s": [0.2, 300.0], "dt_s": 2.0, "n_samples": 1500, "power_w": 30.0}
+    assert "tau_fastest_s_within_sampling" in _failed(_fit(training_log(truth, seed=1), stages=2))
+
+
+def test_over_ordered_fit_fails_zero_stage_and_covariance():
+    truth = {"resistances_k_per_w": [0.5], "taus_s": [200.0], "dt_s": 2.0, "n_samples": 2000, "power_w": 30.0}
+    failed = _failed(_fit(training_log(truth, seed=1), stages=4))
+    assert {"resistance_4_nonzero", "covariance_nonsingular"} <= failed
+
+
+def test_under_ordered_fit_fails_quality_and_runs():
+    truth = {"resistances_k_per_w": [0.3, 0.5], "taus_s": [10.0, 500.0], "dt_s": 1.0, "n_samples": 4000, "power_w": 30.0}
+    assert {"rms_vs_noise", "residual_runs"} <= _failed(_fit(training_log(truth, seed=1), stages=1))
