@@ -272,8 +272,30 @@ def sensitivity_sweep(
                "error_definition": "mean over samples of 100|model-ref|/max(|ref|, 0.1 max|ref|); combined = weighted mean of vx, vy, yaw",
                "horizon_definition": f"time from the start until the running mean yaw error first exceeds {HORIZON_ERROR_PCT:g} %"},
         warnings=warnings,
+        checks=sensitivity_checks(best),
         curves=curves | {"running_yaw_error_pct": {"time_s": runs[0].time_s[1:] - runs[0].time_s[0], "a_priori": run_first[:, 0], "one_at_a_time": run_first[:, 1], "tuned": run_tuned}},
     )
+
+
+def sensitivity_checks(best: dict) -> list:
+    """Self-checks of the tuned coefficients (thesis §3.4, Table 3.9).
+
+    ``cf1_positive`` / ``cr1_positive``: the lateral model's cornering stiffnesses are > 0;
+    ``cf2_nonnegative`` / ``cr2_nonnegative``: its camber coefficients are >= 0 (a swept range
+    may reach below). A minimum at the end of a swept range stays a warning: on the shipped
+    reference runs the Table 3.9 range of ``cr1`` ends while the error still falls slowly, and
+    the value written is then the best set simulated, not an extrapolation.
+    """
+    from ecobench.checks import at_least
+
+    checks = []
+    for name in ("cf1", "cr1"):
+        checks.append(at_least(f"{name}_positive", float(best[name]), 1e-9, f"{name} = {best[name]:g}: a cornering stiffness must be > 0; "
+                               "sweep a range of positive values"))
+    for name in ("cf2", "cr2"):
+        checks.append(at_least(f"{name}_nonnegative", float(best[name]), 0.0, f"{name} = {best[name]:g}: a camber coefficient must be >= 0; "
+                               "sweep a range of values >= 0"))
+    return checks
 
 
 def _sweep_warnings(runs: list[ReferenceRun], table: list[dict], n_sims: int, n_div: int, apr: dict, oat: dict) -> list[str]:

@@ -364,3 +364,19 @@ def test_camber_bound_is_checked():
     fy = magic_formula_fy(alpha, fz, 12.0, 1.4, 1.1, 0.2) + 40.0 * fz * gamma
     checks = _named(fit_pacejka(ForceSlip(alpha, gamma, fz, fy), 1500.0))
     assert not checks["camber_per_n_off_bound"].passed
+
+
+def test_sensitivity_sign_checks():
+    from ecobench.fit.tyre_sensitivity import sensitivity_checks
+
+    apr = {"cf1": 14900.0, "cr1": 27296.0, "cf2": 927.0, "cr2": 800.0}
+    assert all(c.passed for c in sensitivity_checks(apr))
+    for name, bad in (("cf1", 0.0), ("cr1", -1.0), ("cf2", -5.0), ("cr2", -0.1)):
+        failed = [c.name for c in sensitivity_checks(apr | {name: bad}) if not c.passed]
+        assert failed == [f"{name}_positive" if name.endswith("1") else f"{name}_nonnegative"]
+
+
+def test_shipped_reference_sweep_passes_its_checks(vehicle, tmp_path):
+    run = load_reference(_short_reference(tmp_path, "reference_variable", seconds=40.0))
+    res = sensitivity_sweep(vehicle, run, A_PRIORI, COARSE)
+    assert res.passed, res.failed_check
