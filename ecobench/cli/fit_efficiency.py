@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 from rich.markup import escape
 
-from ecobench.cli.common import DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, emit, kv_table, require_writable
+from ecobench.cli.common import ColumnOpt, DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, emit, kv_table, raise_for_checks, require_writable
 from ecobench.errors import CheckFailed, InputError
 from ecobench.fit.result import FailedEstimate
 
@@ -64,6 +64,7 @@ def command(
     gear_ratio: Annotated[float, typer.Option(help="Motor turns per wheel turn for --cycle and road-speed traces (1: hub motor).")] = 1.0,
     operating_points: Annotated[Path | None, typer.Option(help="Trace CSV (speed_rpm or speed_mps, torque_nm) for error analysis (c).")] = None,
     max_rms: Annotated[float | None, typer.Option(help="Exit 1 when the RMS error over the map (a) is above this (percentage points).")] = None,
+    column: ColumnOpt = None,
     plot: PlotOpt = None,
     samples_out: Annotated[Path | None, typer.Option(help="Write the map's feasible points as a tidy CSV (speed_rpm, torque_nm, efficiency_pct).")] = None,
     overlay: Annotated[Path | None, typer.Option(help="Pictures: write the picture with what was read and the fitted contours (PNG).")] = None,
@@ -82,6 +83,7 @@ def command(
     with cli_errors(debug):
         from ecobench.data.efficiency_map import apply_envelope, detect_format, load_efficiency_map, map_from_image, tidy_csv_text
         from ecobench.fit.efficiency import FitOptions, efficiency_section, fit_efficiency_map, model_pct
+        from ecobench.data.tables import parse_column_options
         from ecobench.params.io import load_params, make_provenance
 
         for path, what in ((plot, "plot"), (samples_out, "samples CSV"), (overlay, "overlay")):
@@ -95,7 +97,8 @@ def command(
             raise InputError("--cycle needs --params FILE with a [vehicle] table (torque comes from the longitudinal model)")
         if route is not None and cycle is None:
             raise InputError("--route gives the grade along --cycle; give --cycle too")
-        kind = fmt if fmt != "auto" else detect_format(data, (speed_col, torque_col, efficiency_col))
+        columns = parse_column_options(column)
+        kind = fmt if fmt != "auto" else detect_format(data, (speed_col, torque_col, efficiency_col, *columns.values()))
         image_opts = {"speed_range": speed_range, "torque_range": torque_range, "colorbar_range": colorbar_range,
                       "plot_box": plot_box, "colorbar_box": colorbar_box, "speed_ref": speed_ref,
                       "torque_ref": torque_ref, "levels": _levels(levels)}
@@ -111,7 +114,8 @@ def command(
             emap = load_efficiency_map(data, fmt=kind, rows=rows, speed_col=speed_col, torque_col=torque_col,
                                        efficiency_col=efficiency_col, speed_unit=speed_unit,
                                        efficiency_unit=efficiency_unit, mat_vars=_mat_vars(mat_vars),
-                                       drop_zero_axes=drop_zero_axes, blank_values=tuple(blank_value or ()))
+                                       drop_zero_axes=drop_zero_axes, blank_values=tuple(blank_value or ()),
+                                       columns=columns)
         if envelope is not None:
             emap = apply_envelope(emap, envelope, envelope_factor)
         cycle_points, trace_points = _operating_points(cycle, route, operating_points, vehicle, gear_ratio)
@@ -120,6 +124,7 @@ def command(
                                     trace_name=str(operating_points) if operating_points is not None else None)
         if isinstance(result, FailedEstimate):
             result.raise_for_failure(str(data))
+        raise_for_checks(result)
         summary = result.summary()
         if extraction is not None:
             summary["image"] = extraction.summary()

@@ -32,6 +32,7 @@ import io
 import math
 import os
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,7 +40,7 @@ import numpy as np
 import pandas as pd
 
 from ecobench.data.files import atomic_write_text
-from ecobench.data.tables import numeric_column, pick_column, read_table, read_text, sniff_format
+from ecobench.data.tables import is_stdin, numeric_column, pick_column, read_table, read_text, sniff_format
 from ecobench.errors import InputError
 
 RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
@@ -327,10 +328,7 @@ def _efficiency_unit_from_name(name: str) -> str:
 
 
 def _first_line(path: Path) -> str:
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a text file (expected a CSV table, a .mat file or an image)") from None
+    text = read_text(path, what="a CSV table, a .mat file or an image")
     for line in text.splitlines():
         if line.strip() and not line.lstrip().startswith("#"):
             return line
@@ -354,7 +352,7 @@ def detect_format(path: str | os.PathLike, columns: tuple[str | None, ...] = ())
         Missing file, or a CSV whose header is neither tidy columns nor a numeric axis.
     """
     p = Path(path)
-    if not p.exists():
+    if not is_stdin(path) and not p.exists():
         raise InputError(f"{p}: file not found")
     if p.is_dir():
         raise InputError(f"{p}: is a folder, expected an efficiency map file")
@@ -367,8 +365,8 @@ def detect_format(path: str | os.PathLike, columns: tuple[str | None, ...] = ())
         raise InputError(f"{p}: spreadsheet files are not read; save the sheet as CSV (comma-separated)")
     first = _first_line(p)
     try:
-        sep, decimal = sniff_format(p.read_text(encoding="utf-8-sig"))
-    except (InputError, UnicodeDecodeError):
+        sep, decimal = sniff_format(read_text(path))
+    except InputError:
         sep, decimal = ",", "."
     header = [c.strip().replace(",", ".") if decimal == "," else c.strip() for c in next(csv.reader([first], delimiter=sep))]
     names = {*TIDY_SPEED, *TIDY_TORQUE, *TIDY_EFFICIENCY, *(c for c in columns if c)}
@@ -401,6 +399,7 @@ def load_efficiency_map(
     mat_vars: tuple[str, str, str] | None = None,
     drop_zero_axes: bool | None = None,
     blank_values: tuple[float, ...] = (),
+    columns: Mapping[str, str] | None = None,
 ) -> EfficiencyMap:
     """Read an efficiency map file (tidy CSV, grid CSV or ADVISOR ``.mat``).
 
@@ -422,6 +421,9 @@ def load_efficiency_map(
     blank_values
         Efficiency values that mark infeasible points in this file (exports that write 0 or -1
         outside the torque limit instead of leaving the cell blank).
+    columns
+        Tidy CSV: ``{KEY: NAME}``, the canonical column (``speed_rpm``, ``speed_rad_s``,
+        ``torque_nm``, ``efficiency_pct``...) -> its name in this file.
 
     Raises
     ------
@@ -434,7 +436,7 @@ def load_efficiency_map(
     if rows is not None and rows not in ("speed", "torque"):
         raise InputError(f"--rows {rows}: expected 'speed' or 'torque'")
     if fmt == "auto":
-        fmt = detect_format(path, (speed_col, torque_col, efficiency_col))
+        fmt = detect_format(path, (speed_col, torque_col, efficiency_col, *(columns or {}).values()))
     if fmt == "image":
         raise InputError(f"{path}: images are read through ecobench.data.map_image (ecobench fit-efficiency does it)")
     if fmt == "mat":
@@ -446,7 +448,7 @@ def load_efficiency_map(
         advisor = emap.format == "grid-advisor"
     else:
         emap = read_tidy(path, speed_col=speed_col, torque_col=torque_col, efficiency_col=efficiency_col,
-                         speed_unit=speed_unit, efficiency_unit=efficiency_unit, blank=blank_values)
+                         speed_unit=speed_unit, efficiency_unit=efficiency_unit, blank=blank_values, columns=columns)
         advisor = False
     if drop_zero_axes is None:
         drop_zero_axes = advisor
@@ -478,10 +480,11 @@ def read_tidy(
     speed_unit: str | None = None,
     efficiency_unit: str = "auto",
     blank: tuple[float, ...] = (),
+    columns: Mapping[str, str] | None = None,
 ) -> EfficiencyMap:
     """Read a tidy CSV (one row per point); NaN or blank efficiency (or a ``blank`` value) marks
-    an infeasible point."""
-    frame = read_table(path, min_rows=1)
+    an infeasible point. ``columns`` maps canonical names to the file's (:func:`read_table`)."""
+    frame = read_table(path, min_rows=1, columns=columns)
     notes: list[str] = []
     guessed = guess_columns(frame.columns)
     standard = {"speed": TIDY_SPEED, "torque": TIDY_TORQUE, "efficiency": TIDY_EFFICIENCY}
@@ -498,7 +501,7 @@ def read_tidy(
     s_name = pick_column(frame, chosen["speed"], what="motor speed")
     t_name = pick_column(frame, chosen["torque"], what="torque")
     e_name = pick_column(frame, chosen["efficiency"], what="efficiency")
-    where = str(path)
+    where = frame.attrs["path"]
     speed_raw = numeric_column(frame, s_name)
     torque = numeric_column(frame, t_name)
     eta_raw = numeric_column(frame, e_name, allow_nan=True)
@@ -578,9 +581,9 @@ def read_grid(
         label and no ``rows``), impossible efficiencies.
     """
     p = Path(path)
-    if not p.exists():
+    if not is_stdin(path) and not p.exists():
         raise InputError(f"{p}: file not found")
-    where = str(p)
+    where = "stdin" if is_stdin(path) else str(p)
     table, decimal = _grid_rows(p)
     header = [c.strip() for c in table[0]]
     while header and header[-1] == "":

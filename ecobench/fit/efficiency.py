@@ -502,6 +502,7 @@ def fit_efficiency_map(
             result.warnings.append(f"no {key.replace('_', ' ')} point lies on the map in the {options.region} region")
     result.extra["error_analysis"] = analysis
     result.extra["map"] = emap.summary()
+    result.checks += efficiency_checks(result, emap, options)
     result.warnings[:0] = list(emap.warnings)
     return result
 
@@ -532,3 +533,61 @@ def efficiency_section(result: FitResult) -> dict:
         np.fill_diagonal(corr, 1.0)
         section["correlation"] = [[round(float(x), 6) for x in row] for row in corr]
     return section
+
+
+# ---------------------------------------------------------------------------------------------
+# self-checks of a fit to a table (a picture's own checks are made where it is read)
+
+#: a centre this close (in scaled units) to the lmfit box of the nonlinear fit is on it
+CENTRE_BOUND_SCALED = 2.5 - 1e-6
+#: least fall of the surface across half the fitted spread of an axis (percentage points)
+MIN_CURVATURE_DROP_PCT = 0.01
+
+
+def efficiency_checks(result: FitResult, emap: EfficiencyMap, options: FitOptions) -> list:
+    """Self-checks of the paraboloid fitted to a map table (thesis eq. 3.6, ``docs/method.md``).
+
+    ``b0_pct_below_100``: the peak efficiency is < 100 % (on the fit's bound of 100 % the
+    data are not percent, or the map is not an efficiency); ``b1_per_rpm2_off_bound`` and
+    ``b2_per_nm2_off_bound``: the surface curves down along both axes (0 is the bound: the
+    map does not fall away from its best point along that axis in the fitted window);
+    ``speed_center_rpm_off_bound`` / ``torque_center_nm_off_bound`` (nonlinear method): the
+    centre is not pinned on the search box; ``r_squared_positive``: the surface explains more than the mean.
+    A paraboloid is an approximation of a real map (R^2 0.4-0.9 on the shipped maps), so the
+    fit quality is held only to beating the mean. Pictures of maps are left to their reader.
+    """
+    from ecobench.checks import at_least, at_most, holds
+
+    if str(getattr(emap, "format", "")).startswith("image"):
+        return []
+    v = result.values
+    speed, torque, eta = _arrays(emap, None, None)
+    mask, torque_fit, _ = select_points(speed, torque, eta, options)
+    n0, sn, t0, st = _scales(speed[mask], torque_fit[mask])
+    # how far the surface falls across half the fitted spread of each axis (percentage points)
+    drop_s = v["b1_per_rpm2"] * (np.ptp(speed[mask]) / 2) ** 2
+    drop_t = v["b2_per_nm2"] * (np.ptp(torque_fit[mask]) / 2) ** 2
+    checks = [
+        at_most("b0_pct_below_100", v["b0_pct"], 100.0 - 1e-6,
+                f"peak efficiency {v['b0_pct']:.4g} % on the 100 % bound: check the efficiency unit (`efficiency_unit`) "
+                "and that the table is an efficiency map"),
+        at_least("b1_per_rpm2_off_bound", float(drop_s), MIN_CURVATURE_DROP_PCT,
+                 f"the surface falls {drop_s:.3g} percentage points across the fitted speeds (b1 on its bound 0): the map "
+                 "does not fall away from a best speed there; widen the speed window or check the speed axis"),
+        at_least("b2_per_nm2_off_bound", float(drop_t), MIN_CURVATURE_DROP_PCT,
+                 f"the surface falls {drop_t:.3g} percentage points across the fitted torques (b2 on its bound 0): the map "
+                 "does not fall away from a best torque there; widen the torque window or check the torque axis and region"),
+    ]
+    if options.method == "nonlinear":
+        for name, centre, mid, scale in (("speed_center_rpm", v["speed_center_rpm"], n0, sn),
+                                         ("torque_center_nm", v["torque_center_nm"], t0, st)):
+            scaled = (centre - mid) / scale if scale > 0 else 0.0
+            checks.append(holds(f"{name}_off_bound", abs(scaled) < CENTRE_BOUND_SCALED, value=float(centre),
+                                limit=[float(mid - 2.5 * scale), float(mid + 2.5 * scale)],
+                                message=f"{name} = {centre:.4g} ended on the edge of its search range: the best point lies "
+                                        "outside the fitted data; give a map that contains the efficiency peak"))
+    r2 = result.quality.get("r_squared")
+    checks.append(at_least("r_squared_positive", float(r2) if r2 is not None else float("nan"), 1e-6,
+                           "the paraboloid explains less than the mean efficiency: the map is not a single-peaked island "
+                           "(check the axes, units and region)"))
+    return checks

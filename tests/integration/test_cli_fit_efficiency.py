@@ -226,10 +226,11 @@ def test_blank_value_option(cli, tmp_path, seed):
     emap = map_from_samples(loss_model_map(seed), source="x")
     path = tmp_path / "zeros.csv"
     path.write_text(grid_csv_zero_filled(emap))
-    zeros = cli.json("fit-efficiency", path)
-    assert any("--blank-value 0" in w for w in zeros["warnings"])
+    # the zeros read as efficiencies pull the paraboloid onto its 100 % bound: no estimate
+    code, _, err = cli("fit-efficiency", path)
+    assert code == 1 and err.startswith("error: check b0_pct_below_100 failed")
     blank = cli.json("fit-efficiency", path, "--blank-value", "0")
-    assert blank["quality"]["n_fitted"] == emap.n_feasible < zeros["quality"]["n_fitted"]
+    assert blank["quality"]["n_fitted"] == emap.n_feasible < emap.speed_rpm.size
 
 
 def grid_csv_zero_filled(emap) -> str:
@@ -245,3 +246,48 @@ def test_gear_ratio_brings_a_car_motor_map_onto_the_cycle(cli, shared_data, para
     geared = cli.json("fit-efficiency", path, "--params", params, "--cycle", "wmtc", "--gear-ratio", "8")
     assert hub["error_analysis"]["cycle"]["n_points"] == 0 and any("no cycle point" in w for w in hub["warnings"])
     assert geared["error_analysis"]["cycle"]["n_points"] > 500
+
+
+# --- other loggers' tables, stdin, failed checks ---------------------------------------------------
+
+def _hand_table(sep=",", decimal="."):
+    """A tidy table written by hand (not by the project's map generator): a single-peaked island."""
+    import numpy as np
+
+    n, t = np.meshgrid(np.linspace(50, 450, 17), np.linspace(5, 95, 10))
+    eta = 92 - 1e-4 * (n - 260) ** 2 - 2e-3 * (t - 45) ** 2
+    rows = [sep.join(f"{x:.4f}".replace(".", decimal) for x in row) for row in zip(n.ravel(), t.ravel(), eta.ravel())]
+    return f"n [rpm]{sep}M [Nm]{sep}eta [%]\n" + "\n".join(rows) + "\n"
+
+
+COLS = ("--column", "speed_rpm=n [rpm]", "--column", "torque_nm=M [Nm]", "--column", "efficiency_pct=eta [%]")
+
+
+def test_semicolon_decimal_comma_table_with_column_mapping(cli, tmp_path):
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    a.write_text(_hand_table(";", ","))
+    b.write_text(_hand_table())
+    ra = cli.json("fit-efficiency", a, *COLS)
+    rb = cli.json("fit-efficiency", b, *COLS)
+    assert ra["values"] == pytest.approx(rb["values"], rel=1e-9)
+    assert ra["values"]["speed_center_rpm"] == pytest.approx(260, abs=1)
+
+
+def test_table_from_stdin(cli):
+    result = cli.runner.invoke(cli.app, ["fit-efficiency", "-", "--format", "tidy", *COLS, "--json"], input=_hand_table("\t"),
+                               catch_exceptions=False)
+    assert result.exit_code == 0, result.stderr
+    assert json.loads(result.stdout)["values"]["torque_center_nm"] == pytest.approx(45, abs=1)
+
+
+def test_failed_check_exits_1_and_writes_nothing(cli, tmp_path):
+    import numpy as np
+
+    n, t = np.meshgrid(np.linspace(50, 450, 17), np.linspace(5, 95, 10))
+    path = tmp_path / "flat.csv"
+    rows = [f"{a},{b},{90 - 3e-3 * (b - 50) ** 2:.4f}" for a, b in zip(n.ravel(), t.ravel())]
+    path.write_text("speed_rpm,torque_nm,efficiency_pct\n" + "\n".join(rows) + "\n")
+    params = tmp_path / "p.toml"
+    code, _, err = cli("fit-efficiency", path, "--params", params)
+    assert code == 1 and not params.exists()
+    assert err.startswith("error: check b1_per_rpm2_off_bound failed") and err.count("\n") == 1

@@ -3,6 +3,8 @@ loss-model map, selection, failures, error analysis and the cycle operating poin
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -340,3 +342,44 @@ def test_gear_ratio_scales_motor_speed_and_torque():
     np.testing.assert_allclose(geared.torque_nm * geared.speed_rpm, hub.torque_nm * hub.speed_rpm)
     with pytest.raises(InputError, match="gear-ratio"):
         cycle_operating_points(load_cycle("ece-15"), veh, gear_ratio=0.0)
+
+
+# --- self-checks of fits to tables ---------------------------------------------------------------
+
+def _table_fit(tmp_path, eta_of, **options):
+    """A hand-made tidy table on a 17 x 10 grid (not the project's map generator)."""
+    from ecobench.data.efficiency_map import load_efficiency_map
+    from ecobench.fit.efficiency import FitOptions, fit_efficiency_map
+
+    n, t = np.meshgrid(np.linspace(50, 450, 17), np.linspace(5, 95, 10))
+    path = tmp_path / "map.csv"
+    pd.DataFrame({"speed_rpm": n.ravel(), "torque_nm": t.ravel(), "efficiency_pct": eta_of(n, t).ravel()}).to_csv(path, index=False)
+    res = fit_efficiency_map(load_efficiency_map(path), FitOptions(**options))
+    return {c.name for c in res.checks if not c.passed}
+
+
+def test_shipped_tables_pass_every_check():
+    from ecobench.data.efficiency_map import load_efficiency_map
+    from ecobench.fit.efficiency import FitOptions, fit_efficiency_map
+
+    root = Path(__file__).resolve().parents[2] / "datasets"
+    for path in [*sorted((root / "motor_maps").glob("*.csv")), root / "bench" / "efficiency_map_grid.csv"]:
+        for method in ("nonlinear", "centroid"):
+            res = fit_efficiency_map(load_efficiency_map(path), FitOptions(method=method))
+            assert res.passed, (path.name, method, res.failed_check)
+
+
+@pytest.mark.parametrize("case, eta_of, failed", [
+    ("plateau at 100 %", lambda n, t: np.minimum(100, 104 - 1e-4 * (n - 250) ** 2 - 2e-3 * (t - 50) ** 2), {"b0_pct_below_100"}),
+    ("flat along speed", lambda n, t: 90 - 3e-3 * (t - 50) ** 2 + 0 * n, {"b1_per_rpm2_off_bound"}),
+    ("peak speed far outside", lambda n, t: 95 - 3e-3 * (t - 50) ** 2 - 2e-6 * (n - 2000) ** 2, {"speed_center_rpm_off_bound"}),
+    ("peak torque far outside", lambda n, t: 95 - 1e-4 * (t - 400) ** 2 - 1e-4 * (n - 250) ** 2, {"torque_center_nm_off_bound"}),
+    ("a valley, not an island", lambda n, t: 70 + 1e-4 * (n - 250) ** 2 + 2e-3 * (t - 50) ** 2,
+     {"b1_per_rpm2_off_bound", "b2_per_nm2_off_bound", "r_squared_positive"}),
+])
+def test_tables_the_paraboloid_cannot_vouch_for(tmp_path, case, eta_of, failed):
+    assert _table_fit(tmp_path, eta_of) == failed
+
+
+def test_flat_torque_fails_on_the_centroid_method_too(tmp_path):
+    assert "b2_per_nm2_off_bound" in _table_fit(tmp_path, lambda n, t: 90 - 1e-4 * (n - 250) ** 2 + 0 * t, method="centroid")
