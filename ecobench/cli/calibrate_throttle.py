@@ -8,13 +8,15 @@ from typing import Annotated
 import typer
 from rich.markup import escape
 
-from ecobench.cli.common import (DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, finish, info, kv_table, render_checks,
+from ecobench.cli.common import (ColumnOpt, DebugOpt, JsonOpt, PlotOpt, PolePairsOpt, QuietOpt, cli_errors, finish, info, kv_table, render_checks,
                                  step_context, translate)
 
 HELP = """Fit the throttle voltage <-> wheel speed line from steady-state points (SPEC §7).
 
-DATA is a CSV with columns voltage_v and speed_mps (or speed_kmh, or speed_rpm with
---wheel-radius-m). The line is fitted robustly; the dead band (lowest voltage that moves the
+DATA is a CSV (or - for standard input) with columns voltage_v and speed_mps (or speed_kmh,
+or speed_rpm with --wheel-radius-m, or erpm with --pole-pairs and --wheel-radius-m); other
+names are mapped with --column KEY=NAME. A file with a time_s column is a time series, reduced
+to its steady points first. The line is fitted robustly; the dead band (lowest voltage that moves the
 motor) and the saturation voltage are found from the data. With --params the \\[throttle] table
 of that parameter set is written (other tables are kept).
 
@@ -32,6 +34,8 @@ def command(
     data: Annotated[Path | None, typer.Argument(help="CSV of steady-state points (voltage_v, speed_*).", show_default=False)] = None,
     params: Annotated[Path | None, typer.Option("--params", "-p", help="Parameter set to write \\[throttle] into (created if missing); with --inverse, the one to read.")] = None,
     wheel_radius_m: Annotated[float | None, typer.Option(help="Wheel radius to convert speed_rpm to m/s.")] = None,
+    column: ColumnOpt = None,
+    pole_pairs: PolePairsOpt = None,
     max_rms: Annotated[float | None, typer.Option(help="Exit 1 when the RMS speed error (m/s) is above this.")] = None,
     inverse_speed_mps: Annotated[float | None, typer.Option("--inverse", help="Print the voltage to command for this speed (m/s) and exit.")] = None,
     plot: PlotOpt = None,
@@ -40,9 +44,11 @@ def command(
     debug: DebugOpt = False,
 ) -> None:
     with cli_errors(debug):
+        from ecobench.data.tables import parse_column_options
         from ecobench.steps.calibrate_throttle import ThrottleInputs, run
 
-        inputs = ThrottleInputs(data=data, params=params, wheel_radius_m=wheel_radius_m, max_rms=max_rms,
+        inputs = ThrottleInputs(data=data, params=params, wheel_radius_m=wheel_radius_m, pole_pairs=pole_pairs,
+                                columns=parse_column_options(column), max_rms=max_rms,
                                 inverse_speed_mps=inverse_speed_mps, plot=plot)
         outcome = run(inputs, step_context(quiet))
         if inverse_speed_mps is not None:

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 from rich.markup import escape
 
-from ecobench.cli.common import (DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, finish, kv_table, render_checks,
+from ecobench.cli.common import (ColumnOpt, DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, finish, kv_table, render_checks,
                                  step_context, translate)
 
 HELP = (
@@ -74,17 +74,19 @@ def command(
     speed_ref: Annotated[Ref | None, typer.Option(help="Pictures: two x pixels and their speeds: PX VALUE PX VALUE.")] = None,
     torque_ref: Annotated[Ref | None, typer.Option(help="Pictures: two y pixels and their torques: PX VALUE PX VALUE.")] = None,
     levels_text: Annotated[str | None, typer.Option("--levels", help="Pictures without colour bar: iso-efficiency levels, e.g. \"80,84,88\".")] = None,
+    column: ColumnOpt = None,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
     debug: DebugOpt = False,
 ) -> None:
     with cli_errors(debug):
+        from ecobench.data.tables import parse_column_options
         from ecobench.steps.fit_efficiency import EfficiencyInputs, parse_levels, parse_mat_vars, run
 
         values = dict(locals())
         inputs = EfficiencyInputs(**{k: values[k] for k in INPUTS},
                                   mat_vars=parse_mat_vars(mat_vars_text), levels=parse_levels(levels_text),
-                                  blank_value=tuple(blank_value or ()))
+                                  blank_value=tuple(blank_value or ()), columns=parse_column_options(column))
         outcome = run(inputs, step_context(quiet))
         finish(outcome, as_json=json_out, quiet=quiet, render=lambda console: _render(console, outcome))
 

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 from rich.markup import escape
 
-from ecobench.cli.common import (DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, finish, kv_table, render_checks,
+from ecobench.cli.common import (ColumnOpt, DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, finish, kv_table, render_checks,
                                  step_context, translate)
 
 HELP = """Fit a Foster RC network to a temperature log (SPEC §5, thesis §3.3).
@@ -49,6 +49,7 @@ def command(
     constant_power: Annotated[float | None, typer.Option(help="Datasheet check: constant power (W) from ambient...")] = None,
     limit_c: Annotated[float | None, typer.Option(help="...against this maximum temperature (C); exit 1 when the peak exceeds it.")] = None,
     duration_s: Annotated[float | None, typer.Option(help="Duration of the datasheet check (default 10 x the slowest tau).")] = None,
+    column: ColumnOpt = None,
     plot: PlotOpt = None,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
@@ -58,7 +59,9 @@ def command(
         from ecobench.steps.fit_thermal import ThermalInputs, run
 
         values = dict(locals())
-        inputs = ThermalInputs(**{k: values[k] for k in INPUTS}, stages=_stages(stages))
+        from ecobench.data.tables import parse_column_options
+
+        inputs = ThermalInputs(**{k: values[k] for k in INPUTS}, stages=_stages(stages), columns=parse_column_options(column))
         outcome = run(inputs, step_context(quiet))
         finish(outcome, as_json=json_out, quiet=quiet, render=lambda console: _render(console, outcome))
 

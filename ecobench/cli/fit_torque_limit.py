@@ -9,7 +9,7 @@ import typer
 
 from rich.markup import escape
 
-from ecobench.cli.common import (DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, finish, kv_table, render_checks,
+from ecobench.cli.common import (ColumnOpt, DebugOpt, JsonOpt, PlotOpt, PolePairsOpt, QuietOpt, cli_errors, finish, kv_table, render_checks,
                                  step_context, translate)
 
 HELP = """Fit the torque-speed limit lines from a rotor-blocking bench log (SPEC §4, Table 5.2).
@@ -51,6 +51,8 @@ def command(
     eta_bat: Annotated[float | None, typer.Option(help="Mean battery efficiency for eq. 4.6 (fraction).")] = None,
     eta_inv: Annotated[float | None, typer.Option(help="Mean inverter efficiency for eq. 4.6 (fraction).")] = None,
     eta_mot: Annotated[float | None, typer.Option(help="Mean motor efficiency for eq. 4.6 (fraction).")] = None,
+    column: ColumnOpt = None,
+    pole_pairs: PolePairsOpt = None,
     plot: PlotOpt = None,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
@@ -60,13 +62,15 @@ def command(
         from ecobench.steps.fit_torque_limit import TorqueLimitInputs, run
 
         values = dict(locals())
-        inputs = TorqueLimitInputs(**{k: values[k] for k in INPUTS})
+        from ecobench.data.tables import parse_column_options
+
+        inputs = TorqueLimitInputs(**{k: values[k] for k in INPUTS}, columns=parse_column_options(column))
         outcome = run(inputs, step_context(quiet))
         finish(outcome, as_json=json_out, quiet=quiet, render=lambda console: _render(console, outcome))
 
 
 INPUTS = ("log", "params", "lines", "criterion", "torque_max_nm", "speed_max_mps", "wheel_radius_m", "torque_per_amp",
-          "friction_nm", "window_s", "min_duration_s", "power_max_w", "eta_bat", "eta_inv", "eta_mot", "plot")
+          "friction_nm", "window_s", "min_duration_s", "power_max_w", "eta_bat", "eta_inv", "eta_mot", "plot", "pole_pairs")
 
 
 def _render(console, outcome) -> None:

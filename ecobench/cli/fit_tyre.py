@@ -10,7 +10,7 @@ import typer
 
 from rich.markup import escape
 
-from ecobench.cli.common import (DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, finish, info, kv_table, render_checks,
+from ecobench.cli.common import (ColumnOpt, DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, finish, info, kv_table, render_checks,
                                  step_context, translate)
 
 app = typer.Typer(
@@ -22,7 +22,8 @@ app = typer.Typer(
 PACEJKA_HELP = """Fit the magic formula (B, C, mu with D = mu Fz, E, camber thrust) to force-slip data (SPEC §6).
 
 DATA is a CSV with slip_angle_rad (or slip_angle_deg), fy_n, fz_n and optionally camber_rad
-(or camber_deg), or a .tir file (its pure lateral force is sampled at 0.5-1.5 x its nominal load
+(or camber_deg), other names mapped with --column KEY=NAME (- reads standard input), in either
+sign convention (--convention, found from the data by default), or a PAC2002 / MF 5.x .tir file (its pure lateral force is sampled at 0.5-1.5 x its nominal load
 and fitted). Reports B*C*D per load and the linear coefficients at the nominal load (C1 = B C D,
 C2 = camber thrust x load). With --params, \\[tyre] (this axle's linear coefficients) and
 \\[tyre.pacejka_<axle>] / \\[tyre.pacejka] are written; other tables are kept.
@@ -59,6 +60,8 @@ def pacejka(
     nominal_load_n: Annotated[float | None, typer.Option(help="Load for the linear coefficients (default: static axle load from --params, else the .tir nominal load, else the median load).")] = None,
     tir_out: Annotated[Path | None, typer.Option(help="Also write the fitted tyre as a PAC2002 .tir file.")] = None,
     max_rms_fraction: Annotated[float | None, typer.Option(help="Exit 1 when the RMS force error / D is above this.")] = None,
+    convention: Annotated[str, typer.Option(help="Sign convention of the data: sae (force with the slip angle), iso (ISO-W, force against it) or auto (from the slope at zero slip).")] = "auto",
+    column: ColumnOpt = None,
     plot: PlotOpt = None,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
@@ -67,7 +70,10 @@ def pacejka(
     with cli_errors(debug):
         from ecobench.steps.fit_tyre_pacejka import PacejkaInputs, run
 
-        inputs = PacejkaInputs(data=data, axle=axle, params=params, nominal_load_n=nominal_load_n, tir_out=tir_out,
+        from ecobench.data.tables import parse_column_options
+
+        inputs = PacejkaInputs(data=data, axle=axle, params=params, nominal_load_n=nominal_load_n, convention=convention,
+                               columns=parse_column_options(column), tir_out=tir_out,
                                max_rms_fraction=max_rms_fraction, plot=plot)
         outcome = run(inputs, step_context(quiet))
         finish(outcome, as_json=json_out, quiet=quiet, render=lambda c: _render_pacejka(c, outcome))
@@ -100,6 +106,7 @@ def sensitivity(
     passes: Annotated[int, typer.Option(help="1 = the thesis's test; more = sweep again around the best set (coordinate descent).")] = 1,
     max_step_s: Annotated[float, typer.Option(help="Largest integration step (s).")] = 0.025,
     update: Annotated[bool, typer.Option("--update", help="Write the tuned coefficients to \\[tyre] of --params.")] = False,
+    column: ColumnOpt = None,
     max_yaw_error_pct: Annotated[float | None, typer.Option(help="Exit 1 when the tuned yaw error (%) is above this.")] = None,
     plot: PlotOpt = None,
     json_out: JsonOpt = False,
@@ -109,7 +116,10 @@ def sensitivity(
     with cli_errors(debug):
         from ecobench.steps.fit_tyre_sensitivity import SensitivityInputs, parse_weights, run
 
+        from ecobench.data.tables import parse_column_options
+
         inputs = SensitivityInputs(references=tuple(references), params=params, ranges=tuple(ranges or ()),
+                                   columns=parse_column_options(column),
                                    sweep=tuple(sweep.split(",")), weights=parse_weights(weights), passes=passes,
                                    max_step_s=max_step_s, update=update, max_yaw_error_pct=max_yaw_error_pct, plot=plot)
         outcome = run(inputs, step_context(quiet))

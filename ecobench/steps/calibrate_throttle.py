@@ -28,6 +28,8 @@ class ThrottleInputs:
     data: Path | None = None
     params: Path | None = None
     wheel_radius_m: float | None = None
+    pole_pairs: int | None = None
+    columns: dict[str, str] | None = None
     max_rms: float | None = None
     inverse_speed_mps: float | None = None
     plot: Path | None = output_field()
@@ -50,7 +52,8 @@ def run(inputs: ThrottleInputs, context: StepContext | None = None) -> StepOutco
     from ecobench.fit.throttle import fit_throttle, throttle_section
     from ecobench.params.io import make_provenance
 
-    volts, speed = load_throttle_points(inputs.data, inputs.wheel_radius_m)
+    volts, speed = load_throttle_points(inputs.data, inputs.wheel_radius_m, pole_pairs=inputs.pole_pairs,
+                                        columns=inputs.columns)
     result = fit_throttle(volts, speed)
     if isinstance(result, FailedEstimate):
         result.raise_for_failure(str(inputs.data))

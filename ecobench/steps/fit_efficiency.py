@@ -37,6 +37,7 @@ class EfficiencyInputs:
     speed_col: str | None = None
     torque_col: str | None = None
     efficiency_col: str | None = None
+    columns: dict[str, str] | None = None
     speed_unit: str | None = None
     efficiency_unit: str = "auto"
     mat_vars: tuple[str, str, str] | None = None
@@ -114,8 +115,9 @@ def run(inputs: EfficiencyInputs, context: StepContext | None = None) -> StepOut
         raise InputError("`cycle` needs `params` with a [vehicle] table (torque comes from the longitudinal model)")
     if inputs.route is not None and inputs.cycle is None:
         raise InputError("`route` gives the grade along `cycle`; give `cycle` too")
-    kind = inputs.format if inputs.format != "auto" else detect_format(data, (inputs.speed_col, inputs.torque_col,
-                                                                             inputs.efficiency_col))
+    columns = dict(inputs.columns or {})
+    kind = inputs.format if inputs.format != "auto" else detect_format(
+        data, (inputs.speed_col, inputs.torque_col, inputs.efficiency_col, *columns.values()))
     extraction = None
     if kind == "image":
         from ecobench.data.map_image import ImageOptions
@@ -131,7 +133,7 @@ def run(inputs: EfficiencyInputs, context: StepContext | None = None) -> StepOut
                                    torque_col=inputs.torque_col, efficiency_col=inputs.efficiency_col,
                                    speed_unit=inputs.speed_unit, efficiency_unit=inputs.efficiency_unit,
                                    mat_vars=inputs.mat_vars, drop_zero_axes=inputs.drop_zero_axes,
-                                   blank_values=tuple(inputs.blank_value))
+                                   blank_values=tuple(inputs.blank_value), columns=columns)
     if inputs.envelope is not None:
         emap = apply_envelope(emap, inputs.envelope, inputs.envelope_factor)
     cycle_points, trace_points = _operating_points(inputs, vehicle)

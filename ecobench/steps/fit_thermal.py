@@ -32,6 +32,7 @@ class ThermalInputs:
     max_stages: int = 4
     node: str | None = None
     resistance_ohm: float | None = None
+    columns: dict[str, str] | None = None
     ambient_c: float | None = None
     tau_min_s: float | None = None
     tau_max_s: float | None = None
@@ -69,8 +70,9 @@ def run(inputs: ThermalInputs, context: StepContext | None = None) -> StepOutcom
         raise InputError(f"`seed` {inputs.seed}: must be a whole number >= 0")
     check_target(inputs.plot, "plot", FIGURE_SUFFIXES)
     check_params_target(inputs.params)
-    log = load_thermal_log(inputs.log, resistance_ohm=inputs.resistance_ohm, ambient_c=inputs.ambient_c)
-    other = (load_thermal_log(inputs.validate, resistance_ohm=inputs.resistance_ohm, ambient_c=inputs.ambient_c)
+    log = load_thermal_log(inputs.log, resistance_ohm=inputs.resistance_ohm, ambient_c=inputs.ambient_c, columns=inputs.columns)
+    other = (load_thermal_log(inputs.validate, resistance_ohm=inputs.resistance_ohm, ambient_c=inputs.ambient_c,
+                              columns=inputs.columns)
              if inputs.validate is not None else None)
     results = fit_thermal_log(log, node=inputs.node, validation=other, constant_power_w=inputs.constant_power,
                               limit_c=inputs.limit_c, duration_s=inputs.duration_s, stages=inputs.stages,

@@ -24,6 +24,8 @@ class TorqueLimitInputs:
     torque_max_nm: float | None = None
     speed_max_mps: float | None = None
     wheel_radius_m: float | None = None
+    pole_pairs: int | None = None
+    columns: dict[str, str] | None = None
     torque_per_amp: float | None = None
     friction_nm: float = 0.0
     window_s: float = 2.0
@@ -76,7 +78,7 @@ def run(inputs: TorqueLimitInputs, context: StepContext | None = None) -> StepOu
         float(pset.vehicle.wheel_radius_m) if pset is not None and pset.vehicle is not None else None)
     power = _power_limit(inputs, radius)
     data = load_torque_limit_input(inputs.log, wheel_radius_m=radius, torque_per_amp=inputs.torque_per_amp,
-                                   friction_nm=inputs.friction_nm)
+                                   friction_nm=inputs.friction_nm, pole_pairs=inputs.pole_pairs, columns=inputs.columns)
     result = fit_torque_limit_log(data, torque_max_nm=t_max, n_lines=n_lines, criterion=inputs.criterion,
                                   speed_max_mps=inputs.speed_max_mps, window_s=inputs.window_s,
                                   min_duration_s=inputs.min_duration_s, power_limit=power)

@@ -22,17 +22,19 @@ class PacejkaInputs:
     axle: str = "front"
     params: Path | None = None
     nominal_load_n: float | None = None
+    convention: str = "auto"
+    columns: dict[str, str] | None = None
     tir_out: Path | None = output_field()
     max_rms_fraction: float | None = None
     plot: Path | None = output_field()
 
 
-def force_slip_points(data: Path):
+def force_slip_points(data: Path, columns: dict[str, str] | None = None):
     """Force-slip points from a CSV, or sampled from a ``.tir`` file (with its nominal load)."""
     from ecobench.data.force_slip import ForceSlip, load_force_slip
 
     if Path(data).suffix.lower() != ".tir":
-        return load_force_slip(data), None
+        return load_force_slip(data, columns=columns), None
     from ecobench.data.tir import force_slip_from_tir, read_tir_lateral
 
     lat = read_tir_lateral(data)
@@ -67,9 +69,9 @@ def run(inputs: PacejkaInputs, context: StepContext | None = None) -> StepOutcom
     check_target(inputs.tir_out, "tir_out", (".tir",))
     check_params_target(inputs.params)
     pset = load_params_if_exists(inputs.params)
-    points, tir_load = force_slip_points(inputs.data)
+    points, tir_load = force_slip_points(inputs.data, inputs.columns)
     nominal = inputs.nominal_load_n or axle_load_n(pset, inputs.axle) or tir_load
-    result = fit_pacejka(points, nominal)
+    result = fit_pacejka(points, nominal, convention=inputs.convention)
     if isinstance(result, FailedEstimate):
         result.raise_for_failure(str(inputs.data))
     checks = list(result.checks) + threshold_at_most(

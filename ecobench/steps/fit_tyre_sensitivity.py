@@ -21,6 +21,7 @@ class SensitivityInputs:
     references: tuple[Path, ...]
     params: Path | None = None
     ranges: tuple[str, ...] = ()
+    columns: dict[str, str] | None = None
     sweep: tuple[str, ...] = ("cf1", "cr1", "cf2", "cr2")
     weights: dict[str, float] = field(default_factory=lambda: {"vx": 1.0, "vy": 1.0, "yaw": 1.0})
     passes: int = 1
@@ -105,7 +106,7 @@ def run(inputs: SensitivityInputs, context: StepContext | None = None) -> StepOu
         grid[name] = spec
     pset, source = a_priori_set(inputs.params)
     pset.require("tyre")
-    runs = [load_reference(r) for r in inputs.references]
+    runs = [load_reference(r, columns=inputs.columns) for r in inputs.references]
     vehicle = LateralVehicle.from_params(pset)
     t = pset.tyre
     a_priori = {"cf1": t.front_cornering_n_per_rad, "cr1": t.rear_cornering_n_per_rad,
