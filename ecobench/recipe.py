@@ -212,6 +212,17 @@ def recipe_path(name_or_path: str | os.PathLike) -> Path:
     raise InputError(f"{p}: recipe not found (a file, or a shipped recipe: {', '.join(shipped)})")
 
 
+def list_recipes():
+    """The shipped recipes with their descriptions, as a step outcome (``recipe list``)."""
+    from ecobench.steps.base import StepOutcome
+
+    rows = []
+    for name, path in shipped_recipes().items():
+        recipe = load_recipe(path)
+        rows.append({"name": name, "description": recipe.recipe.description, "steps": len(recipe.steps), "file": path.name})
+    return StepOutcome("recipe list", rows, {"recipes": rows})
+
+
 def load_recipe(path: str | os.PathLike) -> Recipe:
     """Read and validate a recipe file or a shipped recipe by name (errors name the key path)."""
     p = recipe_path(path)

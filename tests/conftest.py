@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import json
 import os
 from pathlib import Path
@@ -48,7 +49,9 @@ class Cli:
         from ecobench.cli.app import app
 
         self.app = app
-        self.runner = CliRunner()
+        # click < 8.2 mixes stderr into stdout unless told not to (the lowest versions allowed)
+        kwargs = {"mix_stderr": False} if "mix_stderr" in inspect.signature(CliRunner.__init__).parameters else {}
+        self.runner = CliRunner(**kwargs)
 
     def __call__(self, *args: str | os.PathLike):
         result = self.runner.invoke(self.app, [str(a) for a in args], catch_exceptions=False)

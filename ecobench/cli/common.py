@@ -168,7 +168,7 @@ def current_command_line() -> str:
     return shlex.join(words)
 
 
-def step_context(quiet: bool) -> "StepContext":
+def step_context(quiet: bool):
     """The context a command runs its step in: its command line, and a progress bar on a terminal."""
     from ecobench.steps.base import StepContext
 

@@ -63,7 +63,7 @@ def list_(
     debug: DebugOpt = False,
 ) -> None:
     with cli_errors(debug):
-        from ecobench.steps.datasets import list_recipes
+        from ecobench.recipe import list_recipes
 
         outcome = list_recipes()
         finish(outcome, as_json=json_out, quiet=quiet,

@@ -97,7 +97,7 @@ def sniff_format(text: str) -> tuple[str, str]:
     cells = [c.strip() for ln in lines[1:] for c in ln.split(sep)]
     comma = any(_COMMA_NUMBER.match(c) for c in cells)
     if comma and any(_POINT_NUMBER.match(c) for c in cells):
-        raise InputError(f"numbers mix decimal commas (1,5) and decimal points (1.5); use one decimal mark")
+        raise InputError("numbers mix decimal commas (1,5) and decimal points (1.5); use one decimal mark")
     return sep, ("," if comma else ".")
 
 
@@ -174,7 +174,7 @@ def rename_columns(frame: pd.DataFrame, columns: Mapping[str, str]) -> pd.DataFr
 
 
 def parse_column_options(items: Iterable[str] | None) -> dict[str, str]:
-    """``["KEY=NAME", ...]`` (the CLI's repeated ``--column``) as ``{KEY: NAME}``.
+    """``["KEY=NAME", ...]`` (the CLI's repeated ``column``) as ``{KEY: NAME}``.
 
     >>> parse_column_options(["voltage_v=U_throttle", "speed_kmh = v (km/h)"])
     {'voltage_v': 'U_throttle', 'speed_kmh': 'v (km/h)'}

@@ -51,7 +51,7 @@ def load_throttle_points(
     columns
         ``{KEY: NAME}``: canonical column -> the name in this file.
     min_duration_s, window_s
-        Steady-segment detection of a time series (:func:`ecobench.fit.torque_limit.find_steady_segments`).
+        Steady-segment detection of a time series (:func:`ecobench.data.steady_segments.find_steady_segments`).
 
     Raises
     ------
@@ -88,7 +88,7 @@ def steady_throttle_points(
     """Reduce a throttle time series to steady points (voltage held, speed settled).
 
     The segments are found as for the rotor-blocking test (the voltage takes the place of the
-    held load, :func:`ecobench.fit.torque_limit.find_steady_segments`), at rest included (they
+    held load, :func:`ecobench.data.steady_segments.find_steady_segments`), at rest included (they
     locate the dead band); segments at the same voltage are averaged.
 
     Raises
@@ -97,7 +97,7 @@ def steady_throttle_points(
         Fewer than two steady segments.
     """
     from ecobench.data.rotor_blocking import RotorBlockingLog
-    from ecobench.fit.torque_limit import find_steady_segments
+    from ecobench.data.steady_segments import find_steady_segments
 
     log = RotorBlockingLog(np.asarray(time_s, float), np.asarray(speed_mps, float), np.asarray(voltage_v, float), "voltage_v", where)
     found = find_steady_segments(log, window_s=window_s, min_duration_s=min_duration_s, keep_standstill=True)

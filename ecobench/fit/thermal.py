@@ -200,7 +200,7 @@ def resolve_tau_range(
     if hi > duration:
         raise InputError(
             f"{where}: the log lasts {duration:g} s, shorter than the slowest requested time constant {hi:g} s "
-            f"(--tau-max-s); record at least {hi:g} s or lower --tau-max-s"
+            f"(`tau_max_s`); record at least {hi:g} s or lower `tau_max_s`"
         )
     need = lo * MIN_RATIO ** (stages - 1) * 2
     if hi < need:
@@ -264,7 +264,7 @@ def fit_foster(
     if criterion not in CRITERIA:
         raise InputError(f"criterion '{criterion}': expected one of {', '.join(CRITERIA)}")
     if bootstrap < 0:
-        raise InputError(f"--bootstrap {bootstrap}: must be >= 0")
+        raise InputError(f"`bootstrap` {bootstrap}: must be >= 0")
     orders = _orders(stages, max_stages)
     t = np.asarray(time_s, dtype=float)
     amb = np.broadcast_to(np.asarray(ambient_c, dtype=float), t.shape).astype(float)
@@ -308,9 +308,9 @@ def _orders(stages: int | str, max_stages: int) -> list[int]:
         try:
             stages = int(stages)
         except ValueError:
-            raise InputError(f"--stages '{stages}': expected a number of stages (1..8) or 'auto'") from None
+            raise InputError(f"`stages` '{stages}': expected a number of stages (1..8) or 'auto'") from None
     if not 1 <= int(stages) <= 8:
-        raise InputError(f"--stages {stages}: expected 1..8 or 'auto'")
+        raise InputError(f"`stages` {stages}: expected 1..8 or 'auto'")
     return [int(stages)]
 
 
@@ -389,7 +389,7 @@ def thermal_checks(data: _Data, r: np.ndarray, tau: np.ndarray, resid: np.ndarra
     for i, ri in enumerate(r, start=1):
         checks.append(at_least(f"resistance_{i}_nonzero", float(ri), ZERO_STAGE_FRACTION * total,
                                f"stage {i} has (nearly) zero resistance ({ri:.3g} K/W): fewer stages describe this log "
-                               "(--stages auto)"))
+                               "(`stages` auto)"))
     # the fitted parameters' own covariance (R, C and the totals derive from them)
     checks.append(covariance_check(cov, what="thermal network"))
     rms = float(np.sqrt(np.mean(resid**2)))
@@ -466,7 +466,7 @@ def datasheet_check(r: np.ndarray, tau: np.ndarray, power_w: float, limit_c: flo
     ``limit_c`` (positive: below the limit), and the time at which the limit is reached (if).
     """
     if power_w < 0:
-        raise InputError(f"--constant-power {power_w:g}: must be >= 0 W")
+        raise InputError(f"`constant_power` {power_w:g}: must be >= 0 W")
     if duration_s <= 0:
         raise InputError(f"datasheet-check duration {duration_s:g} s: must be > 0")
     resp = constant_power_response(power_w, r, tau, ambient_c, duration_s)

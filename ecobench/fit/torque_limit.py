@@ -27,13 +27,13 @@ speeds (the steepest), the last line reaches zero torque.
 from __future__ import annotations
 
 import math
-import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
-from ecobench.data.rotor_blocking import RotorBlockingLog, SteadyPoints, load_torque_limit_input
+from ecobench.data.rotor_blocking import RotorBlockingLog, SteadyPoints
+from ecobench.data.steady_segments import SteadyDetection, find_steady_segments, robust_noise, true_runs  # noqa: F401 (part of this fit's API)
 from ecobench.errors import InputError
 from ecobench.fit.result import FailedEstimate, FitResult, correlation_from_covariance
 from ecobench.models.efficiency import wheel_speed_to_rpm
@@ -43,8 +43,6 @@ from ecobench.models.torque_limit import envelope_nm, envelope_pieces, power_lim
 SAFETY_SPEED_FRACTION = 0.3
 MIN_POINTS_PER_LINE = 2
 MAX_AUTO_LINES = 6
-#: steady segments slower than this fraction of the top speed are the rotor at rest, not a limit point
-STANDSTILL_FRACTION = 0.02
 #: below this many steady points the result carries a warning
 FEW_POINTS = 8
 #: a two-wheeler hub motor on a roller bench does not settle faster than this (m/s, 180 km/h)
@@ -52,186 +50,6 @@ IMPLAUSIBLE_SPEED_MPS = 50.0
 #: more reduced points than this is a raw log without its time column (the fit is O(n^2) in points)
 MAX_STEADY_POINTS = 2000
 CRITERIA = ("bic", "aic")
-
-
-# ----------------------------------------------------------------------------------------------
-# steady segments
-# ----------------------------------------------------------------------------------------------
-
-
-@dataclass
-class SteadyDetection:
-    """Steady segments of a log: the reduced points and which samples they came from.
-
-    ``speed_noise_mps`` and ``torque_noise_nm`` are the per-sample deviations of white noise
-    that would scatter the window means as much as measured (larger than the sensor's own
-    deviation when its noise is coloured or transients dominate the log).
-    """
-
-    points: SteadyPoints
-    segments: list[tuple[int, int]]  # [start, end) sample indices actually averaged
-    steady_mask: np.ndarray
-    speed_noise_mps: float
-    torque_noise_nm: float
-    n_dropped_short: int = 0
-    stats: dict = field(default_factory=dict)
-
-
-def robust_noise(x: np.ndarray) -> float:
-    """White-noise standard deviation from first differences (median absolute deviation).
-
-    Steps and transients are a minority of the differences, so they barely move the median.
-    """
-    d = np.diff(x)
-    if d.size == 0:
-        return 0.0
-    return float(1.4826 * np.median(np.abs(d - np.median(d))) / math.sqrt(2))
-
-
-def _window_drift(x: np.ndarray, h: int) -> np.ndarray:
-    """Mean of the next ``h`` samples minus the mean of the previous ``h`` (inf near the ends)."""
-    c = np.concatenate([[0.0], np.cumsum(x)])
-    drift = np.full(x.size, np.inf)
-    i = np.arange(h, x.size - h + 1)
-    drift[i] = (c[i + h] - c[i]) / h - (c[i] - c[i - h]) / h
-    return drift
-
-
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """[start, end) index pairs of the True runs of ``mask``."""
-    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    return list(zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()))
-
-
-def find_steady_segments(
-    log: RotorBlockingLog,
-    *,
-    window_s: float = 2.0,
-    min_duration_s: float = 3.0,
-    z: float = 4.0,
-    trim_fraction: float = 0.2,
-    keep_standstill: bool = False,
-) -> SteadyDetection:
-    """Find the held-load, settled-speed segments of a log and reduce each to one point.
-
-    A sample is steady when neither speed nor torque drifts, between the halves of a window of
-    ``window_s`` centred on it, by more than ``z`` standard errors of that difference (noise from
-    :func:`robust_noise`) plus 0.1 % of the signal's range. Runs of steady samples shorter than
-    ``min_duration_s`` are dropped; a run is split at a gap in time (over 5 sample periods) and
-    where its mean speed or torque changes by more than ``z + 1`` standard errors (a load step
-    too small for the window test, binary segmentation); the first ``trim_fraction`` of each run
-    is left out (the tail of the speed transient); adjacent runs at the same level are merged;
-    segments with the rotor at rest (under 2 % of the top speed) are left out unless
-    ``keep_standstill`` (a throttle series, whose points at rest locate the dead band).
-
-    Returns
-    -------
-    SteadyDetection
-        ``points`` are ordered by time; ``steady_mask`` marks the samples used.
-    """
-    t, v, T = log.time_s, log.speed_mps, log.torque_nm
-    dt = float(np.median(np.diff(t)))
-    h = max(3, int(round(window_s / 2 / dt)))
-    drift_v, drift_T = _window_drift(v, h), _window_drift(T, h)
-    s_v = _drift_noise(drift_v, robust_noise(v) * math.sqrt(2 / h), z)
-    s_T = _drift_noise(drift_T, robust_noise(T) * math.sqrt(2 / h), z)
-    abs_v, abs_T = 1e-3 * float(np.ptp(v)), 1e-3 * float(np.ptp(T))
-    tol_v, tol_T = z * s_v + abs_v, z * s_T + abs_T
-    steady = (np.abs(drift_v) <= tol_v) & (np.abs(drift_T) <= tol_T)
-    gaps = np.flatnonzero(np.diff(t) > 5 * dt) + 1
-    steady[gaps] = False  # a run never spans a gap in the record
-    # per-sample deviation equivalent to the drift spread (white or coloured noise alike)
-    series = ((v, max(s_v * math.sqrt(h / 2), abs_v)), (T, max(s_T * math.sqrt(h / 2), abs_T)))
-    runs, dropped = [], 0
-    for a, b in _runs(steady):
-        for a2, b2 in _split_run(a, b, series, h, z + 1.0):
-            if t[b2 - 1] - t[a2] < min_duration_s:
-                dropped += 1
-                continue
-            runs.append((a2 + int(trim_fraction * (b2 - a2)), b2))
-    runs = _merge_runs(runs, v, T, z, h, s_v, s_T, abs_v, abs_T)
-    # a rotor at rest (before the throttle, after the test) is steady but not on the limit curve
-    moving = [(a, b) for a, b in runs if keep_standstill or v[a:b].mean() > STANDSTILL_FRACTION * float(v.max())]
-    standstill = len(runs) - len(moving)
-    runs = moving
-    mask = np.zeros(v.size, dtype=bool)
-    for a, b in runs:
-        mask[a:b] = True
-    points = _reduce(runs, t, v, T, log.where)
-    stats = {"n_samples": int(v.size), "n_steady_samples": int(mask.sum()), "n_transient_samples": int(v.size - mask.sum()),
-             "n_segments": len(runs), "n_segments_dropped_short": dropped, "n_segments_standstill": standstill,
-             "window_samples": 2 * h}
-    return SteadyDetection(points, runs, mask, s_v * math.sqrt(h / 2), s_T * math.sqrt(h / 2), dropped, stats)
-
-
-def _split_run(a: int, b: int, series, min_len: int, threshold: float) -> list[tuple[int, int]]:
-    """Split [a, b) recursively where a two-sample t statistic of speed or torque is largest."""
-    n = b - a
-    if n < 2 * min_len:
-        return [(a, b)]
-    k = np.arange(min_len, n - min_len + 1)
-    best_t, best_k = 0.0, 0
-    for x, sd in series:
-        c = np.concatenate([[0.0], np.cumsum(x[a:b] - x[a])])
-        stat = np.abs(c[k] / k - (c[n] - c[k]) / (n - k)) / (sd * np.sqrt(1 / k + 1 / (n - k)))
-        i = int(np.argmax(stat))
-        if stat[i] > best_t:
-            best_t, best_k = float(stat[i]), int(k[i])
-    if best_t <= threshold:
-        return [(a, b)]
-    return _split_run(a, a + best_k, series, min_len, threshold) + _split_run(a + best_k, b, series, min_len, threshold)
-
-
-def _merge_runs(runs, v, T, z, h, s_v, s_T, abs_v, abs_T) -> list[tuple[int, int]]:
-    """Join consecutive runs whose mean speed and torque agree (a noise flicker split one load).
-
-    ``s_v``, ``s_T`` are the spreads of the difference of two ``h``-sample means; the difference
-    of two run means of ``n1``, ``n2`` samples spreads ``s * sqrt(h / 2 * (1/n1 + 1/n2))``.
-    """
-    out: list[tuple[int, int]] = []
-    for a, b in runs:
-        if out:
-            pa, pb = out[-1]
-            scale = math.sqrt(h / 2 * (1 / (pb - pa) + 1 / (b - a)))
-            same_v = abs(v[a:b].mean() - v[pa:pb].mean()) <= z * s_v * scale + abs_v
-            same_T = abs(T[a:b].mean() - T[pa:pb].mean()) <= z * s_T * scale + abs_T
-            if same_v and same_T:
-                out[-1] = (pa, b)  # the samples in between were only flagged by noise
-                continue
-        out.append((a, b))
-    return out
-
-
-def _drift_noise(drift: np.ndarray, white: float, z: float) -> float:
-    """Standard deviation of the window drift statistic when the signal is steady.
-
-    ``white`` is what white sensor noise would give. Filtered (coloured) sensor noise makes
-    window means wander more than that, so the drift's own spread is measured too: the MAD
-    about its median (a steady ramp has a constant drift, hence no spread), then again over the
-    samples within ``z`` of it, so that transients weigh less. The larger figure is used.
-    """
-    finite = drift[np.isfinite(drift)]
-    if finite.size == 0:
-        return white
-    centred = np.abs(finite - np.median(finite))
-    start = 1.4826 * float(np.median(centred))  # median |x| = 0.6745 sd for a normal x
-    calm = finite[centred <= z * max(start, white)]
-    measured = 1.4826 * float(np.median(np.abs(calm - np.median(calm)))) if calm.size else start
-    return max(white, measured)
-
-
-def _reduce(runs, t, v, T, where: str) -> SteadyPoints:
-    def stat(fn, x):
-        return np.array([fn(x[a:b]) for a, b in runs], dtype=float)
-
-    def sd(x):
-        return float(np.std(x, ddof=1)) if x.size > 1 else 0.0
-
-    return SteadyPoints(
-        stat(np.mean, v), stat(np.mean, T), stat(sd, v), stat(sd, T),
-        np.array([b - a for a, b in runs], dtype=float),
-        np.array([t[a] for a, _ in runs], dtype=float), np.array([t[b - 1] for _, b in runs], dtype=float), where,
-    )
 
 
 def check_steady_points(points: SteadyPoints) -> None:
@@ -245,7 +63,7 @@ def check_steady_points(points: SteadyPoints) -> None:
     """
     if points.size == 0:
         raise InputError(f"{points.where}: no steady segment found (load held with the speed settled); "
-                         "check the log, or lower --min-duration-s / raise --window-s")
+                         "check the log, or lower `min_duration_s` / raise `window_s`")
     if points.size > MAX_STEADY_POINTS:
         raise InputError(f"{points.where}: {points.size} steady points, more than {MAX_STEADY_POINTS}; "
                          "is this a raw log without a time_s column?")
@@ -439,16 +257,16 @@ def fit_torque_limit(
     n = points.size
     if isinstance(n_lines, str):
         if n_lines != "auto":
-            raise InputError(f"--lines '{n_lines}': expected a whole number >= 1 or 'auto'")
+            raise InputError(f"`lines` '{n_lines}': expected a whole number >= 1 or 'auto'")
         candidates = list(range(1, min(max_lines, (n - 1) // MIN_POINTS_PER_LINE) + 1))
         if not candidates:
             return FailedEstimate("torque_limit", f"only {n} steady point(s); at least {MIN_POINTS_PER_LINE + 1} are needed for one line", cause="data")
     else:
         if n_lines < 1:
-            raise InputError(f"--lines {n_lines}: expected a whole number >= 1 or 'auto'")
+            raise InputError(f"`lines` {n_lines}: expected a whole number >= 1 or 'auto'")
         if n < MIN_POINTS_PER_LINE * n_lines + 1:
             return FailedEstimate("torque_limit", f"only {n} steady point(s): too few for {n_lines} lines "
-                                  f"(need at least {MIN_POINTS_PER_LINE * n_lines + 1}); use fewer --lines or more load steps", cause="data")
+                                  f"(need at least {MIN_POINTS_PER_LINE * n_lines + 1}); use fewer `lines` or more load steps", cause="data")
         candidates = [int(n_lines)]
     order = np.argsort(points.speed_mps, kind="stable")
     fits = {k: _fit_k(points, order, k) for k in candidates}
@@ -559,14 +377,14 @@ def torque_limit_checks(points: SteadyPoints, order: np.ndarray, m: np.ndarray, 
                             message=f"line {g} meets zero speed at {bg:.4g} Nm, not a positive torque; check the load column "
                                     "and the brake model"))
     # the lines' own parameters (the derived breakpoints are functions of them, singular by construction)
-    checks.append(covariance_check(cov, what="torque-limit lines (a line with fewer than 3 points, too many --lines?)"))
+    checks.append(covariance_check(cov, what="torque-limit lines (a line with fewer than 3 points, too many `lines`?)"))
     v, T = points.speed_mps[order], points.torque_nm[order]
     rms = quality["rms_error_nm"]
     if np.any(points.torque_sd_nm > 0) and quality["reduced_chi_square"] is not None:
         rc = float(quality["reduced_chi_square"])
         checks.append(at_most("reduced_chi_square", rc, REDUCED_CHI2_LIMIT,
                               f"the lines miss the points by {np.sqrt(rc):.3g} times their own spread: the envelope does not follow "
-                              "the data (more --lines, or segments from different tests mixed)"))
+                              "the data (more `lines`, or segments from different tests mixed)"))
     elif v.size >= 6:
         noise = max(difference_noise(T, v), 0.005 * float(np.ptp(T)))
         checks.append(noise_ratio_check(rms, noise, limit=RMS_NOISE_LIMIT, what="torque-limit lines", unit=" Nm"))
@@ -647,7 +465,7 @@ def compare_power_limit(
     power = np.minimum(torque_max_nm, power_limited_torque_nm(wheel_speed_to_rpm(grid, wheel_radius_m), power_max_w, eta_bat, eta_inv, eta_mot))
     excess = power - envelope_nm(grid, slopes, intercepts, torque_max_nm)
     ranges = [[_edge(grid, excess, a, tolerance_nm), _edge(grid, excess, c - 1, tolerance_nm, upper=True)]
-              for a, c in _runs(excess > tolerance_nm)]
+              for a, c in true_runs(excess > tolerance_nm)]
     top = int(np.argmax(excess))
     return {
         "power_max_w": power_max_w, "eta_bat": eta_bat, "eta_inv": eta_inv, "eta_mot": eta_mot, "wheel_radius_m": wheel_radius_m,

@@ -11,6 +11,7 @@ import csv
 import io
 import os
 from pathlib import Path
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np

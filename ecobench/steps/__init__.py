@@ -33,7 +33,6 @@ STEPS = {
     "params preset": (params.PresetInputs, params.preset),
     "datasets list": (datasets.ListInputs, datasets.list_datasets),
     "datasets path": (datasets.PathInputs, datasets.dataset_file),
-    "recipe list": (datasets.RecipeListInputs, datasets.list_recipes),
 }
 
 __all__ = ["STEPS", "StepContext", "StepOutcome", "build_inputs"]

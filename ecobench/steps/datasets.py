@@ -1,6 +1,5 @@
-"""Steps ``datasets list``, ``datasets path`` and ``recipe list``: the bundled real drive cycles and
-routes, the synthetic bench logs and every other file shipped under the datasets folder, with
-provenance; the shipped recipes."""
+"""Steps ``datasets list`` and ``datasets path``: the bundled real drive cycles and routes, the
+synthetic bench logs and every other file shipped under the datasets folder, with provenance."""
 
 from __future__ import annotations
 
@@ -57,18 +56,3 @@ def dataset_file(inputs: PathInputs, context: StepContext | None = None) -> Step
     path = dataset_path(match["file"])
     return StepOutcome("datasets path", str(path), {"name": match["name"], "path": str(path)})
 
-
-@dataclass
-class RecipeListInputs:
-    """Inputs of :func:`list_recipes` (none)."""
-
-
-def list_recipes(inputs: RecipeListInputs | None = None, context: StepContext | None = None) -> StepOutcome:
-    """The shipped recipes with their descriptions (run one by name: ``recipe run quick``)."""
-    from ecobench.recipe import load_recipe, shipped_recipes
-
-    rows = []
-    for name, path in shipped_recipes().items():
-        recipe = load_recipe(path)
-        rows.append({"name": name, "description": recipe.recipe.description, "steps": len(recipe.steps), "file": path.name})
-    return StepOutcome("recipe list", rows, {"recipes": rows})

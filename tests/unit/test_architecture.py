@@ -121,7 +121,7 @@ def test_every_command_is_a_library_step():
             else:
                 yield f"{prefix}{name}"
 
-    commands = set(leaves(get_command(app))) - {"recipe run", "recipe check"}
+    commands = set(leaves(get_command(app))) - {"recipe run", "recipe check", "recipe list"}   # recipes sit above the steps
     assert commands <= set(STEPS), commands - set(STEPS)
 
 
