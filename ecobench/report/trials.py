@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from matplotlib.figure import Figure
 import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 
 def plot_trials(result):
@@ -23,11 +24,27 @@ def plot_trials(result):
     ax.axvline(0.0, color="k", lw=0.6)
     ax.set_xlabel("distance error (obtained - required) / required [%]")
     ax.set_ylabel("trials")
-    ax.set_title(f"{s['trials']} trials, seed {s['seed']}")
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))   # counts of trials are whole numbers
+    ax.set_title(headline(result), fontsize=10)
     ax.legend(fontsize=8)
     _probability_panel(axp, s)
     fig.tight_layout()
     return fig
+
+
+def headline(result) -> str:
+    """The figure's title: the trials' outcomes as shares (completed, short, energy left over)."""
+    s = result.summary()
+    t = result.table
+    n = len(t)
+    if not n:
+        return f"0 trials, seed {s['seed']}"
+    err = t["distance_error_pct"].to_numpy(dtype=float)
+    tol = result.tolerance_pct
+    short = int(np.sum(err < -tol))
+    surplus = int(np.sum(err > tol))
+    return (f"{n} trials, seed {s['seed']}: completed {s['completed']} ({100 * s['completed'] / n:.0f} %), "
+            f"short {short} ({100 * short / n:.0f} %), energy left over {surplus} ({100 * surplus / n:.0f} %)")
 
 
 def _probability_panel(ax, s: dict) -> None:
