@@ -35,7 +35,7 @@ def throttle_sweep() -> list[dict]:
 
 
 def thermal_logs() -> list[dict]:
-    """Foster-network temperature logs (issue 6): power-step training and random-profile validation."""
+    """Foster-network temperature logs: power-step training and random-profile validation."""
     from ecobench.synth.thermal import BATTERY_TRUTH, INVERTER_TRUTH, training_log, validation_log
 
     entries = []
@@ -55,7 +55,7 @@ def thermal_logs() -> list[dict]:
 
 
 def rotor_blocking() -> list[dict]:
-    """Rotor-blocking log (issue 5): full throttle, brake-load staircase, on the Table 5.2 envelope."""
+    """Rotor-blocking log: full throttle, brake-load staircase, on the Table 5.2 envelope."""
     from ecobench.synth.torque_limit import rotor_blocking_log
 
     seed = 55

@@ -83,7 +83,7 @@ LICENCE_FILES = {
 
 # The thesis's NREL class 3 / class 6 cycles (Fleet DNA) have no public source we could find.
 # These real public cycles stand in for them, chosen for similar speed range, mean speed and
-# maximum acceleration (SPEC §8 styles; statistics from the shipped files).
+# maximum acceleration (docs/method.md §8 styles; statistics from the shipped files).
 STAND_INS = {
     "nrel-class-3": {
         "available": False, "stand_in": "manhattan",
@@ -94,7 +94,7 @@ STAND_INS = {
         "reason": "no public source found; WVU suburban truck cycle: 0-72 km/h (class 6: 0-80 km/h), mean 26 km/h, max accel 1.3 m/s2",
     },
 }
-# SPEC §8 / Table 4.8: style -> representative profile (cycle name, part road type)
+# docs/method.md §8 / Table 4.8: style -> representative profile (cycle name, part road type)
 STYLES = {
     "relaxed": {"thesis_profile": "NREL class 3 urban", "cycle": "manhattan", "road": "urban"},
     "normal": {"thesis_profile": "WLTC class 1 urban", "cycle": "wltc-class-1", "road": "urban"},

@@ -11,7 +11,7 @@ from rich.markup import escape
 from ecobench.cli.common import (ColumnOpt, DebugOpt, JsonOpt, PlotOpt, PolePairsOpt, QuietOpt, cli_errors, finish, info, kv_table, render_checks,
                                  step_context, translate)
 
-HELP = """Fit the throttle voltage <-> wheel speed line from steady-state points (SPEC §7).
+HELP = """Fit the throttle voltage <-> wheel speed line from steady-state points (docs/method.md §7).
 
 DATA is a CSV (or - for standard input) with columns voltage_v and speed_mps (or speed_kmh,
 or speed_rpm with --wheel-radius-m, or erpm with --pole-pairs and --wheel-radius-m); other

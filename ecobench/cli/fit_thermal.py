@@ -11,7 +11,7 @@ from rich.markup import escape
 from ecobench.cli.common import (ColumnOpt, DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, finish, kv_table, render_checks,
                                  step_context, translate)
 
-HELP = """Fit a Foster RC network to a temperature log (SPEC §5, thesis §3.3).
+HELP = """Fit a Foster RC network to a temperature log (docs/method.md §5, thesis §3.3).
 
 LOG is a CSV with time_s, power_w (dissipated power held until the next row; or current_a with
 --resistance-ohm), temperature_c (or several temperature_<node>_c columns, one network each) and

@@ -12,7 +12,7 @@ from rich.markup import escape
 from ecobench.cli.common import (ColumnOpt, DebugOpt, JsonOpt, PlotOpt, PolePairsOpt, QuietOpt, cli_errors, finish, kv_table, render_checks,
                                  step_context, translate)
 
-HELP = """Fit the torque-speed limit lines from a rotor-blocking bench log (SPEC §4, Table 5.2).
+HELP = """Fit the torque-speed limit lines from a rotor-blocking bench log (docs/method.md §4, Table 5.2).
 
 LOG is a CSV time series with time_s, a wheel speed (speed_mps, speed_kmh, or speed_rpm with
 --wheel-radius-m) and the brake load as torque_nm, or as brake_current_a with the brake model

@@ -19,7 +19,7 @@ app = typer.Typer(
     no_args_is_help=True,
 )
 
-PACEJKA_HELP = """Fit the magic formula (B, C, mu with D = mu Fz, E, camber thrust) to force-slip data (SPEC §6).
+PACEJKA_HELP = """Fit the magic formula (B, C, mu with D = mu Fz, E, camber thrust) to force-slip data (docs/method.md §6).
 
 DATA is a CSV with slip_angle_rad (or slip_angle_deg), fy_n, fz_n and optionally camber_rad
 (or camber_deg), other names mapped with --column KEY=NAME (- reads standard input), in either

@@ -1,4 +1,4 @@
-"""Driving-style estimator (SPEC §8, thesis §4.4.1, Tables 4.8-4.9).
+"""Driving-style estimator (docs/method.md §8, thesis §4.4.1, Tables 4.8-4.9).
 
 >>> style, score, strengths = classify_style(5.0, 1.2, "urban")
 >>> style

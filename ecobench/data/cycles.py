@@ -6,7 +6,7 @@
 11.43
 
 A cycle is a speed trace sampled in time (``time_s``, ``speed_mps``) with named parts, each marked
-urban or rural (SPEC §8 uses the road type). A route is a grade profile over distance.
+urban or rural (docs/method.md §8 uses the road type). A route is a grade profile over distance.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Identify Foster networks from temperature logs (SPEC §5, thesis §3.3).
+"""Identify Foster networks from temperature logs (docs/method.md §5, thesis §3.3).
 
 Given time, dissipated power, measured temperature(s) and ambient, fit ``R_i > 0`` and
 ``tau_i > 0`` (ordered, distinct) of ``Z_th(t) = sum_i R_i (1 - exp(-t / tau_i))`` for ANY power

@@ -1,4 +1,4 @@
-"""Throttle calibration: fit the voltage <-> speed line with dead band and saturation (SPEC §7).
+"""Throttle calibration: fit the voltage <-> speed line with dead band and saturation (docs/method.md §7).
 
 The model is the clipped line of :mod:`ecobench.models.throttle`. The fit is robust (soft-L1
 loss, so a few bad steady-state readings do not tilt the line) and done in two passes:

@@ -1,4 +1,4 @@
-"""Torque-speed limit lines from a rotor-blocking bench log (SPEC §4, thesis §5.2.4, Table 5.2).
+"""Torque-speed limit lines from a rotor-blocking bench log (docs/method.md §4, thesis §5.2.4, Table 5.2).
 
 Pipeline (each step a public function):
 

@@ -1,4 +1,4 @@
-"""Paraboloid motor efficiency model (SPEC §3, thesis §4.2).
+"""Paraboloid motor efficiency model (docs/method.md §3, thesis §4.2).
 
     eta(n, T) = B0 - B1 (n - n_c)^2 - B2 (T - T_c)^2      [percent]
 
@@ -39,7 +39,7 @@ def paraboloid_pct(
 def efficiency_pct(speed_rpm: ArrayLike, torque_nm: ArrayLike, section) -> np.ndarray:
     """Efficiency (percent) from an ``[efficiency]`` section, clipped to ``[floor_pct, b0_pct]``.
 
-    ``|T|`` is used so that braking reads the motoring map (SPEC §2), as the thesis does when no
+    ``|T|`` is used so that braking reads the motoring map (docs/method.md §2), as the thesis does when no
     generating map is given.
     """
     eta = paraboloid_pct(

@@ -1,4 +1,4 @@
-"""Lateral motorcycle model of SPEC §6 (thesis §2.3.2, eqs. 2.45-2.60, §3.4).
+"""Lateral motorcycle model of docs/method.md §6 (thesis §2.3.2, eqs. 2.45-2.60, §3.4).
 
 States: longitudinal speed ``vx``, lateral speed ``vy``, yaw rate ``r`` and yaw angle ``psi``.
 Inputs: wheel torque (or a prescribed speed profile), and the parametric inputs steering angle

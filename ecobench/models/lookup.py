@@ -1,4 +1,4 @@
-"""Temperature-dependent electrical parameters from lookup tables (SPEC §5, thesis Table 3.4).
+"""Temperature-dependent electrical parameters from lookup tables (docs/method.md §5, thesis Table 3.4).
 
 A :class:`~ecobench.params.schema.LookupTable` is interpolated linearly; within
 ``extrapolation_margin`` outside its range the end value is held, further out the evaluation is

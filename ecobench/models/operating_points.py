@@ -1,4 +1,4 @@
-"""Motor operating points (speed, torque) of a drive cycle from the longitudinal model (SPEC §1).
+"""Motor operating points (speed, torque) of a drive cycle from the longitudinal model (docs/method.md §1).
 
 The wheel torque that makes the vehicle follow a speed trace is
 

@@ -1,4 +1,4 @@
-"""Throttle voltage <-> wheel speed (SPEC §7, thesis eq. 5.1).
+"""Throttle voltage <-> wheel speed (docs/method.md §7, thesis eq. 5.1).
 
 Between the dead band and saturation the speed follows the voltage linearly,
 ``V = volts_per_mps * v + offset_v``; below ``dead_band_v`` the motor does not turn, above

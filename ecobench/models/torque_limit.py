@@ -1,4 +1,4 @@
-"""Torque-speed limit as the clipped upper envelope of straight lines (SPEC §4, Table 5.2).
+"""Torque-speed limit as the clipped upper envelope of straight lines (docs/method.md §4, Table 5.2).
 
     T_limit(v) = min(T_max, max(0, max_i(m_i v + b_i)))        v: wheel speed in m/s
 
@@ -312,7 +312,7 @@ def power_limited_torque_nm(
         T_lim = P_max * eta_bat * eta_inv * eta_mot / (n * 2 pi / 60)
 
     The thesis also multiplies the angular speed by the wheel radius, which makes the result a
-    force at the tyre; here it stays a shaft torque (SPEC §3). Iron and copper losses are ignored
+    force at the tyre; here it stays a shaft torque (docs/method.md §3). Iron and copper losses are ignored
     (mean efficiencies), which is why the curve is optimistic at high speed.
 
     Parameters

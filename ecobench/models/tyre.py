@@ -1,4 +1,4 @@
-"""Lateral tyre forces: the magic formula with a camber term, and the linear tyre (SPEC §6).
+"""Lateral tyre forces: the magic formula with a camber term, and the linear tyre (docs/method.md §6).
 
 Sign convention (used by every tyre function in ecobench): the slip angle ``alpha`` is positive
 when the lateral force it produces is positive (the vehicle-dynamics textbook convention of the

@@ -1,4 +1,4 @@
-"""Longitudinal vehicle model (SPEC §1, thesis §2.4, §4.3.1).
+"""Longitudinal vehicle model (docs/method.md §1, thesis §2.4, §4.3.1).
 
     dd/dt = v
     dv/dt = (T / Rw - F_aero - F_roll - F_grade) / m
@@ -6,7 +6,7 @@
     F_roll  = (mu0 + mu1 v^2) m g cos(theta)
     F_grade = m g sin(theta),                theta = atan(grade_pct / 100)
 
-Resistances oppose motion (the physically consistent form SPEC §1 asks for). Written with plain
+Resistances oppose motion (the physically consistent form docs/method.md §1 asks for). Written with plain
 arithmetic (``abs``, ``**``) so the same functions take Python floats (the plant's hot path) and
 numpy arrays.
 """

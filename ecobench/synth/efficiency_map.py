@@ -2,7 +2,7 @@
 
 Two kinds:
 
-* :func:`paraboloid_map`: the paraboloid of SPEC §3 itself on a grid, plus seeded Gaussian noise
+* :func:`paraboloid_map`: the paraboloid of docs/method.md §3 itself on a grid, plus seeded Gaussian noise
   (the fit must give the parameters back).
 * :func:`loss_model_map`: a map from a physical loss model of a hub motor, copper losses
   ``k_cu T^2``, iron losses ``k_fe n^1.5``, friction ``k_fr n`` and, optionally, the copper
@@ -28,7 +28,7 @@ import pandas as pd
 
 from ecobench.models.efficiency import RAD_S_PER_RPM, paraboloid_pct
 
-#: the thesis's paraboloid fitted to its 3 kW hub-motor FEA map (Table 4.2, SPEC §3 reading)
+#: the thesis's paraboloid fitted to its 3 kW hub-motor FEA map (Table 4.2, docs/method.md §3 reading)
 THESIS_PARABOLOID = {
     "b0_pct": 95.79, "b1_per_rpm2": 1.3149e-4, "b2_per_nm2": 0.0013,
     "speed_center_rpm": 157.65, "torque_center_nm": 73.2,

@@ -1,4 +1,4 @@
-"""Synthetic rotor-blocking logs on a known torque-speed envelope (SPEC §4).
+"""Synthetic rotor-blocking logs on a known torque-speed envelope (docs/method.md §4).
 
 The bench procedure: the motor runs at full throttle, the roller brake load is raised step by
 step and the rotor settles to the speed where the motor's limit torque equals the load. The log

@@ -1,4 +1,4 @@
-"""Synthetic tyre data (SPEC §6): magic-formula force-slip points and lateral reference runs.
+"""Synthetic tyre data (docs/method.md §6): magic-formula force-slip points and lateral reference runs.
 
 * :func:`force_slip_data`: a seeded force-slip sweep of one tyre at several loads and cambers
   with Gaussian force noise, from known magic-formula coefficients.

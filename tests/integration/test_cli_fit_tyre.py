@@ -1,4 +1,4 @@
-"""``ecobench fit-tyre pacejka`` and ``fit-tyre sensitivity`` end to end, with the bad-input cases of issue 7."""
+"""``ecobench fit-tyre pacejka`` and ``fit-tyre sensitivity`` end to end, with the bad-input cases."""
 
 from __future__ import annotations
 

@@ -16,7 +16,7 @@ def test_required_distance_is_the_fraction_of_the_estimate(cli):
     whole = estimated_distance_km(pset, quiet, 2.0)
     assert expected == pytest.approx(0.9 * whole)
     assert estimated_distance_km(pset, quiet, 0.0) < whole  # more beta2, more range
-    # under the SPEC §8 disturbances beta2 buys less: the noisy estimate is the smaller one
+    # under the docs/method.md §8 disturbances beta2 buys less: the noisy estimate is the smaller one
     assert estimated_distance_km(pset, TripConfig(initial_soc=0.03), 2.0) < whole
     out = cli.json("run-trip", "--soc", "0.03", "--distance-of-estimate", "2", "--distance-fraction", "0.9",
                    "--no-noise", "--beta2", "2")

@@ -19,7 +19,7 @@ from ecobench.errors import InputError
 SPEED_CENTRES = {"lt3": 1.0, "3to7": 5.0, "gt7": 12.0}
 ACCEL_CENTRES = {"lt0.8": 0.3, "0.8to1.5": 1.15, "1.5to2.5": 2.0, "gt2.5": 4.0}
 
-TABLE_4_9 = {  # transcribed independently of the module, straight from SPEC §8
+TABLE_4_9 = {  # transcribed independently of the module, straight from docs/method.md §8
     "urban": ["relaxed relaxed normal", "relaxed normal dynamic", "normal dynamic dynamic", "dynamic dynamic dynamic"],
     "rural": ["relaxed relaxed normal", "relaxed normal normal", "relaxed normal dynamic", "normal dynamic dynamic"],
 }

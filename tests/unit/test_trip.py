@@ -1,4 +1,4 @@
-"""Closed-loop trip (SPEC §8): protocol, determinism, energy loop, bad input.
+"""Closed-loop trip (docs/method.md §8): protocol, determinism, energy loop, bad input.
 
 Most tests drive with :class:`SpeedController`, a feed-forward speed follower that lives here
 only (it slows down as beta2 rises, so the energy loop has a lever); one test runs the NMPC.
@@ -191,7 +191,7 @@ def test_reference_above_the_torque_limit_is_refused(pset, tmp_path):
 
 # -- Table 4.10 grid (NMPC, energy loop, noise): slow ------------------------------------------
 
-#: the thesis's grid (Table 4.10, SPEC §8): initial SoC x beta2 region (max 5, middle 2, min 0)
+#: the thesis's grid (Table 4.10, docs/method.md §8): initial SoC x beta2 region (max 5, middle 2, min 0)
 TABLE_4_10_SOC = (1.00, 0.50, 0.20)
 TABLE_4_10_BETA2 = (5.0, 2.0, 0.0)
 #: the max row asks for 90 % of the estimator's best autonomy, as the thesis does (160 of 177 km)
@@ -204,10 +204,9 @@ def test_table_4_10_grid(pset):
     ``estimated_distance_km``; the max row 90 % of it); every trip asks for at most 90 % of the
     autonomy at the largest beta2 and ends within 1.5 % of it. Asking for more is reported short.
 
-    The nine trips (47-343 km) run under the SPEC §8 disturbances, one seed each (seed set 0 of
+    The nine trips (47-343 km) run under the docs/method.md §8 disturbances, one seed each (seed set 0 of
     ``benchmarks/bench_energy_loop.py``). Over its six seed sets all 54 trips ended within 1.5 %
-    (worst -1.47 %); the 20 % SoC row alone over 24 seed sets, 67 of 72 (benchmarks/RESULTS.md,
-    "Session 4"): the criterion holds for the grid, not for every noise realisation.
+    (worst -1.47 %); the 20 % SoC row alone over 24 seed sets, 67 of 72 (benchmarks/RESULTS.md, energy loop): the criterion holds for the grid, not for every noise realisation.
     """
     from ecobench.sim.trip import estimated_distance_km
 

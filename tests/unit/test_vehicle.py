@@ -1,4 +1,4 @@
-"""Longitudinal vehicle model (SPEC §1): signs, limits, inverse model, floats and arrays agree."""
+"""Longitudinal vehicle model (docs/method.md §1): signs, limits, inverse model, floats and arrays agree."""
 
 from __future__ import annotations
 

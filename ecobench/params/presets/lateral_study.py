@@ -6,7 +6,7 @@ coefficients mu0/mu1: Table 3.7 ("Constant values of the mechanical model"). The
 coefficients are the a-priori estimate of Table 3.8 ("Friction coefficients a priori estimation",
 citing the thesis's reference [47]); the tuned values of Table 3.10 are kept in ``sources`` for
 comparison. The thesis publishes no torque or speed limits for this study; those keys are marked
-"assumed". This is a different vehicle from ``forest-litio`` (SPEC §1: do not mix them).
+"assumed". This is a different vehicle from ``forest-litio`` (docs/method.md §1: do not mix them).
 """
 
 from __future__ import annotations

@@ -92,7 +92,7 @@ def build() -> dict:
             "torque_max_nm": 98.0, "speed_max_mps": 14.0,
             "lines": [{"slope_nm_per_mps": m, "intercept_nm": b} for m, b in TABLE_5_2_LINES],
             "sources": {"lines": "Table 5.2", "torque_max_nm": "Table 5.1",
-                        "speed_max_mps": "zero-torque speed of the Table 5.2 envelope (SPEC §4)"},
+                        "speed_max_mps": "zero-torque speed of the Table 5.2 envelope (docs/method.md §4)"},
         },
         "throttle": {
             "volts_per_mps": round(1 / 9.23, 8), "offset_v": round(12.4 / 9.23, 8),
