@@ -69,6 +69,10 @@ class EfficiencyMap:
         File (or description) and layout the map came from.
     notes, warnings
         What was assumed when reading, and what looks suspicious.
+    censored
+        Optional, one entry per point: -1 when the efficiency is only known to be at or below
+        ``efficiency_pct``, +1 at or above it, 0 exact (points read from a picture at its colour
+        bar's ends, see :mod:`ecobench.data.map_image`); ``None``: every point exact.
     """
 
     speed_rpm: np.ndarray
@@ -80,6 +84,7 @@ class EfficiencyMap:
     warnings: list[str] = field(default_factory=list)
     speed_axis_rpm: np.ndarray | None = None
     torque_axis_nm: np.ndarray | None = None
+    censored: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.speed_rpm = np.asarray(self.speed_rpm, dtype=float).ravel()
@@ -87,6 +92,10 @@ class EfficiencyMap:
         self.efficiency_pct = np.asarray(self.efficiency_pct, dtype=float).ravel()
         if not (self.speed_rpm.size == self.torque_nm.size == self.efficiency_pct.size):
             raise InputError(f"{self.source}: speed, torque and efficiency have different lengths")
+        if self.censored is not None:
+            self.censored = np.sign(np.asarray(self.censored, dtype=float).ravel()).astype(np.int8)
+            if self.censored.size != self.speed_rpm.size:
+                raise InputError(f"{self.source}: censored flags and points have different lengths")
         if self.speed_axis_rpm is None:
             self.speed_axis_rpm, self.torque_axis_nm = _grid_axes(self.speed_rpm, self.torque_nm)
 
@@ -107,8 +116,11 @@ class EfficiencyMap:
     def samples(self) -> pd.DataFrame:
         """Feasible points as a tidy frame (``speed_rpm``, ``torque_nm``, ``efficiency_pct``)."""
         m = self.feasible
-        return pd.DataFrame({"speed_rpm": self.speed_rpm[m], "torque_nm": self.torque_nm[m],
-                             "efficiency_pct": self.efficiency_pct[m]})
+        frame = pd.DataFrame({"speed_rpm": self.speed_rpm[m], "torque_nm": self.torque_nm[m],
+                              "efficiency_pct": self.efficiency_pct[m]})
+        if self.censored is not None:
+            frame["censored"] = self.censored[m]
+        return frame
 
     def grid_pct(self) -> np.ndarray | None:
         """Efficiency as a ``[torque, speed]`` array when the map is a full grid, else ``None``."""
@@ -708,15 +720,16 @@ def read_mat(
 
 
 def map_from_samples(frame: pd.DataFrame, *, source: str = "", fmt: str = "image") -> EfficiencyMap:
-    """An :class:`EfficiencyMap` from a tidy frame (``speed_rpm``, ``torque_nm``, ``efficiency_pct``),
-    e.g. the samples extracted from a picture."""
+    """An :class:`EfficiencyMap` from a tidy frame (``speed_rpm``, ``torque_nm``, ``efficiency_pct``
+    and optionally ``censored``), e.g. the samples extracted from a picture."""
     for col in ("speed_rpm", "torque_nm", "efficiency_pct"):
         if col not in frame.columns:
             raise InputError(f"{source or 'samples'}: missing column '{col}'")
     eta = frame["efficiency_pct"].to_numpy(dtype=float)
     pct, _ = efficiency_to_pct(eta, "pct", where=source or "samples")
+    censored = frame["censored"].to_numpy() if "censored" in frame.columns else None
     return EfficiencyMap(frame["speed_rpm"].to_numpy(dtype=float), frame["torque_nm"].to_numpy(dtype=float),
-                         pct, source, fmt)
+                         pct, source, fmt, censored=censored)
 
 
 ENVELOPE_SPEED = {"speed_rpm": 1.0, "speed_rad_s": RPM_PER_RAD_S}
@@ -760,14 +773,20 @@ def apply_envelope(emap: EfficiencyMap, path: str | os.PathLike, factor: float =
 def map_from_image(path: str | os.PathLike, image_options) -> tuple[EfficiencyMap, object]:
     """Samples read from an efficiency-map picture (:mod:`ecobench.data.map_image`) as a map.
 
-    Returns the map (the extraction's warnings carried over) and the extraction itself (for its
-    ``summary()`` and ``overlay_png()``).
+    Returns the map (with the samples' ``censored`` flags and the extraction's warnings) and the
+    extraction itself (for its ``summary()``, ``checks``, ``check_fit()`` and ``overlay_png()``).
     """
     from ecobench.data.map_image import extract_map_samples
 
     extraction = extract_map_samples(path, image_options)
     emap = map_from_samples(extraction.samples, source=str(path), fmt="image")
     emap.warnings.extend(getattr(extraction, "warnings", []))
+    c = extraction.censoring()
+    parts = [f"{c['n_low']} at or below {c['low_bound_pct']:g} %" if c["n_low"] else "",
+             f"{c['n_high']} at or above {c['high_bound_pct']:g} %" if c["n_high"] else ""]
+    if any(parts):
+        emap.notes.append(f"censored samples (the picture shows only that they are beyond): "
+                          f"{' and '.join(p for p in parts if p)}")
     return emap, extraction
 
 

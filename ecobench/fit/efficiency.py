@@ -1,4 +1,4 @@
-"""Fit the paraboloid efficiency model to a map, with the thesis's error analysis (SPEC §3, §4.2.1).
+"""Fit the paraboloid efficiency model to a map, with the thesis's error analysis (thesis §4.2, §4.2.1).
 
 Two methods:
 
@@ -13,6 +13,14 @@ Two methods:
   (points within ``island_drop_pct`` of the top of the map, the connected piece of the grid
   that holds the most of them, efficiency-weighted centroid), then linear least squares of
   ``eta`` on ``[1, -(n - n_c)^2, -(T - T_c)^2]`` for B0, B1, B2.
+
+Censored points (a picture's colour-bar ends, see :mod:`ecobench.data.map_image`) say only that
+the efficiency is at or below (``censored`` -1) or at or above (+1) their value. With
+``censored="bound"`` (default) they are one-sided constraints: a censored-low point adds
+``max(surface - value, 0)`` to the residuals, a censored-high one ``min(surface - value, 0)``, so
+the surface is penalised only on the wrong side of the bound; ``"drop"`` leaves them out. Either
+way the error figures are over the exact points, and the censored ones are counted with how far
+the surface crosses their bounds.
 
 Torque enters as ``|T|`` for the generating region (and for ``"both"``), which is how
 :func:`ecobench.models.efficiency.efficiency_pct` evaluates the fitted section when braking.
@@ -41,6 +49,7 @@ from ecobench.models.efficiency import efficiency_pct, paraboloid_pct
 METHODS = ("nonlinear", "centroid")
 REGIONS = ("motoring", "generating", "both")
 WEIGHTS = ("none", "efficiency")
+CENSORED_MODES = ("bound", "drop")
 PARAM_NAMES = ("b0_pct", "b1_per_rpm2", "b2_per_nm2", "speed_center_rpm", "torque_center_nm")
 N_PARAMETERS = 5
 #: a cycle whose points fall off the map more often than this gets a warning
@@ -72,6 +81,8 @@ class FitOptions:
         99th percentile of the map.
     max_nfev
         Most residual evaluations of the nonlinear fit (``None``: lmfit's default).
+    censored
+        ``"bound"`` (censored points as one-sided constraints) or ``"drop"`` (left out).
     """
 
     method: str = "nonlinear"
@@ -83,10 +94,11 @@ class FitOptions:
     floor_pct: float = 5.0
     island_drop_pct: float = 2.0
     max_nfev: int | None = None
+    censored: str = "bound"
 
     def __post_init__(self) -> None:
         for name, value, allowed in (("method", self.method, METHODS), ("region", self.region, REGIONS),
-                                     ("weight", self.weight, WEIGHTS)):
+                                     ("weight", self.weight, WEIGHTS), ("censored", self.censored, CENSORED_MODES)):
             if value not in allowed:
                 raise InputError(f"--{name} {value}: expected one of {', '.join(allowed)}")
         for name, window in (("speed-window", self.speed_window_rpm), ("torque-window", self.torque_window_nm)):
@@ -117,8 +129,9 @@ def region_torque(torque_nm: np.ndarray, region: str) -> tuple[np.ndarray, np.nd
 
 
 def select_points(speed_rpm: np.ndarray, torque_nm: np.ndarray, efficiency: np.ndarray,
-                  options: FitOptions) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Which points the fit uses: feasible, in the region, inside the windows.
+                  options: FitOptions, censored: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Which points the fit uses: feasible, in the region, inside the windows (and, with
+    ``options.censored == "drop"``, not censored).
 
     Returns
     -------
@@ -138,6 +151,12 @@ def select_points(speed_rpm: np.ndarray, torque_nm: np.ndarray, efficiency: np.n
     if options.torque_window_nm is not None:
         lo, hi = options.torque_window_nm
         mask &= (torque_fit >= lo) & (torque_fit <= hi)
+    if censored is not None:
+        cens = np.asarray(censored)
+        counts["n_censored_low"] = int((mask & (cens < 0)).sum())
+        counts["n_censored_high"] = int((mask & (cens > 0)).sum())
+        if options.censored == "drop":
+            mask &= cens == 0
     counts["n_fitted"] = int(mask.sum())
     return mask, torque_fit, counts
 
@@ -185,12 +204,23 @@ def _model_scaled(p: dict, s: np.ndarray, t: np.ndarray) -> np.ndarray:
     return p["b0"] - p["b_s"] * (s - p["c_s"]) ** 2 - p["b_t"] * (t - p["c_t"]) ** 2
 
 
-def _nonlinear(speed, torque, eta, w, options: FitOptions):
+def _hinge(model: np.ndarray, eta: np.ndarray, cens: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Residual ``model - eta`` with censored points one-sided (0 on the right side of their
+    bound), and the mask of the points whose residual is active."""
+    r = model - eta
+    if cens is None:
+        return r, np.ones(r.shape, dtype=bool)
+    active = (cens == 0) | ((cens < 0) & (r > 0)) | ((cens > 0) & (r < 0))
+    return np.where(active, r, 0.0), active
+
+
+def _nonlinear(speed, torque, eta, w, options: FitOptions, cens: np.ndarray | None = None):
     """lmfit on scaled axes; returns (values, covariance or None, info dict) or a FailedEstimate."""
     n0, sn, t0, st = _scales(speed, torque)
     s, t = (speed - n0) / sn, (torque - t0) / st
     sw = np.sqrt(w)
-    start = _linear_start(s, t, eta, w)
+    exact = np.ones(s.shape, dtype=bool) if cens is None else cens == 0
+    start = _linear_start(s[exact], t[exact], eta[exact], w[exact])
     params = lmfit.Parameters()
     params.add("b0", value=start["b0"], min=0.0, max=100.0)
     params.add("b_s", value=start["b_s"], min=0.0)
@@ -199,13 +229,14 @@ def _nonlinear(speed, torque, eta, w, options: FitOptions):
     params.add("c_t", value=start["c_t"], min=-2.5, max=2.5)
 
     def residual(p):
-        return sw * (_model_scaled(p.valuesdict(), s, t) - eta)
+        return sw * _hinge(_model_scaled(p.valuesdict(), s, t), eta, cens)[0]
 
     def jacobian(p):
         v = p.valuesdict()
         ds, dt = s - v["c_s"], t - v["c_t"]
+        active = _hinge(_model_scaled(v, s, t), eta, cens)[1]
         cols = [np.ones_like(s), -ds * ds, -dt * dt, 2.0 * v["b_s"] * ds, 2.0 * v["b_t"] * dt]
-        return np.column_stack(cols) * sw[:, None]
+        return np.column_stack(cols) * (sw * active)[:, None]
 
     with warnings.catch_warnings():
         # lmfit takes square roots of a singular covariance's diagonal; that case is handled below
@@ -219,14 +250,15 @@ def _nonlinear(speed, torque, eta, w, options: FitOptions):
         "speed_center_rpm": n0 + v["c_s"] * sn, "torque_center_nm": t0 + v["c_t"] * st,
     }
     cov = None
-    if (out.covar is not None and speed.size > N_PARAMETERS and np.all(np.isfinite(out.covar))
+    if (out.covar is not None and int(exact.sum()) > N_PARAMETERS and np.all(np.isfinite(out.covar))
             and np.all(np.diag(out.covar) > 0)):
         scale = np.diag([1.0, 1.0 / sn**2, 1.0 / st**2, sn, st])
         cov = scale @ out.covar @ scale
     at_bound = [k for k in ("b0", "b_s", "b_t", "c_s", "c_t")
                 if np.isclose(out.params[k].value, out.params[k].min, atol=1e-9) or np.isclose(out.params[k].value, out.params[k].max, atol=1e-9)]
     names = dict(zip(("b0", "b_s", "b_t", "c_s", "c_t"), PARAM_NAMES))
-    return values, cov, {"nfev": int(out.nfev), "at_bound": [names[k] for k in at_bound], "dof": int(speed.size - N_PARAMETERS)}
+    return values, cov, {"nfev": int(out.nfev), "at_bound": [names[k] for k in at_bound],
+                         "dof": int(exact.sum() - N_PARAMETERS)}
 
 
 def _island_centre(speed, torque, eta, drop_pct: float) -> tuple[float, float, int, float]:
@@ -250,21 +282,32 @@ def _island_centre(speed, torque, eta, drop_pct: float) -> tuple[float, float, i
             int(island.sum()), level)
 
 
-def _centroid(speed, torque, eta, w, options: FitOptions):
-    nc, tc, n_island, level = _island_centre(speed, torque, eta, options.island_drop_pct)
+def _centroid(speed, torque, eta, w, options: FitOptions, cens: np.ndarray | None = None):
+    exact = np.ones(speed.shape, dtype=bool) if cens is None else cens == 0
+    nc, tc, n_island, level = _island_centre(speed[exact], torque[exact], eta[exact], options.island_drop_pct)
     design = np.column_stack([np.ones_like(speed), -(speed - nc) ** 2, -(torque - tc) ** 2])
     sw = np.sqrt(w)
-    coef, *_ = np.linalg.lstsq(design * sw[:, None], eta * sw, rcond=None)
+    # censored points as one-sided constraints: an active set, the points on the wrong side of
+    # their bound held at it, until no more change (a few rounds)
+    use = exact.copy()
+    for _ in range(20):
+        coef, *_ = np.linalg.lstsq(design[use] * sw[use, None], eta[use] * sw[use], rcond=None)
+        if cens is None:
+            break
+        active = _hinge(design @ coef, eta, cens)[1]
+        if np.array_equal(active, use):
+            break
+        use = active
     b0, b1, b2 = (float(c) for c in coef)
     if b1 < 0 or b2 < 0:
         axis = "speed" if b1 < 0 else "torque"
         return FailedEstimate("efficiency", f"linear least squares around the island centre gave a negative {axis} "
                               "curvature (the map does not fall off that way); use --method nonlinear")
-    dof = speed.size - 3
+    dof = int(exact.sum()) - 3
     cov3 = None
     if dof > 0:
-        resid = (eta - design @ coef) * sw
-        cov3 = float(resid @ resid) / dof * np.linalg.pinv((design * w[:, None]).T @ design)
+        resid = (eta[use] - design[use] @ coef) * sw[use]
+        cov3 = float(resid @ resid) / dof * np.linalg.pinv((design[use] * w[use, None]).T @ design[use])
     values = {"b0_pct": b0, "b1_per_rpm2": b1, "b2_per_nm2": b2, "speed_center_rpm": nc, "torque_center_nm": tc}
     return values, cov3, {"island_points": n_island, "island_level_pct": level, "at_bound": [], "dof": int(dof)}
 
@@ -276,6 +319,7 @@ def fit_efficiency(
     options: FitOptions | None = None,
     *,
     weights: np.ndarray | None = None,
+    censored: np.ndarray | None = None,
 ) -> FitResult | FailedEstimate:
     """Fit the paraboloid to efficiency samples.
 
@@ -290,6 +334,10 @@ def fit_efficiency(
         :class:`FitOptions` (method, region, selection, weighting, floor).
     weights
         Optional per-point weights (multiplied with ``options.weight``).
+    censored
+        Optional per-point -1 / 0 / +1: at or below / equal to / at or above ``efficiency_pct``
+        (default: a frame's ``censored`` column, or the map's ``censored``); handled as
+        ``options.censored`` says.
 
     Returns
     -------
@@ -297,7 +345,9 @@ def fit_efficiency(
         ``values``: ``b0_pct, b1_per_rpm2, b2_per_nm2, speed_center_rpm, torque_center_nm``
         with ``stderr`` and ``correlation`` (that order; centres have no standard error with the
         centroid method); ``quality``: RMS/mean/min/max error (surface - map) over the fitted
-        points, R^2, AIC/BIC; ``residuals``: map - surface at the fitted points. A
+        points, R^2, AIC/BIC; ``residuals``: map - surface at the fitted points. Censored
+        points are counted (``n_censored_low/high``) and their bound crossings summarised
+        (``censored_violation_rms_pct``), never in the error figures. A
         :class:`FailedEstimate` when the points cannot support a paraboloid or the fit fails.
 
     Example
@@ -308,10 +358,12 @@ def fit_efficiency(
     (158, 73)
     """
     options = options or FitOptions()
-    speed, torque, eta = _arrays(samples, torque_nm, efficiency_pct)
-    mask, torque_fit, counts = select_points(speed, torque, eta, options)
+    speed, torque, eta, cens_all = _arrays(samples, torque_nm, efficiency_pct, censored)
+    mask, torque_fit, counts = select_points(speed, torque, eta, options, cens_all)
     s, t, e = speed[mask], torque_fit[mask], eta[mask]
-    failed = _check_support(s, t, options.region)
+    cens = None if cens_all is None or not np.any(cens_all[mask]) else cens_all[mask]
+    exact = np.ones(s.shape, dtype=bool) if cens is None else cens == 0
+    failed = _check_support(s[exact], t[exact], options.region)
     if failed is not None:
         if counts["n_in_region"] < N_PARAMETERS <= counts["n_feasible"]:
             other = "generating" if options.region == "motoring" else "motoring"
@@ -322,20 +374,24 @@ def fit_efficiency(
         w = w * np.asarray(weights, dtype=float)[mask]
         if not (np.isfinite(w).all() and (w >= 0).all() and w.sum() > 0):
             raise InputError("weights must be finite, >= 0 and not all zero")
-    fitted = (_nonlinear if options.method == "nonlinear" else _centroid)(s, t, e, w, options)
+    fitted = (_nonlinear if options.method == "nonlinear" else _centroid)(s, t, e, w, options, cens)
     if isinstance(fitted, FailedEstimate):
         return fitted
     values, cov, info = fitted
-    return _result(values, cov, info, s, t, e, w, counts, options)
+    return _result(values, cov, info, s, t, e, w, counts, options, cens)
 
 
-def _arrays(samples, torque_nm, efficiency_pct) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _arrays(samples, torque_nm, efficiency_pct, censored=None):
+    """(speed, torque, efficiency, censored or None) as flat float arrays."""
     if isinstance(samples, EfficiencyMap):
-        return samples.speed_rpm, samples.torque_nm, samples.efficiency_pct
+        c = samples.censored if censored is None else censored
+        return samples.speed_rpm, samples.torque_nm, samples.efficiency_pct, _censored(c, samples.speed_rpm.size)
     if isinstance(samples, pd.DataFrame):
         missing = [c for c in ("speed_rpm", "torque_nm", "efficiency_pct") if c not in samples.columns]
         if missing:
             raise InputError(f"samples lack column(s) {', '.join(missing)}")
+        if censored is None and "censored" in samples.columns:
+            censored = samples["censored"].to_numpy()
         samples, torque_nm, efficiency_pct = samples["speed_rpm"], samples["torque_nm"], samples["efficiency_pct"]
     if torque_nm is None or efficiency_pct is None:
         raise InputError("give speed, torque and efficiency arrays (or one frame with all three)")
@@ -344,7 +400,16 @@ def _arrays(samples, torque_nm, efficiency_pct) -> tuple[np.ndarray, np.ndarray,
         raise InputError("speed, torque and efficiency arrays have different lengths")
     if not (np.isfinite(arrays[0]).all() and np.isfinite(arrays[1]).all()):
         raise InputError("speed and torque must be finite numbers (mark infeasible points with NaN efficiency)")
-    return arrays[0], arrays[1], arrays[2]
+    return arrays[0], arrays[1], arrays[2], _censored(censored, arrays[0].size)
+
+
+def _censored(censored, size: int) -> np.ndarray | None:
+    if censored is None:
+        return None
+    c = np.asarray(censored, dtype=float).ravel()
+    if c.size != size or not np.isin(c, (-1, 0, 1)).all():
+        raise InputError("censored flags must be -1, 0 or +1, one per point")
+    return c.astype(np.int8)
 
 
 def error_stats(model_pct: np.ndarray, data_pct: np.ndarray) -> dict:
@@ -356,8 +421,11 @@ def error_stats(model_pct: np.ndarray, data_pct: np.ndarray) -> dict:
             "min_error_pct": float(err.min()), "max_error_pct": float(err.max())}
 
 
-def _result(values, cov, info, s, t, e, w, counts, options: FitOptions) -> FitResult:
-    model = paraboloid_pct(s, t, **values)
+def _result(values, cov, info, s, t, e, w, counts, options: FitOptions, cens=None) -> FitResult:
+    model_all = paraboloid_pct(s, t, **values)
+    exact = np.ones(s.shape, dtype=bool) if cens is None else cens == 0
+    e_all = e
+    model, e, w = model_all[exact], e[exact], w[exact]
     stats = error_stats(model, e)
     rss = float(np.sum(w * (e - model) ** 2))
     n = e.size
@@ -372,6 +440,10 @@ def _result(values, cov, info, s, t, e, w, counts, options: FitOptions) -> FitRe
     }
     if "nfev" in info:
         quality["evaluations"] = info["nfev"]
+    if cens is not None:
+        crossing = _hinge(model_all, e_all, cens)[0][~exact]
+        quality["censored_violation_rms_pct"] = float(np.sqrt(np.mean(crossing**2))) if crossing.size else 0.0
+        quality["n_censored_violated"] = int(np.count_nonzero(np.abs(crossing) > 1e-9))
     stderr: dict[str, float | None] = {name: None for name in PARAM_NAMES}
     correlation = None
     caveats: list[str] = []
@@ -388,6 +460,12 @@ def _result(values, cov, info, s, t, e, w, counts, options: FitOptions) -> FitRe
         caveats.append(f"{name} ended at a bound of the fit (the unconstrained optimum lies beyond it)")
     extra = {"method": options.method, "region": options.region, "weight": options.weight,
              "floor_pct": options.floor_pct, "parameter_order": list(PARAM_NAMES)}
+    if counts.get("n_censored_low", 0) or counts.get("n_censored_high", 0):
+        extra["censored"] = {
+            "mode": options.censored, "n_low": counts["n_censored_low"], "n_high": counts["n_censored_high"],
+            "treatment": ("one-sided bounds: a censored point counts only when the surface is on the wrong side of it"
+                          if options.censored == "bound" else "left out of the fit"),
+        }
     if options.method == "centroid":
         extra["island"] = {"n_points": info["island_points"], "level_pct": info["island_level_pct"]}
     return FitResult(kind="efficiency", values={k2: float(v) for k2, v in values.items()}, stderr=stderr,
@@ -411,11 +489,30 @@ def model_pct(result: FitResult, speed_rpm, torque_nm) -> np.ndarray:
 
 
 def map_errors(result: FitResult, emap: EfficiencyMap) -> dict:
-    """Error analysis (a): the surface as fitted against every feasible map point of the region."""
+    """Error analysis (a): the surface as fitted against every feasible map point of the region
+    (exact points; censored ones are counted with how many the surface crosses)."""
     in_region, torque_fit = region_torque(emap.torque_nm, result.extra["region"])
     m = in_region & emap.feasible
-    surface = paraboloid_pct(emap.speed_rpm[m], torque_fit[m], **result.values)
-    return error_stats(surface, emap.efficiency_pct[m])
+    cens = emap.censored
+    exact = m if cens is None else m & (cens == 0)
+    surface = paraboloid_pct(emap.speed_rpm[exact], torque_fit[exact], **result.values)
+    stats = error_stats(surface, emap.efficiency_pct[exact])
+    if cens is not None:
+        c = m & (cens != 0)
+        crossing = _hinge(paraboloid_pct(emap.speed_rpm[c], torque_fit[c], **result.values),
+                          emap.efficiency_pct[c], cens[c])[0]
+        stats["n_censored"] = int(c.sum())
+        stats["n_censored_violated"] = int(np.count_nonzero(np.abs(crossing) > 1e-9))
+    return stats
+
+
+def _exact_map(emap: EfficiencyMap) -> EfficiencyMap:
+    """The map without its censored points (they carry bounds, not values to interpolate)."""
+    if emap.censored is None or not np.any(emap.censored):
+        return emap
+    eta = np.where(emap.censored == 0, emap.efficiency_pct, np.nan)
+    return EfficiencyMap(emap.speed_rpm, emap.torque_nm, eta, emap.source, emap.format, list(emap.notes),
+                         list(emap.warnings), emap.speed_axis_rpm, emap.torque_axis_nm)
 
 
 def _on_map_errors(result: FitResult, emap: EfficiencyMap, speed: np.ndarray, torque: np.ndarray,
@@ -442,6 +539,7 @@ def operating_point_errors(result: FitResult, emap: EfficiencyMap, points: pd.Da
     speed = np.asarray(points["speed_rpm"], dtype=float)
     torque = np.asarray(points["torque_nm"], dtype=float)
     region = result.extra["region"]
+    emap = _exact_map(emap)
     use = {"motoring": torque > 0, "generating": torque < 0}.get(region, torque != 0)
     stats = _on_map_errors(result, emap, speed, torque, use)
     stats["n_total"] = int(speed.size)

@@ -125,7 +125,8 @@ def test_summary_is_json_and_counts_add_up(pictures):
     assert summary["samples"] == len(ext.samples)
     assert summary["detection"]["colorbar_orientation"] == "vertical"
     assert set(summary["island_center"]) >= {"speed_rpm", "torque_nm", "efficiency_pct"}
-    assert list(ext.samples.columns) == ["speed_rpm", "torque_nm", "efficiency_pct"]
+    # censored: -1 / +1 at or beyond the colour bar's ends, 0 exact (docs/method.md, pictures)
+    assert list(ext.samples.columns) == ["speed_rpm", "torque_nm", "efficiency_pct", "censored"]
 
 
 def test_no_sample_from_the_infeasible_region(pictures):
