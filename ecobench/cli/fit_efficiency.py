@@ -14,11 +14,12 @@ from ecobench.fit.result import FailedEstimate
 
 HELP = (
     "Fit the paraboloid efficiency model eta = B0 - B1 (n - n_c)^2 - B2 (T - T_c)^2 to a motor efficiency map "
-    "and report the thesis's error analysis (SPEC §3, thesis §4.2.1).\n\n"
+    "and report the thesis's error analysis (thesis §4.2, §4.2.1).\n\n"
     "DATA is a tidy CSV (speed_rpm or speed_rad_s, torque_nm, efficiency_pct or efficiency), a wide grid CSV "
     "(one axis down the first column, the other across the header; the corner cell names them, e.g. "
     "torque_nm\\speed_rpm, or give --rows), a MATLAB .mat file in the NREL ADVISOR convention, or a picture "
-    "of the map (.png/.jpg, read through the colour bar or --levels). Blank/NaN cells are infeasible. "
+    "of the map (.png/.jpg, read through the colour bar, --colorbar-levels for a banded bar, or --levels and "
+    "--line-colour for iso-lines; the reading's self-checks must pass). Blank/NaN cells are infeasible. "
     "With --params the \\[efficiency] table is written (other tables are kept).\n\n"
     "Error = fitted surface - map, in percentage points: (a) over every feasible map point of the region, "
     "(b) along --cycle driven by the parameter set's \\[vehicle], (c) at the points of --operating-points. "
@@ -75,6 +76,9 @@ def command(
     speed_ref: Annotated[Ref | None, typer.Option(help="Pictures: two x pixels and their speeds: PX VALUE PX VALUE.")] = None,
     torque_ref: Annotated[Ref | None, typer.Option(help="Pictures: two y pixels and their torques: PX VALUE PX VALUE.")] = None,
     levels: Annotated[str | None, typer.Option(help="Pictures without colour bar: iso-efficiency levels, e.g. \"80,84,88\".")] = None,
+    colorbar_levels: Annotated[str | None, typer.Option(help="Pictures with a banded colour bar: its band edges low to high, e.g. \"54.28,70,75,80,85,90,91,92\" (needed when the bands are not equal steps).")] = None,
+    line_colour: Annotated[str | None, typer.Option(help="Iso-line pictures: colour of the iso-efficiency lines (tab:blue, red, #1f77b4 or R,G,B); other lines and the grid are ignored.")] = None,
+    max_pixels: Annotated[int | None, typer.Option(help="Pictures: largest picture decoded, width x height (default 40000000), checked from the file header.")] = None,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
     debug: DebugOpt = False,
@@ -98,7 +102,10 @@ def command(
         kind = fmt if fmt != "auto" else detect_format(data, (speed_col, torque_col, efficiency_col))
         image_opts = {"speed_range": speed_range, "torque_range": torque_range, "colorbar_range": colorbar_range,
                       "plot_box": plot_box, "colorbar_box": colorbar_box, "speed_ref": speed_ref,
-                      "torque_ref": torque_ref, "levels": _levels(levels)}
+                      "torque_ref": torque_ref, "levels": _levels(levels),
+                      "colorbar_levels": _levels(colorbar_levels, "--colorbar-levels"), "line_colour": line_colour}
+        if max_pixels is not None:
+            image_opts["max_pixels"] = max_pixels
         extraction = None
         if kind == "image":
             from ecobench.data.map_image import ImageOptions
@@ -120,9 +127,25 @@ def command(
                                     trace_name=str(operating_points) if operating_points is not None else None)
         if isinstance(result, FailedEstimate):
             result.raise_for_failure(str(data))
+        if extraction is not None:
+            from ecobench.models.efficiency import paraboloid_pct
+
+            # the picture's own checks and the round trip of the surface as fitted
+            result.checks.extend(extraction.check_fit(lambda n, t: paraboloid_pct(n, t, **result.values)))
         summary = result.summary()
         if extraction is not None:
             summary["image"] = extraction.summary()
+        failed = result.failed_check
+        if failed is not None:
+            # the overlay shows what was misread; nothing else is written
+            if overlay is not None:
+                from ecobench.data.files import atomic_write_bytes
+
+                atomic_write_bytes(overlay, extraction.overlay_png(lambda n, t: model_pct(result, n, t)))
+            emit(summary, as_json=json_out, quiet=True, render=lambda console: None)
+            from ecobench.checks import failure_line
+
+            raise CheckFailed(failure_line(failed) + (f" (see {overlay})" if overlay is not None else ""))
 
         # everything is computed before the first file is written
         figure = overlay_png = None
@@ -143,15 +166,15 @@ def command(
             raise CheckFailed(f"RMS efficiency error over the map {rms:.4g} % is above --max-rms {max_rms:g}")
 
 
-def _levels(text: str | None) -> list[float] | None:
+def _levels(text: str | None, flag: str = "--levels") -> list[float] | None:
     if text is None:
         return None
     try:
         values = [float(x) for x in text.replace(";", ",").split(",") if x.strip()]
     except ValueError:
-        raise InputError(f"--levels '{text}': expected comma-separated efficiencies in %, e.g. \"80,84,88\"") from None
+        raise InputError(f"{flag} '{text}': expected comma-separated efficiencies in %, e.g. \"80,84,88\"") from None
     if not values:
-        raise InputError(f"--levels '{text}': no level given")
+        raise InputError(f"{flag} '{text}': no level given")
     return values
 
 
@@ -221,6 +244,13 @@ def _render(console, result, summary) -> None:
     console.print(kv_table("Error (surface - map, percentage points)", table_rows))
     for note in result.extra["map"]["notes"]:
         console.print(f"note: {note}", markup=False, highlight=False)
+    if "censored" in result.extra:
+        c = result.extra["censored"]
+        console.print(f"censored: {c['n_low']} low, {c['n_high']} high; {c['treatment']}", markup=False, highlight=False)
+    for check in result.checks:
+        value = f"{check.value:.3g}" if isinstance(check.value, float) else str(check.value)
+        console.print(f"check {check.name}: {'passed' if check.passed else 'FAILED'} (value {value}, limit {check.limit})",
+                      markup=False, highlight=False)
     for w in result.warnings:
         console.print(f"[yellow]warning:[/] {escape(w)}")
     for key in ("params_file", "plot_file", "samples_file", "overlay_file"):

@@ -13,6 +13,7 @@ from ecobench.data.efficiency_map import map_from_samples
 from ecobench.data.files import file_sha256
 from ecobench.data.map_image import ImageOptions, extract_map_samples, read_image
 from ecobench.fit.efficiency import fit_efficiency, fit_efficiency_map
+from ecobench.models.efficiency import paraboloid_pct
 from ecobench.params.io import load_params, save_params
 from ecobench.params.presets import load_preset
 from ecobench.synth.map_image import MapImageSpec, render_map_image
@@ -51,7 +52,8 @@ def test_fit_from_picture_writes_everything(cli, tmp_path, picture):
     assert section.torque_center_nm == pytest.approx(ref["torque_center_nm"], abs=0.02 * 190)
     frame = pd.read_csv(samples)
     expected = extract_map_samples(picture.path, OPTIONS).samples
-    assert list(frame.columns) == ["speed_rpm", "torque_nm", "efficiency_pct"]
+    # the samples carry their censoring (at or beyond the colour bar's ends)
+    assert list(frame.columns) == ["speed_rpm", "torque_nm", "efficiency_pct", "censored"]
     assert len(frame) == len(expected)
     assert np.allclose(frame.to_numpy(), expected.to_numpy(), rtol=1e-5)
     img = cv2.imdecode(np.fromfile(overlay, np.uint8), cv2.IMREAD_COLOR)
@@ -61,10 +63,14 @@ def test_fit_from_picture_writes_everything(cli, tmp_path, picture):
 def test_json_equals_the_library_summaries(cli, picture):
     doc = cli.json("fit-efficiency", picture.path, *RANGES)
     extraction = extract_map_samples(picture.path, OPTIONS)
-    assert doc["image"] == json.loads(json.dumps(extraction.summary()))
     fitted = fit_efficiency_map(map_from_samples(extraction.samples, source=str(picture.path)))
     for name, value in fitted.values.items():
         assert doc["values"][name] == pytest.approx(value, rel=1e-9)
+    # the command adds the round trip of the fitted surface to the extraction's checks
+    checks = extraction.check_fit(lambda n, t: paraboloid_pct(n, t, **fitted.values))
+    assert doc["image"] == json.loads(json.dumps(extraction.summary()))
+    assert [c["name"] for c in doc["checks"]] == [c.name for c in checks]
+    assert all(set(c) >= {"name", "value", "limit", "passed"} and c["passed"] for c in doc["checks"])
     island = doc["image"]["island_center"]
     assert abs(island["speed_rpm"] - picture.known.speed_center_rpm) < 0.05 * 800
 
