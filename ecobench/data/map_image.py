@@ -943,7 +943,15 @@ def colorbar_palette(lab: np.ndarray, box: Box, value_range: tuple[float, float]
         if levels is not None:
             raise InputError(f"{name}: --colorbar-levels given but the colour bar is continuous (no flat bands "
                              "found); leave --colorbar-levels out, or check --colorbar-box")
-        censored = np.where(left == 0, -1, np.where(right == n - 1, 1, 0)).astype(np.int8)
+        # the end colours: the run of near-identical colours around the third entry from each end
+        # (the first two can be mixed with the bar's outline by the median filter)
+        a, b = min(2, n - 1), max(n - 3, 0)
+        near_lo = np.linalg.norm(prof - prof[a], axis=1) < BAND_DELTA_E
+        near_hi = np.linalg.norm(prof - prof[b], axis=1) < BAND_DELTA_E
+        idx = np.arange(n)
+        end_lo = a + (np.flatnonzero(~near_lo[a:])[:1].tolist() or [n - a])[0]  # first index past the run
+        start_hi = b - (np.flatnonzero(~near_hi[:b + 1][::-1])[:1].tolist() or [b + 1])[0]
+        censored = np.where(idx < end_lo, -1, np.where(idx > start_hi, 1, 0)).astype(np.int8)
         values = np.where(censored < 0, lo, np.where(censored > 0, hi, values))
         return Palette(prof[keep].astype(np.float32), values[keep], False, None, censored[keep])
     return _banded_palette(lab, box, prof, keep, starts, runs, min_run, value_range, levels, name)
@@ -1258,15 +1266,24 @@ def _island(value: np.ndarray, blank: np.ndarray, interior: Box, speed_axis: Axi
         "method": "centroid of the largest region at or above threshold_pct",
         "touches_edge": bool(at_frame or touches_blank),
         "closed": not bool(at_frame or touches_blank),
-        "inside_px": _distance_to_mask(comp & ok, cx, cy),
+        "inside_px": _distance_to_mask(comp & ok, cx, cy, known=ok),
         "frame_margin": float(min(cx, cy, w - 1 - cx, h - 1 - cy) / max(min(w, h), 1)),
     }
 
 
-def _distance_to_mask(mask: np.ndarray, cx: float, cy: float) -> float:
+def _distance_to_mask(mask: np.ndarray, cx: float, cy: float, known: np.ndarray | None = None) -> float:
     """Pixels from ``(cx, cy)`` to the nearest pixel of ``mask`` with its holes filled (a label
-    or a line inside the island is inside it), 0 on it."""
-    ys, xs = np.nonzero(binary_fill_holes(mask))
+    or a line inside the island is inside it), 0 on it. Holes made mostly of ``known`` pixels
+    (data below the island's level: a ring-shaped top) stay holes."""
+    filled = binary_fill_holes(mask)
+    if known is not None:
+        holes = filled & ~mask
+        n, labels = cv2.connectedComponents(holes.astype(np.uint8), connectivity=4)
+        for k in range(1, n):
+            hole = labels == k
+            if np.mean(known[hole]) > 0.5:
+                filled &= ~hole
+    ys, xs = np.nonzero(filled)
     if xs.size == 0:
         return float("inf")
     return float(np.sqrt(np.min((xs - cx) ** 2 + (ys - cy) ** 2)))
@@ -1549,9 +1566,10 @@ def _region_depths(labels, pairs, blank, line, levels, low_edges=None) -> tuple[
     where they converge (low torque), which can join the regions into a ring where two roots
     give the same nesting; the motor's efficiency falls towards zero speed and zero torque, so
     the root whose regions along ``low_edges`` (the low-speed edge, and the zero-torque edge
-    when the axis starts at zero) are the deepest wins. Ties go to the root whose levelled lines
-    a quadratic surface in speed and torque fits best (a wrong choice gives the lines levels
-    that rise and fall across the map).
+    when the axis starts at zero) are the deepest wins. Ties go to an enclosed root (bordering
+    one region: a closed island), then to one that nests every level, then to the root whose
+    levelled lines a quadratic surface in speed and torque fits best (a wrong choice gives the
+    lines levels that rise and fall across the map).
     """
     neighbours: dict[int, set[int]] = {}
     for a, b in pairs:
@@ -1559,7 +1577,7 @@ def _region_depths(labels, pairs, blank, line, levels, low_edges=None) -> tuple[
         neighbours.setdefault(b, set()).add(a)
     edge_regions = labels[low_edges] if low_edges is not None else np.empty(0, labels.dtype)
     edge_regions = edge_regions[(edge_regions > 0) & (edge_regions != blank)]
-    best, best_key = (None, {}), (-np.inf, -np.inf)
+    best, best_key = (None, {}), (-np.inf, False, False, -np.inf)
     for r in sorted(neighbours):
         if r == blank:
             continue
@@ -1571,10 +1589,11 @@ def _region_depths(labels, pairs, blank, line, levels, low_edges=None) -> tuple[
             table = np.zeros(labels.max() + 1)
             for q, d in depth.items():
                 table[q] = d
-            low = round(float(table[edge_regions].mean()) / top, 1)  # share of the deepest, coarse
+            low = round(float(table[edge_regions].mean()) - top, 1)  # 0: the edges are the deepest
         else:
             low = 0.0
-        key = (low, -_quadratic_rms(_line_values(labels, depth, line, levels)))
+        # then an enclosed root (one neighbour) that explains every level, then the best quadratic
+        key = (low, len(neighbours[r]) == 1, top == len(levels), -_quadratic_rms(_line_values(labels, depth, line, levels)))
         if key > best_key:
             best, best_key = (r, depth), key
     return best
