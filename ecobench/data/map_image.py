@@ -1355,8 +1355,9 @@ def _extract_levels(name, bgr, lab, plot_box, interior, detection, speed_axis, t
     one holding the frame's top-right corner, bordering many regions) is left out. This assumes
     one efficiency maximum.
 
-    Samples are the levelled line pixels and, censored, the regions beyond the end levels
-    (inside the highest line: at or above it; outside the lowest: at or below it).
+    Samples are the levelled line pixels; the regions (between two levels, or beyond the end
+    levels: at or above the highest, at or below the lowest) are kept per pixel for the round
+    trip and the usable share.
     """
     levels = sorted(float(v) for v in options.levels)
     ix0, iy0, ix1, iy1 = interior
@@ -1392,12 +1393,11 @@ def _extract_levels(name, bgr, lab, plot_box, interior, detection, speed_axis, t
         raise InputError(f"{name}: no iso-efficiency line could be given a level; check --levels and --plot-box")
     region_value, region_censored = _region_values(labels, depth, levels)
     open_levels, open_regions = _open_levels(labels, depth, levels, blank, all_pairs)
-    lines_frame, stride = _sample(value, np.zeros(value.shape, np.int8), interior, speed_axis, torque_axis,
-                                  options.max_samples)
-    ends = np.where(region_censored != 0, region_value, np.nan)
-    ends_frame, _ = _sample(ends, region_censored, interior, speed_axis, torque_axis, max(10, options.max_samples // 4))
-    samples = pd.concat([lines_frame, ends_frame], ignore_index=True)
-    samples = samples.sort_values(["speed_rpm", "torque_nm"], kind="stable").reset_index(drop=True)
+    # the fit gets the lines (exact values); the regions, bounds only beyond the end levels, are
+    # for the round trip (inside an open top level a one-sided bound would let the surface rise
+    # without limit)
+    samples, stride = _sample(value, np.zeros(value.shape, np.int8), interior, speed_axis, torque_axis,
+                              options.max_samples)
     blank_mask = labels == blank if blank else np.zeros_like(line)
     island = _region_island(labels == island_label, blank_mask, interior, speed_axis, torque_axis, levels[-1],
                             closed=island_label not in open_regions)
@@ -1562,14 +1562,14 @@ def _region_depths(labels, pairs, blank, line, levels, low_edges=None) -> tuple[
     """The innermost region and each region's number of line crossings from it.
 
     Any region could be the innermost one: it must give between ``len(levels) - 1`` and
-    ``len(levels)`` crossings to the farthest region. Lines that run close together merge
-    where they converge (low torque), which can join the regions into a ring where two roots
-    give the same nesting; the motor's efficiency falls towards zero speed and zero torque, so
-    the root whose regions along ``low_edges`` (the low-speed edge, and the zero-torque edge
-    when the axis starts at zero) are the deepest wins. Ties go to an enclosed root (bordering
-    one region: a closed island), then to one that nests every level, then to the root whose
-    levelled lines a quadratic surface in speed and torque fits best (a wrong choice gives the
-    lines levels that rise and fall across the map).
+    ``len(levels)`` crossings to the farthest region. Of those, an enclosed root (bordering one
+    region, the blank one aside: an island) wins, then one that nests every level. Lines that run
+    close together merge where they converge (low torque), which can join the regions into a ring
+    with no enclosed region, and both ends of a chain of open levels are enclosed; there the
+    motor's efficiency falling towards zero speed and zero torque decides: the root whose regions
+    along ``low_edges`` (the low-speed edge, and the zero-torque edge when the axis starts at
+    zero) are the deepest wins. Last, the root whose levelled lines a quadratic surface in speed
+    and torque fits best (a wrong choice gives the lines levels that rise and fall across the map).
     """
     neighbours: dict[int, set[int]] = {}
     for a, b in pairs:
@@ -1577,7 +1577,7 @@ def _region_depths(labels, pairs, blank, line, levels, low_edges=None) -> tuple[
         neighbours.setdefault(b, set()).add(a)
     edge_regions = labels[low_edges] if low_edges is not None else np.empty(0, labels.dtype)
     edge_regions = edge_regions[(edge_regions > 0) & (edge_regions != blank)]
-    best, best_key = (None, {}), (-np.inf, False, False, -np.inf)
+    best, best_key = (None, {}), (False, False, -np.inf, -np.inf)
     for r in sorted(neighbours):
         if r == blank:
             continue
@@ -1592,8 +1592,7 @@ def _region_depths(labels, pairs, blank, line, levels, low_edges=None) -> tuple[
             low = round(float(table[edge_regions].mean()) - top, 1)  # 0: the edges are the deepest
         else:
             low = 0.0
-        # then an enclosed root (one neighbour) that explains every level, then the best quadratic
-        key = (low, len(neighbours[r]) == 1, top == len(levels), -_quadratic_rms(_line_values(labels, depth, line, levels)))
+        key = (len(neighbours[r]) == 1, top == len(levels), low, -_quadratic_rms(_line_values(labels, depth, line, levels)))
         if key > best_key:
             best, best_key = (r, depth), key
     return best
@@ -1727,13 +1726,32 @@ def _render(ext: MapImageExtraction, model: np.ndarray) -> np.ndarray:
     return out
 
 
+def _intervals(ext: MapImageExtraction, values: np.ndarray, censored: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """What each pixel says as an interval ``[low, high]``: its value (continuous bar), its band
+    (banded bar, iso-line regions), one-sided where censored."""
+    low, high = values.astype(float).copy(), values.astype(float).copy()
+    edges = np.asarray(ext.levels, dtype=float) if ext.levels is not None else ext.palette.edges
+    if edges is not None:
+        mids = 0.5 * (edges[1:] + edges[:-1])
+        j = np.clip(np.searchsorted(mids, values - 1e-3), 0, len(mids) - 1)
+        inside = np.abs(mids[j] - values) < 1e-3
+        low = np.where(inside, edges[j], low)
+        high = np.where(inside, edges[j + 1], high)
+    low = np.where(censored < 0, -np.inf, low)
+    high = np.where(censored > 0, np.inf, high)
+    return low, high
+
+
 def _round_trip(ext: MapImageExtraction, eta_model: Callable) -> dict[str, Any]:
-    """Pixel-by-pixel comparison of the rendered surface with what the picture shows.
+    """Pixel-by-pixel comparison of the surface drawn through the picture's colour bar with what
+    the picture shows.
 
     Over every pixel with a value (kept pixels; iso-line maps: the regions between and beyond
-    the lines), every second row and column: the mean and 90th percentile of |rendered -
-    picture| (percentage points), the share of pixels in the same band (banded bars, iso-line
-    maps) and, for colour bars, the median Delta E between the rendered colour and the pixel.
+    the lines), every second row and column, the surface clipped to the bar's range is compared
+    with the pixel's interval (a continuous bar's value, a band's edges, one-sided where
+    censored): the mean and 90th percentile of the distance outside it (percentage points), the
+    share of pixels drawn in their own band (banded bars, iso-line maps) and, for colour bars,
+    the median Delta E between the colour the bar gives the surface and the pixel's colour.
     """
     ix0, iy0 = ext.interior[:2]
     v = ext.pixel_value
@@ -1749,18 +1767,20 @@ def _round_trip(ext: MapImageExtraction, eta_model: Callable) -> dict[str, Any]:
     out: dict[str, Any] = {"n_pixels": int(xs.size), "limit_pct": MAX_ROUND_TRIP_SHARE * span}
     if xs.size == 0:
         return out | {"mean_abs_pct": float("inf"), "p90_abs_pct": None, "band_match_share": None,
-                      "median_delta_e": None}
+                      "median_delta_e": None, "peak_gap_bands": None}
     model = np.asarray(eta_model(ext.speed_axis.value(ix0 + xs), ext.torque_axis.value(iy0 + ys)), dtype=float)
-    rendered = _render(ext, model)
-    diff = np.abs(rendered - v[ys, xs])
+    shown = model if ext.levels is not None else np.clip(model, *ext.palette.value_range)
+    low, high = _intervals(ext, v[ys, xs], ext.pixel_censored[ys, xs])
+    diff = np.maximum(np.maximum(low - shown, shown - high), 0.0)
     out["mean_abs_pct"] = float(diff.mean())
     out["p90_abs_pct"] = float(np.percentile(diff, 90))
     banded = ext.levels is not None or ext.palette.banded
-    out["band_match_share"] = float(np.mean(diff < 1e-3)) if banded else None
+    out["band_match_share"] = float(np.mean(diff <= 1e-9)) if banded else None
     out["median_delta_e"] = None
     out["peak_gap_bands"] = _peak_gap(ext, v[ys, xs], model) if _equal_steps_assumed(ext) else None
     if ext.palette is not None:
         p = ext.palette
+        rendered = _render(ext, model)
         order = np.argsort(p.values_pct, kind="stable")
         pos = np.clip(np.searchsorted(p.values_pct[order], rendered), 0, len(order) - 1)
         colour = p.lab[order][pos]
