@@ -174,3 +174,85 @@ def test_greyscale_plot_with_colour_bar(cli, tmp_path, small_picture):
     path = tmp_path / "grey.png"
     cv2.imwrite(str(path), img)
     _bad(cli, tmp_path, path, *RANGES, words=("greyscale",))
+
+
+# ---------------------------------------------------------------------------------------------
+# pictures nobody here generated: options passed through, failed reading checks exit 1
+
+
+def _pictures():
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("map_pictures", Path(__file__).resolve().parents[1] / "data" / "maps" / "pictures.py")
+    module = sys.modules.get(spec.name) or importlib.util.module_from_spec(spec)
+    if spec.name not in sys.modules:
+        sys.modules[spec.name] = module
+        spec.loader.exec_module(module)
+    return module
+
+
+UNEVEN = "54.28,70,75,80,85,90,91,92,93,94,95,96,97,98"
+
+
+@pytest.fixture(scope="module")
+def uneven(tmp_path_factory):
+    P = _pictures()
+    return P.contourf_picture(tmp_path_factory.mktemp("uneven") / "pmsm.png", P.advisor_map("PM49"),
+                              levels=[float(v) for v in UNEVEN.split(",")], cmap_name="turbo", speed_range=(0, 8500),
+                              torque_range=(0, 275), extend="neither", lines=False, grid_colour=None)
+
+
+def test_uneven_bands_without_levels_fail_a_check_and_write_no_parameters(cli, tmp_path, uneven):
+    params = tmp_path / "bench.params.toml"
+    save_params(load_preset("test-bench"), params)
+    before = file_sha256(params)
+    overlay = tmp_path / "overlay.png"
+    args = ("fit-efficiency", uneven.path, "--speed-range", "0", "8500", "--torque-range", "0", "275",
+            "--colorbar-range", "54.28", "98", "--params", params, "--overlay", overlay)
+    code, out, err = cli(*args)
+    assert code == 1
+    assert err.strip().splitlines() == [err.strip()] and err.startswith("error: check band_spacing failed")
+    assert "--colorbar-levels" in err
+    assert file_sha256(params) == before
+    assert overlay.read_bytes()[:4] == b"\x89PNG"  # the overlay shows what was read
+    code, out, err = cli(*args, "--json")
+    doc = json.loads(out)
+    failed = [c for c in doc["checks"] if not c["passed"]]
+    assert code == 1 and failed[0]["name"] == "band_spacing" and set(failed[0]) >= {"name", "value", "limit", "passed"}
+    # with the band edges the picture is read right, and the parameter set is written
+    doc = cli.json("fit-efficiency", uneven.path, "--speed-range", "0", "8500", "--torque-range", "0", "275",
+                   "--colorbar-levels", UNEVEN, "--params", params)
+    ref = fit_efficiency(uneven.reference_samples()).values
+    assert doc["image"]["colorbar"]["mapping"] == "levels" and doc["image"]["colorbar"]["bands"] == 13
+    assert doc["values"]["b0_pct"] == pytest.approx(ref["b0_pct"], abs=1.0)
+    assert all(c["passed"] for c in doc["checks"]) and "round_trip" in doc["image"]
+    assert load_params(params).efficiency.b0_pct == pytest.approx(doc["values"]["b0_pct"])
+    # levels that do not match the bands: bad input, one line
+    _bad(cli, tmp_path, uneven.path, "--speed-range", "0", "8500", "--torque-range", "0", "275",
+         "--colorbar-levels", UNEVEN.rsplit(",", 1)[0], words=("13 bands", "--colorbar-levels"))
+
+
+def test_line_colour_and_max_pixels_are_passed_through(cli, tmp_path):
+    P = _pictures()
+    pic = P.iso_line_picture(tmp_path / "lines.png", P.advisor_map("PM25"), levels=(72, 78, 82, 85, 87, 88, 89),
+                             speed_range=(0, 6000), torque_range=(0, 160), power_kw=(5, 10, 15, 20))
+    ranges = ("--speed-range", "0", "6000", "--torque-range", "0", "160", "--levels", "72,78,82,85,87,88,89")
+    _bad(cli, tmp_path, pic.path, *ranges, words=("--line-colour",))
+    doc = cli.json("fit-efficiency", pic.path, *ranges, "--line-colour", "tab:blue")
+    ref = fit_efficiency(pic.reference_samples()).values
+    assert doc["values"]["speed_center_rpm"] == pytest.approx(ref["speed_center_rpm"], abs=0.03 * 6000)
+    assert doc["image"]["detection"]["lines"] == "colour tab:blue"
+    _bad(cli, tmp_path, pic.path, *ranges, "--line-colour", "tab:blue", "--max-pixels", "100000",
+         words=("800x600", "--max-pixels"))
+    bomb = P.huge_png_header(tmp_path / "bomb.png", 30000, 30000)
+    _bad(cli, tmp_path, bomb, *RANGES, words=("30000x30000", "megapixels"))
+
+
+def test_open_iso_line_top_with_too_little_usable_area_exits_1(cli, tmp_path):
+    P = _pictures()
+    pic = P.iso_line_picture(tmp_path / "open.png")
+    code, out, err = cli("fit-efficiency", pic.path, "--speed-range", "0", "800", "--torque-range", "0", "190",
+                         "--levels", "80,84,87,89,91", "--line-colour", "tab:blue")
+    assert code == 1 and err.startswith("error: check usable_fraction failed") and len(err.strip().splitlines()) == 1
