@@ -1,6 +1,16 @@
-"""Benchmark of efficiency-map pictures (issue 4): speed and accuracy of extraction and fit.
+"""Benchmark of efficiency-map pictures: speed and accuracy of extraction and fit (docs/method.md,
+"Efficiency-map pictures").
 
-Run: ``/work/venv/bin/python benchmarks/bench_map_image.py [--seeds N] [--repeats N]``
+Run: ``python benchmarks/bench_map_image.py [--seeds N] [--repeats N] [--only pictures|limits|synth|real]``
+
+Part 0 (``pictures``): pictures drawn WITHOUT ``ecobench.synth.map_image``, by
+``tests/data/maps/pictures.py`` (matplotlib's own pcolormesh / contourf / contour / imshow over a
+loss model and real ADVISOR tables): per case the time of ``extract_map_samples``, the fitted B0
+and centres against the same fit of the table the picture was drawn from over what the picture
+can show (``Picture.reference_samples``), the round trip (mean distance between the surface drawn
+through the picture's colour bar and each pixel's interval, and the share of pixels drawn in
+their own band) and the checks that failed. Part 0b (``limits``): a 30000 x 30000 PNG refused
+from its header, and an 8000 x 8000 PNG read with ``max_pixels`` raised (time, peak memory).
 
 For each picture configuration (1000x800 unless said, drawn by ``ecobench.synth.map_image``
 from seeded known maps) it prints:
@@ -32,6 +42,7 @@ from ecobench.fit.efficiency import fit_efficiency
 from ecobench.synth.map_image import GridMap, MapImageSpec, render_map_image
 
 ADVISOR = Path(__file__).resolve().parents[2] / "shared" / "data" / "motor_maps_advisor"
+REPO = Path(__file__).resolve().parents[1]
 REAL_MAPS = ("MC_PM8", "MC_PM32", "MC_AC59", "MC_PM100_UQM", "MC_INSIGHT_draft", "MC_PRIUS_JPN")
 
 CONFIGS = {
@@ -148,13 +159,123 @@ def run_real_maps() -> None:
                   f"{100 * (got['torque_center_nm'] - ref['torque_center_nm']) / tr[1]:6.2f}")
 
 
+def _test_pictures():
+    import importlib.util
+    import sys
+
+    spec = importlib.util.spec_from_file_location("map_pictures", REPO / "tests" / "data" / "maps" / "pictures.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def run_pictures(repeats: int) -> None:
+    """Part 0: the pictures of tests/unit/test_map_image_pictures.py (and harder ones)."""
+    from ecobench.fit.efficiency import FitOptions
+    from ecobench.models.efficiency import paraboloid_pct
+
+    P = _test_pictures()
+    folder = Path(tempfile.mkdtemp(prefix="bench_map_pictures_"))
+    uneven = [54.28, 70, 75, 80, 85, 90, 91, 92, 93, 94, 95, 96, 97, 98]
+    pm25 = dict(speed_range=(0, 6000), torque_range=(0, 160))
+    cases = {
+        "(1) pcolormesh jet, loss model, 40-96": lambda: P.pcolormesh_picture(folder / "a.png"),
+        "(1) pcolormesh jet, PM25, 60-90": lambda: P.pcolormesh_picture(folder / "b.png", P.advisor_map("PM25"), cell=(100, 2.5), bar=(60, 90), **pm25),
+        "(1) pcolormesh jet, PM32ev, JPEG q75": lambda: P.pcolormesh_picture(folder / "c.jpg", P.advisor_map("PM32ev"), cell=(50, 2.5), speed_range=(0, 7500), torque_range=(0, 225), bar=(76, 94), quality=75),
+        "(1) imshow turbo, loss model": lambda: P.imshow_picture(folder / "d.png"),
+        "(2) contourf viridis+lines+grid, PM25 PNG": lambda: P.contourf_picture(folder / "e.png", P.advisor_map("PM25"), levels=list(range(66, 91, 2)), **pm25),
+        "(2) contourf viridis+lines+grid, PM25 JPEG": lambda: P.contourf_picture(folder / "f.jpg", P.advisor_map("PM25"), levels=list(range(66, 91, 2)), quality=75, **pm25),
+        "(2) contourf viridis+lines+grid, loss PNG": lambda: P.contourf_picture(folder / "g.png"),
+        "(2) contourf viridis+lines+grid, loss JPEG": lambda: P.contourf_picture(folder / "g.jpg", quality=75),
+        "(3) contourf turbo uneven, PM49": lambda: P.contourf_picture(folder / "h.png", P.advisor_map("PM49"), levels=uneven, cmap_name="turbo", speed_range=(0, 8500), torque_range=(0, 275), extend="neither", lines=False, grid_colour=None),
+        "(3) contourf turbo uneven+lines, PM25": lambda: P.contourf_picture(folder / "h2.png", P.advisor_map("PM25"), levels=[60, 70, 75, 80, 82, 84, 85, 86, 87, 88, 89, 90], cmap_name="turbo", extend="neither", grid_colour="0.7", **pm25),
+        "(3) contourf parula uneven, PM32ev JPEG": lambda: P.contourf_picture(folder / "i.jpg", P.advisor_map("PM32ev"), levels=[76, 84, 88, 90, 91, 92, 93, 94], cmap_name="parula", speed_range=(0, 7500), torque_range=(0, 225), extend="neither", quality=75),
+        "(4) lines blue/red+black grid, PM25": lambda: P.iso_line_picture(folder / "j.png", P.advisor_map("PM25"), levels=(72, 78, 82, 85, 87, 88, 89), power_kw=(5, 10, 15, 20), **pm25),
+        "(4) lines green/grey+grid, PM25 JPEG": lambda: P.iso_line_picture(folder / "k.jpg", P.advisor_map("PM25"), levels=(72, 78, 82, 85, 87, 88, 89), power_kw=(5, 10, 15, 20), quality=75, line_colour="#2ca02c", power_colour="0.5", **pm25),
+        "(4) lines blue/red+grid, loss, closed top": lambda: P.iso_line_picture(folder / "l.png", levels=(70, 80, 86, 89, 91, 92.5, 93.3)),
+        "(4) lines blue/red+grid, loss, open top": lambda: P.iso_line_picture(folder / "m.png"),
+    }
+    print(f"{'picture (part 0)':44s} {'read':11s} {'time s':>6s} {'dB0':>6s} {'dNc %':>6s} {'dTc %':>6s} "
+          f"{'RT pts':>6s} {'limit':>5s} {'band':>5s}  failed checks / refusal")
+    for name, make in cases.items():
+        pic = make()
+        variants = [("as drawn", {})]
+        if pic.band_edges is not None:
+            variants.append(("no levels", {"colorbar_levels": None}))
+        if pic.line_colour is not None:
+            variants.append(("no colour", {"line_colour": None}))
+        for label, change in variants:
+            fit_opts = [("", None)]
+            if "loss" in name and pic.kind != "lines":
+                fit_opts.append((" >=70", FitOptions(min_efficiency_pct=70.0)))
+            for suffix, fopts in fit_opts:
+                opts = ImageOptions(**pic.options(**change))
+                times = []
+                try:
+                    for _ in range(repeats):
+                        t0 = time.perf_counter()
+                        ext = extract_map_samples(pic.path, opts)
+                        times.append(time.perf_counter() - t0)
+                except Exception as exc:  # a refusal is a result here
+                    print(f"{name:44s} {label:11s} refused: {str(exc).split(': ', 1)[-1][:90]}")
+                    break
+                got = fit_efficiency(ext.samples, options=fopts).values
+                ref = fit_efficiency(pic.reference_samples(), options=fopts).values
+                checks = ext.check_fit(lambda n, t, g=got: paraboloid_pct(n, t, **g))
+                rt = ext.round_trip
+                failed = ", ".join(c.name for c in checks if not c.passed) or "-"
+                band = "-" if rt["band_match_share"] is None else f"{rt['band_match_share']:.2f}"
+                print(f"{name:44s} {label + suffix:11s} {statistics.median(times):6.3f} {got['b0_pct'] - ref['b0_pct']:+6.2f} "
+                      f"{100 * (got['speed_center_rpm'] - ref['speed_center_rpm']) / np.ptp(pic.speed_range):+6.2f} "
+                      f"{100 * (got['torque_center_nm'] - ref['torque_center_nm']) / np.ptp(pic.torque_range):+6.2f} "
+                      f"{rt['mean_abs_pct']:6.2f} {rt['limit_pct']:5.2f} {band:>5s}  {failed}")
+
+
+def run_limits() -> None:
+    """Part 0b: the size limit is read from the header; large pictures are read reduced."""
+    import subprocess
+    import sys
+
+    P = _test_pictures()
+    folder = Path(tempfile.mkdtemp(prefix="bench_map_limits_"))
+    bomb = P.huge_png_header(folder / "bomb.png", 30000, 30000)
+    t0 = time.perf_counter()
+    try:
+        extract_map_samples(bomb, ImageOptions(speed_range=(0, 1), torque_range=(0, 1), colorbar_range=(40, 96)))
+    except Exception as exc:
+        elapsed = time.perf_counter() - t0
+        print(f"\n30000x30000 1-bit PNG ({bomb.stat().st_size / 1e3:.0f} kB): refused in {1e3 * elapsed:.1f} ms: {exc}")
+    big = folder / "big.png"
+    P.pcolormesh_picture(big, size_in=(80, 80), dpi=100)  # 8000 x 8000 px
+    # read in a fresh process, so that its peak memory is the reading's alone
+    code = (
+        "import time, resource\n"
+        "from ecobench.data.map_image import ImageOptions, extract_map_samples\n"
+        "t0 = time.perf_counter()\n"
+        "ext = extract_map_samples(%r, ImageOptions(speed_range=(0, 800), torque_range=(0, 190), colorbar_range=(40, 96), max_pixels=70_000_000))\n"
+        "print(f'8000x8000 PNG read with --max-pixels 70000000: {time.perf_counter() - t0:.2f} s, work size '\n"
+        "      f'{ext.image_bgr.shape[1]}x{ext.image_bgr.shape[0]}, peak RSS of the process '\n"
+        "      f'{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6:.2f} GB, {len(ext.samples)} samples')\n"
+    ) % str(big)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    print((out.stdout or out.stderr).strip().splitlines()[-1])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--only", choices=("pictures", "limits", "synth", "real"), default=None)
     args = parser.parse_args()
-    run(args.seeds, args.repeats)
-    run_real_maps()
+    if args.only in (None, "pictures"):
+        run_pictures(args.repeats)
+    if args.only in (None, "limits"):
+        run_limits()
+    if args.only in (None, "synth"):
+        run(args.seeds, args.repeats)
+    if args.only in (None, "real"):
+        run_real_maps()
 
 
 if __name__ == "__main__":
