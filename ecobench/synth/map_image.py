@@ -1,11 +1,13 @@
-"""Synthetic efficiency-map pictures drawn with matplotlib from a known map (issue 4).
+"""Synthetic efficiency-map pictures drawn with matplotlib from a known map (thesis §4.2).
 
-A :class:`KnownMap` is a paraboloid (SPEC §3) with a seeded, mild non-paraboloid distortion and a
+A :class:`KnownMap` is a paraboloid (thesis §4.2, eq. of ``paraboloid_pct``) with a seeded, mild non-paraboloid distortion and a
 floor, limited by a constant-power torque curve. :func:`render_map_image` draws it as a datasheet
 would: continuous (``pcolormesh``) or banded (``contourf``) colours in one of several colour maps,
 black labelled contour lines, a grid, the blank infeasible region above the torque limit, a
 colour bar with ticks and labels; saved as PNG or JPEG. The returned :class:`MapImageTruth` holds
-the pixel boxes matplotlib used, so tests can check detection as well as values.
+the pixel boxes matplotlib used, so tests can check detection as well as values. Tests of the
+reading also draw pictures another way (``tests/data/maps/pictures.py``), so that the reader is
+not only tried on this generator's style.
 """
 
 from __future__ import annotations
