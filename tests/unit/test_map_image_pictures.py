@@ -352,3 +352,40 @@ def test_map_from_image_carries_censoring_and_checks(drawn):
     analysis = result.extra["error_analysis"]["map"]
     assert analysis["n_points"] == int((emap.censored == 0).sum())
     assert analysis["n_censored"] == int((emap.censored != 0).sum())
+
+
+# ---------------------------------------------------------------------------------------------
+# the efficiency figure
+
+
+def test_report_module_picks_no_backend_at_import():
+    import subprocess
+    import sys as _sys
+
+    code = ("import matplotlib; matplotlib.use('svg'); import ecobench.report.efficiency; "
+            "print(matplotlib.get_backend())")
+    out = subprocess.run([_sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "svg"
+
+
+def test_figure_of_a_picture_has_labelled_contours_of_map_and_fit_and_no_holes(drawn, tmp_path):
+    from matplotlib.contour import ContourSet
+    from matplotlib.patches import Rectangle
+
+    from ecobench.data.files import save_figure
+    from ecobench.report.efficiency import plot_efficiency
+
+    pic = drawn["pcolormesh-jet-loss"]
+    emap, ext = map_from_image(pic.path, ImageOptions(**pic.options()))
+    fig = plot_efficiency(emap, fit_efficiency_map(emap))
+    data_ax, fit_ax = fig.axes[0], fig.axes[1]
+    for ax in (data_ax, fit_ax):
+        contours = [c for c in ax.get_children() if isinstance(c, ContourSet)]
+        assert contours and any(len(c.labelTexts) > 0 for c in contours)
+    # the fit panel has the fit's iso-lines and the map's (dashed) over a filled surface
+    assert len([c for c in fit_ax.get_children() if isinstance(c, ContourSet)]) == 3
+    # where the picture gave nothing the data panel shows a hatched "no data" area, not a hole
+    assert any(isinstance(p, Rectangle) and p.get_hatch() for p in data_ax.patches)
+    assert any("censored" in t.get_text() for t in data_ax.get_legend().get_texts())
+    path = save_figure(fig, tmp_path / "eff.png")
+    assert path.read_bytes()[:4] == b"\x89PNG"
