@@ -13,11 +13,12 @@ from ecobench.cli.common import (ColumnOpt, DebugOpt, JsonOpt, PlotOpt, QuietOpt
 
 HELP = (
     "Fit the paraboloid efficiency model eta = B0 - B1 (n - n_c)^2 - B2 (T - T_c)^2 to a motor efficiency map "
-    "and report the thesis's error analysis (SPEC §3, thesis §4.2.1).\n\n"
+    "and report the thesis's error analysis (docs/method.md §3, thesis §4.2.1).\n\n"
     "DATA is a tidy CSV (speed_rpm or speed_rad_s, torque_nm, efficiency_pct or efficiency), a wide grid CSV "
     "(one axis down the first column, the other across the header; the corner cell names them, e.g. "
     "torque_nm\\speed_rpm, or give --rows), a MATLAB .mat file in the NREL ADVISOR convention, or a picture "
-    "of the map (.png/.jpg, read through the colour bar or --levels). Blank/NaN cells are infeasible. "
+    "of the map (.png/.jpg, read through the colour bar, --colorbar-levels for a banded bar, or --levels and "
+    "--line-colour for iso-lines; the reading's self-checks must pass). Blank/NaN cells are infeasible. "
     "With --params the \\[efficiency] table is written (other tables are kept).\n\n"
     "Error = fitted surface - map, in percentage points: (a) over every feasible map point of the region, "
     "(b) along --cycle driven by the parameter set's \\[vehicle], (c) at the points of --operating-points. "
@@ -73,6 +74,9 @@ def command(
     colorbar_box: Annotated[Box | None, typer.Option(help="Pictures: colour bar X0 Y0 X1 Y1 in pixels (default: detected).")] = None,
     speed_ref: Annotated[Ref | None, typer.Option(help="Pictures: two x pixels and their speeds: PX VALUE PX VALUE.")] = None,
     torque_ref: Annotated[Ref | None, typer.Option(help="Pictures: two y pixels and their torques: PX VALUE PX VALUE.")] = None,
+    colorbar_levels_text: Annotated[str | None, typer.Option("--colorbar-levels", help="Pictures with a banded colour bar: its band edges low to high, e.g. \"54.28,70,75,80,85,90,91,92\" (needed when the bands are not equal steps).")] = None,
+    line_colour: Annotated[str | None, typer.Option(help="Iso-line pictures: colour of the iso-efficiency lines (tab:blue, red, #1f77b4 or R,G,B); other lines and the grid are ignored.")] = None,
+    max_pixels: Annotated[int | None, typer.Option(help="Pictures: largest picture decoded, width x height (default 40000000), checked from the file header.")] = None,
     levels_text: Annotated[str | None, typer.Option("--levels", help="Pictures without colour bar: iso-efficiency levels, e.g. \"80,84,88\".")] = None,
     column: ColumnOpt = None,
     json_out: JsonOpt = False,
@@ -86,6 +90,7 @@ def command(
         values = dict(locals())
         inputs = EfficiencyInputs(**{k: values[k] for k in INPUTS},
                                   mat_vars=parse_mat_vars(mat_vars_text), levels=parse_levels(levels_text),
+                                  colorbar_levels=parse_levels(colorbar_levels_text, "colorbar_levels"),
                                   blank_value=tuple(blank_value or ()), columns=parse_column_options(column))
         outcome = run(inputs, step_context(quiet))
         finish(outcome, as_json=json_out, quiet=quiet, render=lambda console: _render(console, outcome))
@@ -96,7 +101,7 @@ INPUTS = ("data", "params", "format", "rows", "speed_col", "torque_col", "effici
           "drop_zero_axes", "envelope", "envelope_factor", "method", "region", "min_efficiency", "speed_window",
           "torque_window", "weight", "floor_pct", "island_drop", "max_evaluations", "cycle", "route", "gear_ratio",
           "operating_points", "max_rms", "plot", "samples_out", "overlay", "speed_range", "torque_range", "colorbar_range",
-          "plot_box", "colorbar_box", "speed_ref", "torque_ref")
+          "plot_box", "colorbar_box", "speed_ref", "torque_ref", "line_colour", "max_pixels")
 
 
 def _render(console, outcome) -> None:
@@ -115,8 +120,15 @@ def _render(console, outcome) -> None:
     console.print(kv_table("Error (surface - map, percentage points)", table_rows))
     for note in result.extra["map"]["notes"]:
         console.print(f"note: {note}", markup=False, highlight=False)
+    if "censored" in result.extra:
+        c = result.extra["censored"]
+        console.print(f"censored: {c['n_low']} low, {c['n_high']} high; {c['treatment']}", markup=False, highlight=False)
     for w in result.warnings:
         console.print(f"[yellow]warning:[/] {escape(translate(w))}")
+    for check in outcome.checks:
+        value = f"{check.value:.3g}" if isinstance(check.value, float) else str(check.value)
+        console.print(f"check {check.name}: {'passed' if check.passed else 'FAILED'} (value {value}, limit {check.limit})",
+                      markup=False, highlight=False)
     render_checks(console, outcome)
 
 

@@ -70,6 +70,10 @@ class EfficiencyMap:
         File (or description) and layout the map came from.
     notes, warnings
         What was assumed when reading, and what looks suspicious.
+    censored
+        Optional, one entry per point: -1 when the efficiency is only known to be at or below
+        ``efficiency_pct``, +1 at or above it, 0 exact (points read from a picture at its colour
+        bar's ends, see :mod:`ecobench.data.map_image`); ``None``: every point exact.
     """
 
     speed_rpm: np.ndarray
@@ -81,6 +85,7 @@ class EfficiencyMap:
     warnings: list[str] = field(default_factory=list)
     speed_axis_rpm: np.ndarray | None = None
     torque_axis_nm: np.ndarray | None = None
+    censored: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.speed_rpm = np.asarray(self.speed_rpm, dtype=float).ravel()
@@ -88,6 +93,10 @@ class EfficiencyMap:
         self.efficiency_pct = np.asarray(self.efficiency_pct, dtype=float).ravel()
         if not (self.speed_rpm.size == self.torque_nm.size == self.efficiency_pct.size):
             raise InputError(f"{self.source}: speed, torque and efficiency have different lengths")
+        if self.censored is not None:
+            self.censored = np.sign(np.asarray(self.censored, dtype=float).ravel()).astype(np.int8)
+            if self.censored.size != self.speed_rpm.size:
+                raise InputError(f"{self.source}: censored flags and points have different lengths")
         if self.speed_axis_rpm is None:
             self.speed_axis_rpm, self.torque_axis_nm = _grid_axes(self.speed_rpm, self.torque_nm)
 
@@ -108,8 +117,11 @@ class EfficiencyMap:
     def samples(self) -> pd.DataFrame:
         """Feasible points as a tidy frame (``speed_rpm``, ``torque_nm``, ``efficiency_pct``)."""
         m = self.feasible
-        return pd.DataFrame({"speed_rpm": self.speed_rpm[m], "torque_nm": self.torque_nm[m],
-                             "efficiency_pct": self.efficiency_pct[m]})
+        frame = pd.DataFrame({"speed_rpm": self.speed_rpm[m], "torque_nm": self.torque_nm[m],
+                              "efficiency_pct": self.efficiency_pct[m]})
+        if self.censored is not None:
+            frame["censored"] = self.censored[m]
+        return frame
 
     def grid_pct(self) -> np.ndarray | None:
         """Efficiency as a ``[torque, speed]`` array when the map is a full grid, else ``None``."""
@@ -234,11 +246,11 @@ def efficiency_to_pct(values: np.ndarray, unit: str, *, where: str, locate=None,
             raise InputError(f"{where}: {locate(i)}: efficiency {v[i]:g} % is above 100 %")
         if top <= 1.0:
             raise InputError(f"{where}: efficiency given in percent but every value is <= 1 (max {top:g}); "
-                             "these look like fractions: use --efficiency-unit fraction (or name the column 'efficiency')")
+                             "these look like fractions: use `efficiency_unit` fraction (or name the column 'efficiency')")
         return v, note
     if top > 1.0:
         i = int(np.flatnonzero(finite & (v > 1.0))[0])
-        hint = "; these look like percent: use --efficiency-unit pct" if top <= 100.0 else ""
+        hint = "; these look like percent: use `efficiency_unit` pct" if top <= 100.0 else ""
         raise InputError(f"{where}: {locate(i)}: efficiency {v[i]:g} is above 1 for a fraction{hint}")
     return v * 100.0, note
 
@@ -277,10 +289,10 @@ def speed_to_rpm(values: np.ndarray, unit: str | None, *, where: str, what: str 
             notes.append(f"{what} unit not stated; values are round rpm in rad/s: read as rad/s")
         else:
             unit = "rpm"
-            notes.append(f"{what} unit not stated: read as rpm (use --speed-unit rad_s if not)")
+            notes.append(f"{what} unit not stated: read as rpm (use `speed_unit` rad_s if not)")
     elif unit == "rpm" and looks_like_rad_s(v):
         warnings.append(f"{where}: {what} values look like rad/s (round rpm values times 2*pi/60, "
-                        f"e.g. {v[v > 0][0]:g}); read as rpm as stated (use --speed-unit rad_s if wrong)")
+                        f"e.g. {v[v > 0][0]:g}); read as rpm as stated (use `speed_unit` rad_s if wrong)")
     if (v[np.isfinite(v)] < 0).any():
         warnings.append(f"{where}: negative {what} values found (reverse rotation); kept as given")
     return (v * RPM_PER_RAD_S if unit == "rad_s" else v), notes, warnings
@@ -379,7 +391,7 @@ def detect_format(path: str | os.PathLike, columns: tuple[str | None, ...] = ())
         raise InputError(f"{p}: spreadsheet files are not read; save the sheet as CSV (comma-separated)")
     raise InputError(f"{p}: cannot tell the layout: the header has neither tidy columns "
                      f"({', '.join(TIDY_SPEED + TIDY_TORQUE + TIDY_EFFICIENCY)}) nor numeric axis values; "
-                     "use --format tidy|grid|mat or name the columns (--speed-col ...)")
+                     "use `format` tidy|grid|mat or name the columns (`speed_col` ...)")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -432,9 +444,9 @@ def load_efficiency_map(
         efficiency above 100 % or negative, all cells blank, a unit claim the values contradict).
     """
     if fmt not in FORMATS:
-        raise InputError(f"--format {fmt}: expected one of {', '.join(FORMATS)}")
+        raise InputError(f"`format` {fmt}: expected one of {', '.join(FORMATS)}")
     if rows is not None and rows not in ("speed", "torque"):
-        raise InputError(f"--rows {rows}: expected 'speed' or 'torque'")
+        raise InputError(f"`rows` {rows}: expected 'speed' or 'torque'")
     if fmt == "auto":
         fmt = detect_format(path, (speed_col, torque_col, efficiency_col, *(columns or {}).values()))
     if fmt == "image":
@@ -463,11 +475,11 @@ def load_efficiency_map(
     zeros = emap.feasible & (emap.efficiency_pct == 0) & (emap.speed_rpm != 0) & (emap.torque_nm != 0)
     if zeros.any():
         emap.warnings.append(f"{path}: {int(zeros.sum())} points have efficiency exactly 0 away from the axes; "
-                             "if they mark infeasible points, pass --blank-value 0")
+                             "if they mark infeasible points, pass `blank_value` 0")
     sibling = Path(path).with_name(Path(path).name.replace("_eff_map", "_max_torque"))
     if advisor and sibling != Path(path) and sibling.exists():
         emap.notes.append(f"the ADVISOR map covers the whole grid; {sibling.name} beside it is the torque limit "
-                          "(pass --envelope to leave out the points above it)")
+                          "(pass `envelope` to leave out the points above it)")
     return emap
 
 
@@ -627,7 +639,7 @@ def read_grid(
         else:
             notes.append(f"corner label '{corner}': {rows} down the rows")
     elif label_rows is not None and label_rows != rows:
-        warnings.append(f"{where}: corner label '{corner}' suggests {label_rows} down the rows, but --rows {rows} was given; using --rows")
+        warnings.append(f"{where}: corner label '{corner}' suggests {label_rows} down the rows, but `rows` {rows} was given; using `rows`")
     if rows == "speed":
         speed_axis_raw, torque_axis, grid = row_vals, col_vals, values.T  # grid as [torque, speed]
     else:
@@ -658,7 +670,7 @@ def _guess_rows(row_vals: np.ndarray, col_vals: np.ndarray, *, where: str, corne
     if row_neg != col_neg:
         return "torque" if row_neg else "speed"
     raise InputError(f"{where}: cannot tell which axis is speed: the corner cell '{corner}' names neither "
-                     "(write e.g. 'torque_nm\\speed_rpm' there) ; give --rows speed|torque")
+                     "(write e.g. 'torque_nm\\speed_rpm' there) ; give `rows` speed|torque")
 
 
 def read_mat(
@@ -692,7 +704,7 @@ def read_mat(
     missing = [n for n in names if n not in data]
     if missing:
         raise InputError(f"{p}: variable(s) {', '.join(missing)} not in the file; variables found: {', '.join(found)} "
-                         "(name them with --mat-vars SPEED,TORQUE,EFFICIENCY)")
+                         "(name them with `mat_vars` SPEED,TORQUE,EFFICIENCY)")
     speed = np.asarray(data[names[0]], dtype=float).ravel()
     torque = np.asarray(data[names[1]], dtype=float).ravel()
     eff = np.asarray(data[names[2]], dtype=float)
@@ -718,15 +730,16 @@ def read_mat(
 
 
 def map_from_samples(frame: pd.DataFrame, *, source: str = "", fmt: str = "image") -> EfficiencyMap:
-    """An :class:`EfficiencyMap` from a tidy frame (``speed_rpm``, ``torque_nm``, ``efficiency_pct``),
-    e.g. the samples extracted from a picture."""
+    """An :class:`EfficiencyMap` from a tidy frame (``speed_rpm``, ``torque_nm``, ``efficiency_pct``
+    and optionally ``censored``), e.g. the samples extracted from a picture."""
     for col in ("speed_rpm", "torque_nm", "efficiency_pct"):
         if col not in frame.columns:
             raise InputError(f"{source or 'samples'}: missing column '{col}'")
     eta = frame["efficiency_pct"].to_numpy(dtype=float)
     pct, _ = efficiency_to_pct(eta, "pct", where=source or "samples")
+    censored = frame["censored"].to_numpy() if "censored" in frame.columns else None
     return EfficiencyMap(frame["speed_rpm"].to_numpy(dtype=float), frame["torque_nm"].to_numpy(dtype=float),
-                         pct, source, fmt)
+                         pct, source, fmt, censored=censored)
 
 
 ENVELOPE_SPEED = {"speed_rpm": 1.0, "speed_rad_s": RPM_PER_RAD_S}
@@ -747,7 +760,7 @@ def apply_envelope(emap: EfficiencyMap, path: str | os.PathLike, factor: float =
         Multiplier of the envelope (ADVISOR's overtorque factor turns continuous into peak torque).
     """
     if not factor > 0:
-        raise InputError(f"--envelope-factor {factor:g}: must be > 0")
+        raise InputError(f"`envelope_factor` {factor:g}: must be > 0")
     frame = read_table(path, min_rows=2)
     s_name = pick_column(frame, list(ENVELOPE_SPEED), what="envelope speed")
     speed = numeric_column(frame, s_name) * ENVELOPE_SPEED[s_name]
@@ -770,14 +783,20 @@ def apply_envelope(emap: EfficiencyMap, path: str | os.PathLike, factor: float =
 def map_from_image(path: str | os.PathLike, image_options) -> tuple[EfficiencyMap, object]:
     """Samples read from an efficiency-map picture (:mod:`ecobench.data.map_image`) as a map.
 
-    Returns the map (the extraction's warnings carried over) and the extraction itself (for its
-    ``summary()`` and ``overlay_png()``).
+    Returns the map (with the samples' ``censored`` flags and the extraction's warnings) and the
+    extraction itself (for its ``summary()``, ``checks``, ``check_fit()`` and ``overlay_png()``).
     """
     from ecobench.data.map_image import extract_map_samples
 
     extraction = extract_map_samples(path, image_options)
     emap = map_from_samples(extraction.samples, source=str(path), fmt="image")
     emap.warnings.extend(getattr(extraction, "warnings", []))
+    c = extraction.censoring()
+    parts = [f"{c['n_low']} at or below {c['low_bound_pct']:g} %" if c["n_low"] else "",
+             f"{c['n_high']} at or above {c['high_bound_pct']:g} %" if c["n_high"] else ""]
+    if any(parts):
+        emap.notes.append(f"censored samples (the picture shows only that they are beyond): "
+                          f"{' and '.join(p for p in parts if p)}")
     return emap, extraction
 
 
@@ -837,7 +856,7 @@ def load_operating_points(path: str | os.PathLike, wheel_radius_m: float | None 
     ``wheel_torque_nm``).
     """
     if not gear_ratio > 0:
-        raise InputError(f"--gear-ratio {gear_ratio:g}: must be > 0")
+        raise InputError(f"`gear_ratio` {gear_ratio:g}: must be > 0")
     frame = read_table(path, min_rows=1)
     t_name = pick_column(frame, list(TRACE_TORQUE), what="torque")
     torque = numeric_column(frame, t_name)
@@ -850,7 +869,7 @@ def load_operating_points(path: str | os.PathLike, wheel_radius_m: float | None 
     else:
         if wheel_radius_m is None:
             raise InputError(f"{path}: column '{name}' is a road speed; converting it to motor rpm needs a "
-                             "[vehicle] table with wheel_radius_m (--params)")
+                             "[vehicle] table with wheel_radius_m (`params`)")
         speed_rpm = numeric_column(frame, name) * TRACE_SPEED_LINEAR[name] / wheel_radius_m * RPM_PER_RAD_S * gear_ratio
         torque = torque / gear_ratio
     return pd.DataFrame({"speed_rpm": speed_rpm, "torque_nm": torque})

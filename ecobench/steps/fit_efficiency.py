@@ -23,7 +23,7 @@ Ref = tuple[float, float, float, float]
 
 #: inputs that only a picture of the map can use
 IMAGE_INPUTS = ("speed_range", "torque_range", "colorbar_range", "plot_box", "colorbar_box", "speed_ref", "torque_ref",
-                "levels", "overlay")
+                "levels", "colorbar_levels", "line_colour", "max_pixels", "overlay")
 
 
 @dataclass
@@ -70,18 +70,21 @@ class EfficiencyInputs:
     speed_ref: Ref | None = None
     torque_ref: Ref | None = None
     levels: tuple[float, ...] | None = None
+    colorbar_levels: tuple[float, ...] | None = None
+    line_colour: str | None = None
+    max_pixels: int | None = None
 
 
-def parse_levels(text: str | None) -> tuple[float, ...] | None:
-    """``"80,84,88"`` -> ``(80.0, 84.0, 88.0)`` (efficiency levels in %)."""
+def parse_levels(text: str | None, name: str = "levels") -> tuple[float, ...] | None:
+    """``"80,84,88"`` -> ``(80.0, 84.0, 88.0)`` (efficiency levels in %, for input ``name``)."""
     if text is None:
         return None
     try:
         values = tuple(float(x) for x in str(text).replace(";", ",").split(",") if x.strip())
     except ValueError:
-        raise InputError(f"`levels` '{text}': expected comma-separated efficiencies in %, e.g. \"80,84,88\"") from None
+        raise InputError(f"`{name}` '{text}': expected comma-separated efficiencies in %, e.g. \"80,84,88\"") from None
     if not values:
-        raise InputError(f"`levels` '{text}': no level given")
+        raise InputError(f"`{name}` '{text}': no level given")
     return values
 
 
@@ -123,7 +126,10 @@ def run(inputs: EfficiencyInputs, context: StepContext | None = None) -> StepOut
         from ecobench.data.map_image import ImageOptions
 
         image = {name: getattr(inputs, name) for name in IMAGE_INPUTS if name != "overlay"}
-        image["levels"] = list(image["levels"]) if image["levels"] is not None else None
+        for name in ("levels", "colorbar_levels"):
+            image[name] = list(image[name]) if image[name] is not None else None
+        if image["max_pixels"] is None:
+            del image["max_pixels"]
         emap, extraction = map_from_image(data, ImageOptions(**image, speed_unit=inputs.speed_unit or "rpm"))
     else:
         given = [name for name in IMAGE_INPUTS if getattr(inputs, name) is not None]
@@ -142,11 +148,15 @@ def run(inputs: EfficiencyInputs, context: StepContext | None = None) -> StepOut
                                 trace_name=str(inputs.operating_points) if inputs.operating_points is not None else None)
     if isinstance(result, FailedEstimate):
         result.raise_for_failure(str(data))
-    summary = result.summary()
     checks = list(result.checks)
     if extraction is not None:
+        from ecobench.models.efficiency import paraboloid_pct
+
+        # the reading's checks and the round trip of the surface as fitted through the picture's bar
+        checks += extraction.check_fit(lambda n, t: paraboloid_pct(n, t, **result.values))
+    summary = result.summary()
+    if extraction is not None:
         summary["image"] = extraction.summary()
-        checks += list(getattr(extraction, "checks", []))
     checks += threshold_at_most("rms_error_pct", result.quality["rms_error_pct"], inputs.max_rms,
                                 "RMS efficiency error over the map (%)", "max_rms")
     outcome = StepOutcome(COMMAND, result, summary, checks)
@@ -156,11 +166,12 @@ def run(inputs: EfficiencyInputs, context: StepContext | None = None) -> StepOut
 
         return plot_efficiency(emap, result, cycle_points=cycle_points, trace_points=trace_points)
 
-    write_figure(outcome, "plot", inputs.plot, figure)
-    if inputs.samples_out is not None:
-        from ecobench.steps.base import write_text
+    if outcome.passed:   # a misread picture's samples and figure are not worth keeping; its overlay is
+        write_figure(outcome, "plot", inputs.plot, figure)
+        if inputs.samples_out is not None:
+            from ecobench.steps.base import write_text
 
-        write_text(outcome, "samples", inputs.samples_out, lambda: tidy_csv_text(emap))
+            write_text(outcome, "samples", inputs.samples_out, lambda: tidy_csv_text(emap))
     if inputs.overlay is not None:
         from ecobench.data.files import atomic_write_bytes
 
@@ -179,7 +190,7 @@ def _check_inputs(inputs: EfficiencyInputs) -> None:
     require_finite("envelope_factor", inputs.envelope_factor, positive=True)
     require_finite("max_rms", inputs.max_rms, non_negative=True)
     for name in ("speed_window", "torque_window", "speed_range", "torque_range", "colorbar_range", "speed_ref",
-                 "torque_ref", "levels", "blank_value"):
+                 "torque_ref", "levels", "colorbar_levels", "blank_value"):
         for v in getattr(inputs, name) or ():
             require_finite(name, v)
     check_target(inputs.plot, "plot", FIGURE_SUFFIXES)

@@ -56,7 +56,7 @@ def test_grid_both_orientations_and_tidy_read_the_same(emap, tmp_path):
 def test_rows_option_overrides_a_missing_corner_label(emap, tmp_path):
     text = grid_csv_text(emap, rows="speed").replace("speed_rpm\\torque_nm", "", 1)
     (tmp_path / "g.csv").write_text(text)
-    with pytest.raises(InputError, match="--rows"):
+    with pytest.raises(InputError, match="`rows`"):
         load_efficiency_map(tmp_path / "g.csv")
     _same(load_efficiency_map(tmp_path / "g.csv", rows="speed"), emap)
 
@@ -283,13 +283,13 @@ def test_envelope_marks_points_above_the_torque_limit(emap, tmp_path):
     assert "made infeasible" in cut.notes[-1]
     doubled = apply_envelope(full, tmp_path / "env.csv", factor=2.0)
     assert cut.n_feasible < doubled.n_feasible <= full.n_feasible
-    with pytest.raises(InputError, match="envelope-factor"):
+    with pytest.raises(InputError, match="envelope_factor"):
         apply_envelope(full, tmp_path / "env.csv", factor=0.0)
 
 
 def test_advisor_map_points_to_its_torque_limit_file(shared_data):
     m = load_efficiency_map(shared_data / "motor_maps_advisor" / "MC_PM8_eff_map.csv")
-    assert any("MC_PM8_max_torque.csv" in n and "--envelope" in n for n in m.notes)
+    assert any("MC_PM8_max_torque.csv" in n and "`envelope`" in n for n in m.notes)
 
 
 def test_shipped_synthetic_map_is_its_generator_output():
@@ -310,7 +310,7 @@ def test_blank_values_mark_infeasible_cells(tmp_path):
     m = load_efficiency_map(tmp_path / "g.csv", blank_values=(-1.0,))
     assert m.n_feasible == 6 and any("read as infeasible" in n for n in m.notes)
     (tmp_path / "z.csv").write_text("torque_nm\\speed_rpm,100,200,300\n10,80,81,82\n20,84,85,0\n30,83,0,0\n")
-    assert any("--blank-value 0" in w for w in load_efficiency_map(tmp_path / "z.csv").warnings)
+    assert any("`blank_value` 0" in w for w in load_efficiency_map(tmp_path / "z.csv").warnings)
     zm = load_efficiency_map(tmp_path / "z.csv", blank_values=(0.0,))
     assert zm.n_feasible == 6 and not zm.warnings
 

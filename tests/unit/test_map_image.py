@@ -15,7 +15,7 @@ from ecobench.fit.efficiency import fit_efficiency
 from ecobench.models.efficiency import RAD_S_PER_RPM
 from ecobench.synth.map_image import MapImageSpec, known_map, render_map_image
 
-#: figures of issue 4, asserted below
+#: the figures asserted below (docs/method.md §3)
 CONTINUOUS_MEDIAN_ERROR_PCT = 1.0
 FIT_B0_TOL_PCT = 1.0
 FIT_CENTRE_TOL_SPAN = 0.02
@@ -125,7 +125,8 @@ def test_summary_is_json_and_counts_add_up(pictures):
     assert summary["samples"] == len(ext.samples)
     assert summary["detection"]["colorbar_orientation"] == "vertical"
     assert set(summary["island_center"]) >= {"speed_rpm", "torque_nm", "efficiency_pct"}
-    assert list(ext.samples.columns) == ["speed_rpm", "torque_nm", "efficiency_pct"]
+    # censored: -1 / +1 at or beyond the colour bar's ends, 0 exact (docs/method.md, pictures)
+    assert list(ext.samples.columns) == ["speed_rpm", "torque_nm", "efficiency_pct", "censored"]
 
 
 def test_no_sample_from_the_infeasible_region(pictures):
@@ -233,7 +234,7 @@ def test_iso_line_map_with_levels(tmp_path, fmt, size):
     assert summary["colorbar_box"] is None and summary["levels_pct"] == list(spec.line_levels)
     assert ext.overlay_png()[:4] == b"\x89PNG"
     # too few levels for the lines drawn: refused, naming the option
-    with pytest.raises(InputError, match="--levels"):
+    with pytest.raises(InputError, match="`levels`"):
         extract_map_samples(truth.path, ImageOptions(speed_range=(0, 800), torque_range=(0, 190), levels=[70, 78, 84]))
 
 
@@ -276,7 +277,7 @@ def test_tiny_image(tmp_path):
     ("colorbar_range", (40, 120), "outside 0-100"),
     ("colorbar_range", (-5, 96), "outside 0-100"),
     ("speed_unit", "kmh", "rpm, rad_s"),
-    ("colorbar_range", None, "--colorbar-range"),
+    ("colorbar_range", None, "`colorbar_range`"),
     ("speed_ref", (100, 0, 100, 800), "must differ"),
     ("levels", [80, 76, 90], "increasing"),
 ])
@@ -290,7 +291,7 @@ def test_no_frame_names_the_plot_box_override(tmp_path):
     img[50:250, 50:300] = cv2.applyColorMap(np.tile(np.linspace(0, 255, 250).astype(np.uint8), (200, 1)), cv2.COLORMAP_JET)
     path = tmp_path / "noframe.png"
     cv2.imwrite(str(path), img)
-    assert "--plot-box" in _message(path)
+    assert "`plot_box`" in _message(path)
 
 
 def test_no_colour_bar_names_the_colorbar_box_override(tmp_path, small_picture):
@@ -300,7 +301,7 @@ def test_no_colour_bar_names_the_colorbar_box_override(tmp_path, small_picture):
     path = tmp_path / "nobar.png"
     cv2.imwrite(str(path), img)
     msg = _message(path)
-    assert "--colorbar-box" in msg and "no colour bar" in msg
+    assert "`colorbar_box`" in msg and "no colour bar" in msg
 
 
 def test_greyscale_plot_with_colour_bar(tmp_path, small_picture):
@@ -321,11 +322,11 @@ def test_colour_map_printed_in_grey(tmp_path, small_picture):
 
 
 def test_override_box_outside_the_picture(small_picture):
-    assert "--plot-box" in _message(small_picture.path, plot_box=(10, 10, 5000, 300))
-    assert "--colorbar-box" in _message(small_picture.path, colorbar_box=(300, 50, 290, 300))
+    assert "`plot_box`" in _message(small_picture.path, plot_box=(10, 10, 5000, 300))
+    assert "`colorbar_box`" in _message(small_picture.path, colorbar_box=(300, 50, 290, 300))
 
 
 def test_wrong_colour_bar_box_is_refused(small_picture):
     # a box on the white margin: nothing in the plot matches its colours
     msg = _message(small_picture.path, colorbar_box=(2, 2, 12, 200))
-    assert "--colorbar-box" in msg
+    assert "`colorbar_box`" in msg
