@@ -109,7 +109,7 @@ class ResultsJournal:
             return pd.DataFrame()
         try:
             # pandas reads the shortest-repr floats we write back exactly
-            table = pd.read_csv(io.StringIO(text), keep_default_na=False, na_values=["nan"])
+            table = pd.read_csv(io.StringIO(text), keep_default_na=False, na_values=["nan"], float_precision="round_trip")
         except (pd.errors.ParserError, ValueError) as exc:
             raise InputError(f"{self.journal}: results file is damaged beyond its last line ({exc})") from exc
         if "trial" not in table.columns:

@@ -211,7 +211,7 @@ def test_results_stream_to_csv_with_seed_and_index(params, tmp_path):
     assert len(lines) == 11
     header = lines[0].split(",")
     assert header[:3] == ["trial", "run_seed", "run_key"] and "trip_seed" in header
-    back = pd.read_csv(out)
+    back = pd.read_csv(out, float_precision="round_trip")   # the journal writes repr(float): exact both ways
     assert back["distance_error_pct"].tolist() == res.table["distance_error_pct"].tolist()
     assert set(back["run_seed"]) == {5}
 
