@@ -57,8 +57,12 @@ def load_params(path: str | os.PathLike) -> ParameterSet:
     p = Path(path)
     if not p.exists():
         raise InputError(f"{p}: parameter set not found")
+    if p.is_dir():
+        raise InputError(f"{p}: is a folder, expected a parameter-set TOML file")
     try:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except RecursionError:
+        raise InputError(f"{p}: nested too deeply to be a parameter set") from None
     except UnicodeDecodeError:
         raise InputError(f"{p}: not a text file (expected a TOML parameter set)") from None
     except tomllib.TOMLDecodeError as exc:

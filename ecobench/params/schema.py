@@ -13,19 +13,70 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+import math
+
+from pydantic_core import PydanticCustomError
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, field_validator, model_validator
 
 SCHEMA_VERSION = 1
+#: the schema versions this ecobench reads
+SCHEMA_VERSIONS = (1,)
 
-Positive = Annotated[float, Field(gt=0)]
-NonNegative = Annotated[float, Field(ge=0)]
-Fraction = Annotated[float, Field(ge=0, le=1)]
+
+def _refuse(message: str) -> PydanticCustomError:
+    """A validation error whose message is ours alone (no "Value error, " prefix)."""
+    return PydanticCustomError("ecobench_value", "{message}", {"message": message})
+
+
+def _real(value: Any) -> Any:
+    """A number, not a boolean nor text (TOML ``true`` / ``"150"`` are typing mistakes, not values);
+    integers stay accepted for real-valued keys (``mass_kg = 150``)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) and not _is_numpy_number(value):
+        raise _refuse(f"expected a number, got {type(value).__name__} {value!r}"[:120])
+    value = float(value)
+    if not math.isfinite(value):
+        raise _refuse(f"expected a finite number, got {value}")
+    return value
+
+
+def _whole(value: Any) -> Any:
+    """A whole number: not a boolean, text nor a fraction."""
+    if isinstance(value, bool) or not isinstance(value, int) and not _is_numpy_integer(value):
+        raise _refuse(f"expected a whole number, got {type(value).__name__} {value!r}"[:120])
+    return int(value)
+
+
+def _is_numpy_number(value: Any) -> bool:
+    return type(value).__module__ == "numpy" and hasattr(value, "dtype") and value.dtype.kind in "iuf"
+
+
+def _is_numpy_integer(value: Any) -> bool:
+    return type(value).__module__ == "numpy" and hasattr(value, "dtype") and value.dtype.kind in "iu"
+
+
+def bounded(low: float, high: float, unit: str, reason: str):
+    """A range check whose message says why the range is what it is."""
+    def check(value: float) -> float:
+        if not low <= value <= high:
+            raise _refuse(f"{value:g} {unit} is outside {low:g} to {high:g} {unit}: {reason}")
+        return value
+    return AfterValidator(check)
+
+
+#: a finite real number (refuses booleans, text, inf and nan)
+Real = Annotated[float, BeforeValidator(_real)]
+#: a whole number (refuses booleans, text and fractions)
+Whole = Annotated[int, BeforeValidator(_whole)]
+
+Positive = Annotated[Real, Field(gt=0)]
+NonNegative = Annotated[Real, Field(ge=0)]
+Fraction = Annotated[Real, Field(ge=0, le=1)]
 
 
 class Strict(BaseModel):
     """Base of every table: unknown keys are errors, values are validated on assignment."""
 
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, allow_inf_nan=False)
 
 
 class Provenance(Strict):
@@ -53,8 +104,8 @@ class LookupTable(Strict):
     where the end value is held; further out it is refused (see :mod:`ecobench.models.lookup`).
     """
 
-    x: list[float] = Field(min_length=2)
-    y: list[float] = Field(min_length=2)
+    x: list[Real] = Field(min_length=2)
+    y: list[Real] = Field(min_length=2)
     x_name: str = "temperature_c"
     y_name: str = "value"
     extrapolation_margin: NonNegative = 5.0
@@ -80,12 +131,12 @@ class Vehicle(Section):
     rolling_mu0: NonNegative
     rolling_mu1_s2_per_m2: NonNegative = 0.0
     gravity_mps2: Positive = 9.81
-    torque_min_nm: Annotated[float, Field(le=0)]
+    torque_min_nm: Annotated[Real, Field(le=0)]
     torque_max_nm: Positive
     speed_min_mps: NonNegative = 0.0
     speed_max_mps: Positive
-    wind_speed_mps: float = 0.0
-    wind_angle_rad: float = 0.0
+    wind_speed_mps: Real = 0.0
+    wind_angle_rad: Real = 0.0
 
     @model_validator(mode="after")
     def _check(self) -> Vehicle:
@@ -119,11 +170,11 @@ class Battery(Section):
     c1_f: Positive
     ocv_table: OcvTable | None = None
     cell: str = ""
-    cells_series: Annotated[int, Field(ge=1)] | None = None
-    cells_parallel: Annotated[int, Field(ge=1)] | None = None
+    cells_series: Annotated[Whole, Field(ge=1)] | None = None
+    cells_parallel: Annotated[Whole, Field(ge=1)] | None = None
     soc_min: Fraction = 0.0
     current_max_a: Positive | None = None
-    temperature_c: float = 25.0
+    temperature_c: Real = 25.0
     #: multiplier of r0 (and r1) versus cell temperature, 1.0 at 25 C (Table 3.4)
     resistance_factor_table: LookupTable | None = None
     #: multiplier of the capacity versus cell temperature, 1.0 at 25 C (Table 3.4)
@@ -134,14 +185,14 @@ class Inverter(Section):
     """Three-phase MOSFET inverter losses (SPEC §2, thesis §3.2.2)."""
 
     device: str = ""
-    devices: Annotated[int, Field(ge=1)] = 6
+    devices: Annotated[Whole, Field(ge=1)] = 6
     rds_on_ohm: NonNegative
     switching_frequency_hz: NonNegative
     switching_energy_on_j: NonNegative = 0.0
     switching_energy_off_j: NonNegative = 0.0
     diode_voltage_v: NonNegative = 0.0
     diode_resistance_ohm: NonNegative = 0.0
-    temperature_c: float = 25.0
+    temperature_c: Real = 25.0
     #: R_ds_on in ohm versus junction temperature (Table 3.4)
     rds_on_table: LookupTable | None = None
 
@@ -149,12 +200,12 @@ class Inverter(Section):
 class Efficiency(Section):
     """Paraboloid motor efficiency model eta = B0 - B1 (n - n_c)^2 - B2 (T - T_c)^2 (SPEC §3)."""
 
-    b0_pct: Annotated[float, Field(gt=0, le=100)]
+    b0_pct: Annotated[Real, Field(gt=0, le=100)]
     b1_per_rpm2: NonNegative
     b2_per_nm2: NonNegative
-    speed_center_rpm: float
-    torque_center_nm: float
-    floor_pct: Annotated[float, Field(ge=0, lt=100)] = 5.0
+    speed_center_rpm: Real
+    torque_center_nm: Real
+    floor_pct: Annotated[Real, Field(ge=0, lt=100)] = 5.0
     rms_error_pct: NonNegative | None = None
     b0_pct_stderr: NonNegative | None = None
     b1_per_rpm2_stderr: NonNegative | None = None
@@ -162,14 +213,14 @@ class Efficiency(Section):
     speed_center_rpm_stderr: NonNegative | None = None
     torque_center_nm_stderr: NonNegative | None = None
     #: parameter correlation matrix in the order b0, b1, b2, speed_center, torque_center
-    correlation: list[list[float]] | None = None
+    correlation: list[list[Real]] | None = None
     region: str = "motoring"
     #: how the paraboloid was fitted: "nonlinear" (all five parameters) or "centroid" (thesis)
     method: str = "nonlinear"
     #: number of map points the fit used
-    n_points: Annotated[int, Field(ge=0)] | None = None
+    n_points: Annotated[Whole, Field(ge=0)] | None = None
     #: error analysis (surface - map, percentage points) over every map point of the region
-    mean_error_pct: float | None = None
+    mean_error_pct: Real | None = None
     max_abs_error_pct: NonNegative | None = None
     #: error analysis along the operating points of a drive cycle (thesis §4.2.1)
     cycle_rms_error_pct: NonNegative | None = None
@@ -183,8 +234,8 @@ class Efficiency(Section):
 
 
 class TorqueLine(Strict):
-    slope_nm_per_mps: float
-    intercept_nm: float
+    slope_nm_per_mps: Real
+    intercept_nm: Real
 
 
 class TorqueLimit(Section):
@@ -195,11 +246,11 @@ class TorqueLimit(Section):
     lines: list[TorqueLine] = Field(default_factory=list)
     # written by fit-torque-limit: lines ordered by speed, where the active line changes, where
     # the envelope reaches zero, the fit's RMS torque error and standard errors
-    breakpoints_mps: list[float] | None = None
+    breakpoints_mps: list[Real] | None = None
     zero_torque_speed_mps: Positive | None = None
     zero_torque_speed_stderr_mps: NonNegative | None = None
     rms_error_nm: NonNegative | None = None
-    line_stderr: list[dict[str, float]] | None = None
+    line_stderr: list[dict[str, Real]] | None = None
     measured_speed_min_mps: NonNegative | None = None
     measured_speed_max_mps: NonNegative | None = None
 
@@ -212,11 +263,11 @@ class ThermalStage(Strict):
 class Thermal(Section):
     """Foster RC network of one component (SPEC §5)."""
 
-    ambient_c: float = 25.0
-    initial_c: float | None = None
+    ambient_c: Real = 25.0
+    initial_c: Real | None = None
     stages: list[ThermalStage] = Field(min_length=1)
-    stage_stderr: list[dict[str, float]] | None = None
-    limit_c: float | None = None
+    stage_stderr: list[dict[str, Real]] | None = None
+    limit_c: Real | None = None
     #: measured node this network predicts (e.g. "junction", "case"); "" for the only one
     node: str = ""
     #: derived from the stages (sum of R_i), kept for readers of the file
@@ -232,8 +283,8 @@ class Pacejka(Strict):
     b: Positive
     c: Positive
     d_per_n: Positive
-    e: Annotated[float, Field(le=1)]
-    camber_per_n: float = 0.0
+    e: Annotated[Real, Field(le=1)]
+    camber_per_n: Real = 0.0
     nominal_load_n: Positive | None = None
     #: which axle's tyre this is ("front" / "rear"), written by fit-tyre pacejka
     axle: str | None = None
@@ -260,16 +311,16 @@ class Lateral(Section):
     lf_m: Positive
     lr_m: Positive
     yaw_inertia_kg_m2: Positive
-    caster_rad: Annotated[float, Field(ge=0, lt=1.5707963267948966)]
+    caster_rad: Annotated[Real, Field(ge=0, lt=1.5707963267948966)]
 
 
 class Throttle(Section):
     """Throttle voltage <-> wheel speed line, with dead band and saturation (SPEC §7)."""
 
     volts_per_mps: Positive
-    offset_v: float
-    dead_band_v: float
-    saturation_v: float
+    offset_v: Real
+    dead_band_v: Real
+    saturation_v: Real
     rms_error_mps: NonNegative | None = None
     speed_max_mps: Positive | None = None
 
@@ -285,17 +336,19 @@ class Throttle(Section):
 class Controller(Section):
     """NMPC and energy-loop settings (SPEC §8)."""
 
-    horizon_steps: Annotated[int, Field(ge=1, le=200)] = 10
-    control_horizon_steps: Annotated[int, Field(ge=1, le=200)] = 10
-    sample_time_s: Positive = 1.0
+    horizon_steps: Annotated[Whole, Field(ge=1, le=200)] = 10
+    control_horizon_steps: Annotated[Whole, Field(ge=1, le=200)] = 10
+    sample_time_s: Annotated[Positive, bounded(0.01, 60.0, "s", "a trip is simulated step by step at this period (shorter asks for "
+                                               "memory and time without end, longer than a minute has no plant "
+                                               "dynamics left to control)")] = 1.0
     beta1: NonNegative = 1.0
     beta2: NonNegative = 0.0
     beta2_min: NonNegative = 0.0
     beta2_max: NonNegative = 5.0
-    energy_loop_period_s: Positive = 1000.0
+    energy_loop_period_s: Annotated[Positive, bounded(1.0, 1e6, "s", "the energy loop updates beta2 at this period")] = 1000.0
     #: shortest update period near the end of a trip (the loop refines when fewer than three
     #: periods of driving remain); equal to energy_loop_period_s to keep the thesis's fixed period
-    energy_loop_min_period_s: Positive = 100.0
+    energy_loop_min_period_s: Annotated[Positive, bounded(1.0, 1e6, "s", "the energy loop's shortest update period")] = 100.0
     #: extra tightening of the loop's target on over-spending (the thesis's asymmetric proportional
     #: term, doubled when measured xi > required). 0 by default: the per-road calibration already
     #: corrects the estimate by the measured/predicted energy, and the two together over-save
@@ -303,12 +356,13 @@ class Controller(Section):
     energy_loop_gain: NonNegative = 0.0
     #: disturbance amplitudes of a trial (SPEC §8: 15 % of T_max, 5 % of v_max), which the xi
     #: estimate also expects
-    torque_noise_fraction: Annotated[float, Field(ge=0.0, le=1.0)] = 0.15
-    speed_noise_fraction: Annotated[float, Field(ge=0.0, le=1.0)] = 0.05
+    torque_noise_fraction: Annotated[Real, Field(ge=0.0, le=1.0)] = 0.15
+    speed_noise_fraction: Annotated[Real, Field(ge=0.0, le=1.0)] = 0.05
     #: noisy driving (s) behind each point of the xi(beta2) estimate: open-loop passes of the profile
     #: with the SPEC §8 disturbances (fixed seeds), energy-averaged; 0 = one noise-free pass
-    xi_estimate_noise_s: NonNegative = 6000.0
-    style_window_s: Positive = 100.0
+    xi_estimate_noise_s: Annotated[NonNegative, bounded(0.0, 1e6, "s", "noisy driving simulated behind each point of "
+                                                         "the xi(beta2) estimate (more is days of work)")] = 6000.0
+    style_window_s: Annotated[Positive, bounded(1.0, 1e5, "s", "the driving-style estimator's window")] = 100.0
     torque_rate_weight: NonNegative = 0.0
     torque_effort_weight: NonNegative = 1e-3
 
@@ -322,7 +376,15 @@ class Controller(Section):
 
 
 class Meta(Strict):
-    schema_version: int = SCHEMA_VERSION
+    schema_version: Whole = SCHEMA_VERSION
+
+    @field_validator("schema_version")
+    @classmethod
+    def _known_version(cls, value: int) -> int:
+        if value not in SCHEMA_VERSIONS:
+            raise _refuse(f"schema version {value} is not one this ecobench reads "
+                             f"(it reads {', '.join(str(v) for v in SCHEMA_VERSIONS)}); a newer ecobench wrote it?")
+        return value
     name: str = ""
     description: str = ""
     preset: str | None = None
