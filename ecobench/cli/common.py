@@ -18,18 +18,23 @@ from __future__ import annotations
 import json
 import re
 import shlex
+import signal
 import sys
+import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any
 
+import numpy as np
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from ecobench.errors import EXIT_CHECK_FAILED, EXIT_INTERNAL, EcobenchError
+from ecobench import interrupts
+from ecobench.errors import EXIT_BAD_INPUT, EXIT_CHECK_FAILED, EXIT_INTERNAL, EcobenchError
+from ecobench.interrupts import handle_signals
 from ecobench.jsonable import jsonable
 
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print the result as one JSON document on stdout.")]
@@ -44,25 +49,60 @@ stderr = Console(stderr=True, soft_wrap=True, highlight=False)
 
 @contextmanager
 def cli_errors(debug: bool = False) -> Iterator[None]:
-    """Map exceptions to one stderr line and an exit code (see module docstring)."""
-    try:
-        yield
-    except typer.Exit:
-        raise
-    except EcobenchError as exc:
-        if debug:
+    """Map exceptions to one stderr line and an exit code (see module docstring).
+
+    SIGINT and SIGTERM stop the command through its clean-up (workers terminated, files closed,
+    temporary files removed) and exit 130 / 143; a result computed while a signal arrived is
+    discarded (a solver may have swallowed the signal), never reported.
+    """
+    with handle_signals(), _quiet_numeric_warnings():
+        try:
+            yield
+            interrupts.check()
+        except typer.Exit as exc:
+            if getattr(exc, "exit_code", 0) == 0 and interrupts.requested() is not None:
+                _interrupted(None)
             raise
-        stderr.print(f"error: {translate(str(exc))}", markup=False)
-        raise typer.Exit(exc.exit_code) from None
-    except KeyboardInterrupt:
-        stderr.print("interrupted", markup=False)
-        raise typer.Exit(130) from None
-    except Exception as exc:  # a bug: say so, keep the traceback behind --debug
-        if debug:
-            raise
-        first = str(exc).splitlines()[0] if str(exc) else ""
-        stderr.print(f"internal error: {type(exc).__name__}: {first} (rerun with --debug and report it)", markup=False)
-        raise typer.Exit(EXIT_INTERNAL) from None
+        except KeyboardInterrupt as exc:
+            _interrupted(exc)
+        except EcobenchError as exc:
+            if debug:
+                raise
+            stderr.print(f"error: {translate(str(exc))}", markup=False)
+            raise typer.Exit(exc.exit_code) from None
+        except (OverflowError, FloatingPointError) as exc:
+            if debug:
+                raise
+            stderr.print(f"error: a number in the inputs is too large to compute with ({exc}); check the ranges given",
+                         markup=False)
+            raise typer.Exit(EXIT_BAD_INPUT) from None
+        except RecursionError:
+            if debug:
+                raise
+            stderr.print("error: an input is nested too deeply to read (a damaged or hostile file?)", markup=False)
+            raise typer.Exit(EXIT_BAD_INPUT) from None
+        except Exception as exc:  # a bug: say so, keep the traceback behind --debug
+            if debug:
+                raise
+            first = str(exc).splitlines()[0] if str(exc) else ""
+            stderr.print(f"internal error: {type(exc).__name__}: {first} (rerun with --debug and report it)", markup=False)
+            raise typer.Exit(EXIT_INTERNAL) from None
+
+
+def _interrupted(exc: BaseException | None) -> None:
+    code = interrupts.exit_code(exc)
+    stderr.print(f"interrupted ({signal.Signals(code - 128).name}): stopped, nothing reported", markup=False)
+    raise typer.Exit(code) from None
+
+
+@contextmanager
+def _quiet_numeric_warnings() -> Iterator[None]:
+    """numpy / lmfit RuntimeWarnings (overflow, invalid value) are not the tool's words: a command
+    checks its inputs and its fits' results itself and says what is wrong in its own message."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        with np.errstate(all="ignore"):
+            yield
 
 
 def emit(result: dict[str, Any], *, as_json: bool, quiet: bool, render: Callable[[Console], None]) -> None:

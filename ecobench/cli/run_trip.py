@@ -11,6 +11,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
+from ecobench import interrupts
 from ecobench.cli.common import DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, finish, kv_table, render_checks, step_context
 from ecobench.steps.run_trip import DEFAULT_CYCLE, DEFAULT_DISTANCE_KM, DEFAULT_PRESET, DEFAULT_SOC
 
@@ -84,6 +85,7 @@ def command(
         inputs = TripInputs(**{k: values[k] for k in INPUTS})
         with _native_stdout_to_stderr():
             outcome = run(inputs, step_context(quiet or json_out))
+        interrupts.check()   # a signal during the trip: no result is reported, even if a solver swallowed it
         if trials is not None:
             finish(outcome, as_json=json_out, quiet=quiet,
                    render=lambda console: (console.print(outcome.result.report(), markup=False), render_checks(console, outcome)))

@@ -95,6 +95,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from ecobench import interrupts
 from ecobench.control.prediction_model import PredictionModel
 from ecobench.errors import InputError
 from ecobench.models.efficiency import RAD_S_PER_RPM
@@ -557,6 +558,7 @@ class NmpcController:
         z[c[6]:c[7]] = 0.0 if lam_x0 is None else lam_x0 * scale
         z[c[7]:c[8]] = 0.0 if lam_g0 is None else lam_g0
         raw, stats = self._evaluate()
+        interrupts.check()   # CasADi turns a signal into a solver error (or a warning): stop, never a result
         o = self._out_cuts
         sol = {"x": raw[o[0]:o[1]] * scale, "f": float(raw[o[1]]), "g": raw[o[2]:o[3]],
                "lam_x": raw[o[3]:o[4]] / scale, "lam_g": raw[o[4]:o[5]]}

@@ -193,6 +193,8 @@ def _cycle_from_csv(path: Path, name: str) -> Cycle:
     require_increasing(t, where=str(path), column="time_s")
     if (v < 0).any():
         raise InputError(f"{path}: column '{col}' has negative speeds")
+    if not (v > 0).any():
+        raise InputError(f"{path}: column '{col}' is zero throughout: a drive cycle must move")
     parts: tuple[CyclePart, ...] = (CyclePart("whole", "urban", float(t[0]), float(t[-1])),)
     if "road" in frame.columns:
         road = frame["road"].astype(str).str.strip().str.lower().to_numpy()

@@ -24,6 +24,7 @@ with PDY2 = PDY3 = PEY2-4 = PKY3 = PHY1-3 = PVY1 = PVY2 = PVY4 = 0 and PKY2 = 1 
 
 from __future__ import annotations
 
+import math
 import os
 import re
 from dataclasses import dataclass, field
@@ -57,9 +58,12 @@ def _value(text: str, where: str) -> float | str:
     if text.startswith("'"):
         return text.strip("'").strip()
     try:
-        return float(text)
+        value = float(text)
     except ValueError:
         raise InputError(f"{where}: '{text}' is neither a number nor a quoted string") from None
+    if not math.isfinite(value):
+        raise InputError(f"{where}: '{text}' is not a finite number")
+    return value
 
 
 def read_tir(path: str | os.PathLike) -> TirFile:

@@ -22,7 +22,7 @@ The results of a long run stream to a file through :class:`ecobench.sim.results_
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing import get_context
 from typing import Any
@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from ecobench.errors import InputError
+from ecobench.interrupts import ignore_in_worker
 
 #: at most this many items are in flight per worker (bounded memory for huge sweeps)
 IN_FLIGHT_PER_WORKER = 4
@@ -59,30 +60,53 @@ def _demo_draw(index: int, ss: np.random.SeedSequence) -> float:
 # ------------------------------------------------------------------ backends
 
 
-def _serial(fn, indices: Sequence[int], seed: int) -> Iterator[tuple[int, Any]]:
+def _serial(fn, indices: Iterable[int], seed: int) -> Iterator[tuple[int, Any]]:
     for i in indices:
         yield i, _call(fn, i, seed)
 
 
-def _pool(fn, indices: Sequence[int], seed: int, workers: int) -> Iterator[tuple[int, Any]]:
+def _pool(fn, indices: Iterable[int], seed: int, workers: int) -> Iterator[tuple[int, Any]]:
+    """Items on a spawn process pool, at most ``workers * IN_FLIGHT_PER_WORKER`` in flight.
+
+    If the consumer stops early (an exception, a signal, ``close()``), the workers are terminated
+    at once rather than left to finish the trips in flight: nothing is left running.
+    """
     pending = iter(indices)
     limit = workers * IN_FLIGHT_PER_WORKER
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        running: dict = {}
-        try:
-            while True:
-                for i in pending:
-                    running[pool.submit(_call, fn, i, seed)] = i
-                    if len(running) >= limit:
-                        break
-                if not running:
-                    return
-                done, _ = wait(running, return_when=FIRST_COMPLETED)
-                for future in done:
-                    yield running.pop(future), future.result()
-        finally:
-            for future in running:
-                future.cancel()
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=ignore_in_worker)
+    running: dict = {}
+    finished = False
+    try:
+        while True:
+            for i in pending:
+                running[pool.submit(_call, fn, i, seed)] = i
+                if len(running) >= limit:
+                    break
+            if not running:
+                finished = True
+                return
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in done:
+                yield running.pop(future), future.result()
+    finally:
+        if finished:
+            pool.shutdown(wait=True)
+        else:
+            stop_pool(pool)
+
+
+def stop_pool(pool: ProcessPoolExecutor, grace_s: float = 2.0) -> None:
+    """Terminate a pool's workers now (SIGTERM, then SIGKILL after ``grace_s``) and shut it down."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    for process in processes:
+        if process.is_alive():
+            process.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.join(grace_s)
+        if process.is_alive():
+            process.kill()
+            process.join(grace_s)
 
 
 def dask_client(scheduler: Any):
@@ -103,7 +127,7 @@ def dask_client(scheduler: Any):
         raise InputError(f"cannot reach the Dask scheduler at {address}: {exc}") from exc
 
 
-def _dask(fn, indices: Sequence[int], seed: int, scheduler: Any) -> Iterator[tuple[int, Any]]:
+def _dask(fn, indices: Iterable[int], seed: int, scheduler: Any) -> Iterator[tuple[int, Any]]:
     client, owned = dask_client(scheduler)
     from distributed import as_completed
 
@@ -122,17 +146,37 @@ def _dask(fn, indices: Sequence[int], seed: int, scheduler: Any) -> Iterator[tup
 
 def iter_seeded(fn: Callable[[int, np.random.SeedSequence], Any], indices: Iterable[int], seed: int, *,
                 workers: int | None = None, scheduler: Any = None) -> Iterator[tuple[int, Any]]:
-    """Yield ``(index, fn(index, seed_sequence(seed, index)))`` as items finish (any order)."""
+    """Yield ``(index, fn(index, seed_sequence(seed, index)))`` as items finish (any order).
+
+    ``indices`` is read lazily (a ``range`` of any length or a generator is never listed): only
+    the items in flight are held. Close the iterator (or let an exception pass through it) to stop
+    early; a local pool's workers are then terminated.
+    """
     seed = check_seed(seed)
-    indices = [int(i) for i in indices]
     if scheduler is not None:
         if workers is not None:
             raise InputError("give either workers (local processes) or a scheduler (Dask cluster), not both")
-        return _dask(fn, indices, seed, scheduler)
+        return _dask(fn, _as_ints(indices), seed, scheduler)
     workers = resolve_workers(workers)
-    if workers == 1 or len(indices) <= 1:
-        return _serial(fn, indices, seed)
-    return _pool(fn, indices, seed, min(workers, len(indices)))
+    size = _known_size(indices)
+    if workers == 1 or (size is not None and size <= 1):
+        return _serial(fn, _as_ints(indices), seed)
+    return _pool(fn, _as_ints(indices), seed, workers if size is None else min(workers, size))
+
+
+def _known_size(indices: Iterable[int]) -> int | None:
+    """The number of indices when it is known without reading them (a range, a list...)."""
+    try:
+        return len(indices)      # type: ignore[arg-type]
+    except (TypeError, OverflowError):   # a generator; a range longer than sys.maxsize
+        return None
+
+
+def _as_ints(indices: Iterable[int]) -> Iterator[int]:
+    for i in indices:
+        if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or i < 0:
+            raise InputError(f"item index must be a non-negative integer, got {i!r}")
+        yield int(i)
 
 
 def resolve_workers(workers: int | None) -> int:

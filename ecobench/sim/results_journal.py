@@ -99,11 +99,21 @@ class ResultsJournal:
         return table.drop_duplicates("trial", keep="first").sort_values("trial", kind="stable").reset_index(drop=True)
 
     def _read_journal(self) -> pd.DataFrame:
-        data = self.journal.read_bytes()
+        if self.journal.is_dir():
+            raise InputError(f"{self.journal}: is a folder, expected a results file")
+        try:
+            data = self.journal.read_bytes()
+        except OSError as exc:
+            raise InputError(f"{self.journal}: cannot read the results file ({exc.strerror})") from None
         keep = data.rfind(b"\n") + 1          # drop a half-written last line
         if keep != len(data):
             self._keep_bytes = keep
-        text = data[:keep].decode("utf-8")
+        try:
+            text = data[:keep].decode("utf-8")
+        except UnicodeDecodeError:
+            raise InputError(f"{self.journal}: not an ecobench results file (not text)") from None
+        if "\0" in text:
+            raise InputError(f"{self.journal}: not an ecobench results file (binary data)")
         if not text.strip():
             return pd.DataFrame()
         try:

@@ -35,6 +35,7 @@ import numpy as np
 import pandas as pd
 from pydantic import ValidationError
 
+from ecobench import interrupts
 from ecobench.errors import InputError
 from ecobench.params.schema import ParameterSet
 from ecobench.cache import source_fingerprint
@@ -327,9 +328,11 @@ def _trial(index: int, ss: np.random.SeedSequence, *, params: ParameterSet, conf
     except InputError:
         raise                      # a bad configuration fails every trial: stop the run
     except Exception as exc:       # a numerical failure of one draw is a result, not a crash
+        interrupts.check()         # ... unless a signal caused it (a solver reports it as its own error)
         outcome = trip_row({"required_km": getattr(config_i, "distance_km", float("nan"))}, config_i, spec.tolerance_pct)
         outcome.update(completed=False, reached=False, energy_left=False, outcome="failed")
         failure = f"{type(exc).__name__}: {exc}"[:300]
+    interrupts.check()             # a trip whose solver swallowed the signal is not a result either
     row.update(outcome)
     row["failure"] = failure
     row["wall_s"] = time.perf_counter() - t0
@@ -508,21 +511,26 @@ def run_trip_trials(params: ParameterSet, config: Any, *, trials: int, seed: int
     journal = ResultsJournal(results_path, key, resume=resume) if results_path is not None else None
     previous = journal.previous if journal is not None else pd.DataFrame()
     done = journal.done_indices() if journal is not None else set()
-    todo = [i for i in range(int(trials)) if i not in done]
-    if progress is not None and done:
-        progress(float(len(done & set(range(int(trials))))))
+    resumed = {i for i in done if i < int(trials)}
+    todo = (i for i in range(int(trials)) if i not in done)     # lazy: never a list of every index
+    if progress is not None and resumed:
+        progress(float(len(resumed)))
     fn = functools.partial(_trial, params=params, config=config, spec=spec, trip_fn=trip_fn, run_seed=seed, run_key=key)
     rows: list[dict] = []
     t0 = time.perf_counter()
+    local = None if scheduler is not None else min(n_workers, max(1, int(trials) - len(resumed)))
+    items = iter_seeded(fn, todo, seed, workers=local, scheduler=scheduler)
     try:
-        for _, row in iter_seeded(fn, todo, seed, workers=None if scheduler is not None else n_workers,
-                                  scheduler=scheduler):
+        for _, row in items:
             rows.append(row)
             if journal is not None:
                 journal.append(row)
             if progress is not None:
                 progress(1.0)
     finally:
+        # on an interruption: stop the workers first (closing the generator terminates them), then
+        # flush and close the results file with every finished row and no unfinished one
+        items.close()
         if journal is not None:
             journal.close()
     wall = time.perf_counter() - t0
@@ -530,7 +538,7 @@ def run_trip_trials(params: ParameterSet, config: Any, *, trials: int, seed: int
     if journal is not None:
         everything = _assemble(previous, rows, None)
         journal.finish(everything)
-    return TrialsResult(table, seed, int(trials), spec.tolerance_pct, wall, len(done & set(range(int(trials)))),
+    return TrialsResult(table, seed, int(trials), spec.tolerance_pct, wall, len(resumed),
                         "dask" if scheduler is not None else "local", 0 if scheduler is not None else n_workers,
                         str(results_path) if results_path is not None else None, key, _notes(table, config))
 

@@ -22,6 +22,8 @@ Box = tuple[int, int, int, int]
 Ref = tuple[float, float, float, float]
 
 #: inputs that only a picture of the map can use
+#: largest speed (rpm) or torque (Nm) an axis may show: larger is a typing mistake and overflows the fit
+MAX_AXIS_VALUE = 1e6
 IMAGE_INPUTS = ("speed_range", "torque_range", "colorbar_range", "plot_box", "colorbar_box", "speed_ref", "torque_ref",
                 "levels", "overlay")
 
@@ -180,6 +182,9 @@ def _check_inputs(inputs: EfficiencyInputs) -> None:
                  "torque_ref", "levels", "blank_value"):
         for v in getattr(inputs, name) or ():
             require_finite(name, v)
+    for name in ("speed_window", "torque_window", "speed_range", "torque_range", "speed_ref", "torque_ref"):
+        if any(abs(v) > MAX_AXIS_VALUE for v in getattr(inputs, name) or ()):
+            raise InputError(f"`{name}` {getattr(inputs, name)}: beyond {MAX_AXIS_VALUE:g} (rpm or Nm), no motor's map")
     check_target(inputs.plot, "plot", FIGURE_SUFFIXES)
     check_target(inputs.samples_out, "samples_out", (".csv",))
     check_target(inputs.overlay, "overlay", (".png",))
