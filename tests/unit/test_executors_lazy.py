@@ -1,0 +1,28 @@
+"""The executors read their indices lazily: a range of any length starts at once, and closing the
+iterator early stops a local pool's workers."""
+
+from __future__ import annotations
+
+import itertools
+
+from ecobench.sim.executors import _demo_draw, iter_seeded, map_seeded
+
+
+def test_a_huge_range_is_never_listed():
+    items = iter_seeded(_demo_draw, range(10**18), seed=1, workers=1)
+    first = list(itertools.islice(items, 3))
+    items.close()
+    assert [i for i, _ in first] == [0, 1, 2]
+    assert [v for _, v in first] == [map_seeded(_demo_draw, 3, seed=1, workers=1)[i] for i in range(3)]
+
+
+def test_a_generator_of_indices_and_early_close_of_a_pool():
+    items = iter_seeded(_demo_draw, (i for i in itertools.count()), seed=1, workers=2)
+    got = dict(itertools.islice(items, 5))
+    pool_frame = items.gi_frame
+    assert pool_frame is not None
+    pool = pool_frame.f_locals["pool"]
+    processes = list(pool._processes.values())
+    items.close()                      # the consumer stops: the workers are terminated
+    assert processes and not any(p.is_alive() for p in processes)
+    assert all(got[i] == map_seeded(_demo_draw, 1, seed=1, indices=[i], workers=1)[i] for i in got)
