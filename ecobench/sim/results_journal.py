@@ -20,6 +20,8 @@ import pandas as pd
 from ecobench.data.files import atomic_write
 from ecobench.errors import InputError
 
+#: pandas < 3 parses floats to about 1e-16 unless asked for round-trip precision; pandas 3 is exact
+EXACT_FLOATS = {"float_precision": "round_trip"} if int(pd.__version__.split(".")[0]) < 3 else {}
 #: columns every journal row carries ahead of the item's own values
 INDEX_COLUMNS = ("trial", "run_seed", "run_key")
 
@@ -119,7 +121,7 @@ class ResultsJournal:
             return pd.DataFrame()
         try:
             # pandas reads the shortest-repr floats we write back exactly
-            table = pd.read_csv(io.StringIO(text), keep_default_na=False, na_values=["nan"], float_precision="round_trip")
+            table = pd.read_csv(io.StringIO(text), keep_default_na=False, na_values=["nan"], **EXACT_FLOATS)
         except (pd.errors.ParserError, ValueError) as exc:
             raise InputError(f"{self.journal}: results file is damaged beyond its last line ({exc})") from exc
         if "trial" not in table.columns:

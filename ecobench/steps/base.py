@@ -207,7 +207,8 @@ def check_target(path: Path | None, name: str, suffixes: tuple[str, ...] | None 
             raise InputError(f"`{name}` {p}: is a folder, expected a file name")
         if not stat.S_ISREG(mode):
             raise InputError(f"`{name}` {p}: is not a regular file (a device or a pipe); give a file name")
-        if not os.access(real, os.W_OK):
+        # the mode bits, not access(): root may write anything, but a file made read-only is meant to stay
+        if not mode & (stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH) or not os.access(real, os.W_OK):
             raise InputError(f"`{name}` {p}: is read-only")
     if not os.access(folder, os.W_OK | os.X_OK):
         raise InputError(f"`{name}` {p}: folder {p.parent} is not writable")

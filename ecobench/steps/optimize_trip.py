@@ -12,6 +12,8 @@ from ecobench.steps.base import (FIGURE_SUFFIXES, StepContext, StepOutcome, chec
                                  require_finite, write_figure, write_text)
 
 COMMAND = "optimize-trip"
+#: the largest cost weight accepted (the terms are of order one; far larger weights overflow IPOPT)
+MAX_WEIGHT = 1e6
 
 
 @dataclass
@@ -39,6 +41,8 @@ def run(inputs: OptimizeInputs, context: StepContext | None = None) -> StepOutco
         raise InputError(f"`cost` {inputs.cost}: expected one of {', '.join(COSTS)}")
     for name in ("q1", "q2", "q3"):
         require_finite(name, getattr(inputs, name), non_negative=True)
+        if getattr(inputs, name) > MAX_WEIGHT:
+            raise InputError(f"`{name}` {getattr(inputs, name):g}: a cost weight above {MAX_WEIGHT:g} only overflows the solver")
     require_finite("soc", inputs.soc)
     require_finite("grade_pct", inputs.grade_pct)
     if not 0 < inputs.soc <= 1:

@@ -20,6 +20,9 @@ from ecobench.cli.app import app
 from typer.testing import CliRunner
 
 REPO = Path(__file__).resolve().parents[2]
+#: several minutes on 2 cores: with the long end-to-end checks
+pytestmark = pytest.mark.slow
+
 FUZZ = settings(max_examples=4, deadline=None, derandomize=True, database=None,
                 suppress_health_check=list(HealthCheck))
 
@@ -199,8 +202,10 @@ def test_bad_output_target(command, _, target):
     @_in_fresh_folder
     def body(bench):
         path = bench.targets[target]
-        if command[0] == "params" and target == "existing":
-            return       # params preset refuses an existing file without --force: covered elsewhere
+        if target == "existing" and (command[0] == "params" or command[-1] == "--params"):
+            return       # an existing, valid parameter set is what --params updates; preset refuses it without --force
+        if command[0] == "recipe" and target == "folder":
+            return       # an existing folder is a fine output folder for a recipe
         code = _run(bench, [*command, path, "-q"])
         assert code != 0, (command, target)
     body()

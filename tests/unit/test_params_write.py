@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import multiprocessing
-import os
 import stat
 from pathlib import Path
 
@@ -53,9 +52,8 @@ def test_targets_that_are_not_writable_regular_files_are_refused(tmp_path):
         check_target(tmp_path / "x.txt", "plot", (".png",))
     with pytest.raises(InputError, match="does not exist"):
         check_target(tmp_path / "missing" / "x.png", "plot", (".png",))
-    if os.geteuid() != 0:  # root writes anywhere: the permission checks cannot be seen as root
-        ro = tmp_path / "ro.toml"
-        save_params(load_preset("test-bench"), ro)
-        ro.chmod(stat.S_IRUSR)
-        with pytest.raises(InputError, match="read-only"):
-            check_params_target(ro)
+    ro = tmp_path / "ro.toml"   # refused by its mode bits, even for root (who could write it)
+    save_params(load_preset("test-bench"), ro)
+    ro.chmod(stat.S_IRUSR)
+    with pytest.raises(InputError, match="read-only"):
+        check_params_target(ro)

@@ -21,6 +21,7 @@ from ecobench.params.presets import load_preset
 from ecobench.params.schema import Thermal
 from ecobench.sim import executors
 from ecobench.sim.executors import map_seeded, seed_sequence
+from ecobench.sim.results_journal import EXACT_FLOATS
 from ecobench.sim.trials import (TrialSpec, draw_trial, perturb_params, run_trip_trials, wilson_interval,
                                   trip_row)
 
@@ -211,7 +212,7 @@ def test_results_stream_to_csv_with_seed_and_index(params, tmp_path):
     assert len(lines) == 11
     header = lines[0].split(",")
     assert header[:3] == ["trial", "run_seed", "run_key"] and "trip_seed" in header
-    back = pd.read_csv(out, float_precision="round_trip")   # the journal writes repr(float): exact both ways
+    back = pd.read_csv(out, **EXACT_FLOATS)   # the journal writes repr(float): exact both ways
     assert back["distance_error_pct"].tolist() == res.table["distance_error_pct"].tolist()
     assert set(back["run_seed"]) == {5}
 
