@@ -61,6 +61,7 @@ def command(
     no_noise: Annotated[bool, typer.Option("--no-noise", help="No actuator or speed-sensor noise.")] = False,
     ambient_c: Annotated[float | None, typer.Option(help="Ambient temperature (C).")] = None,
     tolerance_pct: Annotated[float, typer.Option(help="Distance error counted as completed (%).")] = 1.5,
+    strict_reference: Annotated[bool, typer.Option("--strict-reference", help="Refuse a cycle faster than the vehicle's top speed (default: cap the reference there, with a note).")] = False,
     run_to_empty: Annotated[bool, typer.Option("--run-to-empty", help="Keep driving after a surplus is certain.")] = False,
     check_error_pct: Annotated[float | None, typer.Option(help="Exit 1 unless |distance error| <= this (%).")] = None,
     check_reach: Annotated[bool, typer.Option("--check-reach", help="Exit 1 unless the obtained distance reaches the required one (energy to spare is fine).")] = False,
@@ -94,7 +95,7 @@ def command(
 
 
 INPUTS = ("params", "cycle", "soc", "distance_km", "distance_of_estimate", "distance_fraction", "beta2", "driven_cycle",
-          "route", "grade_pct", "seed", "no_noise", "ambient_c", "tolerance_pct", "run_to_empty", "check_error_pct",
+          "route", "grade_pct", "seed", "no_noise", "ambient_c", "tolerance_pct", "run_to_empty", "strict_reference", "check_error_pct",
           "check_reach", "trace_out", "plot", "trials", "workers", "scheduler", "results_out", "resume", "driven_cycles",
           "ambient_range_c", "phase_max_s")
 

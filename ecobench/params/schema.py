@@ -444,3 +444,11 @@ SECTION_NAMES = tuple(n for n in ParameterSet.model_fields if n != "meta")
 def controller_section(params: ParameterSet) -> Controller:
     """The ``[controller]`` table, or its defaults."""
     return params.controller or Controller()
+
+
+def speed_limit_mps(params: ParameterSet) -> float:
+    """The fastest the vehicle can go: ``[vehicle] speed_max_mps`` and ``[torque_limit] speed_max_mps``."""
+    v_max = float(params.vehicle.speed_max_mps)
+    if params.torque_limit is not None:
+        v_max = min(v_max, float(params.torque_limit.speed_max_mps))
+    return v_max

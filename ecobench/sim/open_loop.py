@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ecobench.data.cycles import Cycle, load_profile
-from ecobench.params.schema import ParameterSet, controller_section
+from ecobench.data.cycles import Cycle, capped_profile, load_profile
+from ecobench.params.schema import ParameterSet, controller_section, speed_limit_mps
 from ecobench.sim.disturbances import params_noises
 from ecobench.sim.plant import Plant
 
@@ -54,7 +54,7 @@ def open_loop_run(params: ParameterSet, profile: str | Cycle, beta2: float, *, i
     Flat road, the cycle's own speed as reference (previewed over the horizon). No noise, or with
     ``noise_seed`` the actuator and speed-sensor disturbances of a trip (SPEC §8) from that seed.
     """
-    cycle = load_profile(profile)
+    cycle, _ = capped_profile(load_profile(profile), speed_limit_mps(params))
     ctrl = make_controller(params, controller_factory)
     ts = controller_section(params).sample_time_s
     ref = reference_period(cycle, ts)

@@ -36,11 +36,11 @@ import numpy as np
 import pandas as pd
 
 from ecobench.control.energy_supervisor import ALL_ROADS
-from ecobench.data.cycles import Cycle, Route, load_profile, load_route
+from ecobench.data.cycles import Cycle, Route, capped_profile, load_profile, load_route
 from ecobench.errors import InputError
 from ecobench.models.torque_limit import torque_limit_nm
 from ecobench.models.vehicle import wheel_torque_for_nm
-from ecobench.params.schema import ParameterSet, controller_section
+from ecobench.params.schema import ParameterSet, controller_section, speed_limit_mps
 from ecobench.sim.disturbances import params_noises
 from ecobench.sim.plant import Plant, check_plant_params
 from ecobench.sim.open_loop import reference_period
@@ -78,6 +78,7 @@ class TripConfig:
     calibrate_curve: bool = True         # scale xi(beta2) by the energy measured / predicted over finished road stretches
     road_forecast: bool = True           # forecast xi over the road categories ahead (False: one profile curve)
     energy_account: bool = True          # the loop counts energy at the curves' battery losses (False: chemical Ws)
+    strict_reference: bool = False       # refuse a cycle above the top speed (False: cap the reference there, with a note)
 
 
 @dataclass
@@ -181,6 +182,7 @@ class _Setup:
     route: Route | None
     notes: list[str]
     max_time_s: float
+    reference_capped_s: float = 0.0   # time per pass the driven cycle is held at the top speed
 
 
 def _prepare(params: ParameterSet, config: TripConfig) -> _Setup:
@@ -188,8 +190,20 @@ def _prepare(params: ParameterSet, config: TripConfig) -> _Setup:
     check_plant_params(params)
     estimated = load_profile(config.cycle)
     driven = load_profile(config.driven_cycle) if config.driven_cycle else estimated
-    check_reference_feasible(params, driven, config.grade_pct)
     notes: list[str] = []
+    held_s = 0.0
+    if not config.strict_reference:
+        # a rider cannot ride faster than the bike: the reference (and the xi curves' open-loop
+        # runs, ecobench.sim.open_loop) is capped at the top speed instead of refused
+        v_max = speed_limit_mps(params)
+        estimated, _ = capped_profile(estimated, v_max)
+        peak = float(driven.speed_mps.max())
+        driven, held_s = capped_profile(driven, v_max)
+        if held_s > 0:
+            notes.append(f"cycle '{driven.name}' asks for up to {peak:.2f} m/s, above the vehicle's top speed "
+                         f"{v_max:g} m/s: the reference is capped there for {held_s:.0f} s of each "
+                         f"{driven.duration_s:.0f} s pass (strict_reference refuses it)")
+    check_reference_feasible(params, driven, config.grade_pct)
     route = None
     required_m = config.distance_km * 1000.0
     if config.route is not None:
@@ -200,7 +214,7 @@ def _prepare(params: ParameterSet, config: TripConfig) -> _Setup:
     max_time = config.max_time_s
     if max_time is None:
         max_time = 6.0 * required_m / max(driven.mean_speed_mps, 0.5) + 3600.0
-    return _Setup(estimated, driven, route, notes, float(max_time))
+    return _Setup(estimated, driven, route, notes, float(max_time), held_s)
 
 
 def estimated_distance_km(params: ParameterSet, config: TripConfig, beta2: float, fraction: float = 1.0) -> float:
@@ -487,6 +501,7 @@ def _summarise(run: _TripLoop, trace: pd.DataFrame, solve_times, failures, fallb
         notes.append(f"xi(beta2) of '{run.outer.curve.profile}' was not monotone in open loop; repaired by a running minimum")
     return {
         "cycle": str(cfg.cycle), "driven_cycle": str(cfg.driven_cycle or cfg.cycle),
+        "reference_capped_s": run.setup.reference_capped_s,
         "route": run.setup.route.name if run.setup.route is not None else None, "grade_pct": cfg.grade_pct,
         "initial_soc": cfg.initial_soc, "final_soc": float(plant.soc_min if s.depleted else s.soc),
         "required_km": required_m / 1000.0, "obtained_km": obtained_m / 1000.0,

@@ -49,6 +49,7 @@ class TripInputs:
     ambient_c: float | None = None
     tolerance_pct: float = 1.5
     run_to_empty: bool = False
+    strict_reference: bool = False
     check_error_pct: float | None = None
     check_reach: bool = False
     trace_out: Path | None = output_field()
@@ -81,7 +82,8 @@ def trip_config(inputs: TripInputs):
     return TripConfig(cycle=inputs.cycle, driven_cycle=inputs.driven_cycle, initial_soc=inputs.soc,
                       distance_km=inputs.distance_km, beta2=inputs.beta2, route=inputs.route,
                       grade_pct=inputs.grade_pct, noise=not inputs.no_noise, seed=inputs.seed,
-                      ambient_c=inputs.ambient_c, tolerance_pct=inputs.tolerance_pct, run_to_empty=inputs.run_to_empty)
+                      ambient_c=inputs.ambient_c, tolerance_pct=inputs.tolerance_pct, run_to_empty=inputs.run_to_empty,
+                      strict_reference=inputs.strict_reference)
 
 
 def distance_from_estimate(pset, config, beta2_text: str, fraction: float):

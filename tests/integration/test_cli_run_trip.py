@@ -132,3 +132,13 @@ def test_trials_run_through_the_trials_engine(cli, params_file, tmp_path):
                    "--results-out", tmp_path / "trials.csv")
     assert out["trials"] == 2
     assert (tmp_path / "trials.csv").exists()
+
+
+def test_a_cycle_above_the_top_speed_is_capped_unless_strict_reference(cli, params_file):
+    # WMTC reaches 125 km/h; the Forest-Litio tops out at 30 m/s (108 km/h)
+    args = ("--params", params_file, "--cycle", "wmtc", "--soc", "0.02", "--distance-km", "4", "--beta2", "0",
+            "--no-noise")
+    out = cli.json("run-trip", *args)
+    assert out["reference_capped_s"] > 0 and any("capped" in n for n in out["notes"])
+    code, _, err = cli("run-trip", *args, "--strict-reference")
+    assert code == 2 and "above the vehicle's top speed" in err and "infeasible reference" in err
