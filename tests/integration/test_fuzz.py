@@ -144,9 +144,11 @@ def test_garbage_cycle_and_results_file(kind):
     def body(bench):
         name = bench.garbage(kind, "cycle.csv")
         quick = ["--distance-km", "0.5", "--beta2", "0", "--no-noise"]
-        assert _run(bench, ["run-trip", "--cycle", name, *quick]) != 0
-        assert _run(bench, ["optimize-trip", "--cycle", name]) != 0
-        assert _run(bench, ["sweep-beta2", "--cycles", name, "--beta2", "0"]) != 0
+        readable = kind == "semicolons"   # a ';' logger file with decimal commas is a cycle ecobench reads
+        for args in (["run-trip", "--cycle", name, *quick], ["optimize-trip", "--cycle", name],
+                     ["sweep-beta2", "--cycles", name, "--beta2", "0"]):
+            code = _run(bench, args, outputs=())
+            assert code != 0 or readable, (args, kind)
         results = bench.garbage(kind, "results.csv")
         code = _run(bench, ["run-trip", *quick, "--trials", "2", "--results-out", results, "--resume"],
                     outputs=("results.csv",) if kind == "empty" else ())
