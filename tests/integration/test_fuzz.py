@@ -206,8 +206,8 @@ def test_bad_output_target(command, _, target):
         path = bench.targets[target]
         if target == "existing" and (command[0] == "params" or command[-1] == "--params"):
             return       # an existing, valid parameter set is what --params updates; preset refuses it without --force
-        if command[0] == "recipe" and target == "folder":
-            return       # an existing folder is a fine output folder for a recipe
+        if command[0] == "recipe" and target in ("folder", "missing_folder", "unknown_suffix"):
+            return       # a recipe's output folder may exist or be created (any name): not a bad target
         code = _run(bench, [*command, path, "-q"])
         assert code != 0, (command, target)
     body()
