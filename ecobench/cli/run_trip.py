@@ -73,6 +73,7 @@ def command(
     driven_cycles: Annotated[str | None, typer.Option(help="With --trials: the cycle each trial drives, drawn from NAME:WEIGHT,NAME:WEIGHT (e.g. 'wltc-class-1:0.8,wltc-class-2:urban:0.2'; default: --driven-cycle or --cycle).")] = None,
     ambient_range_c: Annotated[str | None, typer.Option(help="With --trials: the initial/ambient temperature, uniform in LOW:HIGH C (default: --ambient-c or 25 C, +-5 C).")] = None,
     phase_max_s: Annotated[float | None, typer.Option(help="With --trials: the estimator-window phase (start offset in the cycle) is uniform in [0, this] s (default 100).")] = None,
+    plant_model: Annotated[str, typer.Option(help="Plant: 'full' (efficiency map, Thevenin battery, temperatures) or 'constant-efficiency' (fixed component efficiencies, thesis Table 3.5).")] = "full",
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
     debug: DebugOpt = False,
@@ -94,7 +95,7 @@ def command(
 INPUTS = ("params", "cycle", "soc", "distance_km", "distance_of_estimate", "distance_fraction", "beta2", "driven_cycle",
           "route", "grade_pct", "seed", "no_noise", "ambient_c", "tolerance_pct", "run_to_empty", "check_error_pct",
           "check_reach", "trace_out", "plot", "trials", "workers", "scheduler", "results_out", "resume", "driven_cycles",
-          "ambient_range_c", "phase_max_s")
+          "ambient_range_c", "phase_max_s", "plant_model")
 
 
 @contextmanager

@@ -17,6 +17,10 @@ Battery-side power = mechanical power + motor losses + inverter losses + battery
   ``(OCV - U1)^2 / (4 R0)`` is clipped to it. Chemical power ``OCV i`` = terminal power + losses
   ``R0 i^2 + U1 i`` (the R1-C1 branch: Joule loss in R1 plus the small energy held in C1).
 
+**Constant-efficiency mode** (thesis Table 3.5, fourth column): each component passes its output
+power at a fixed efficiency, ``P_in = P_out / eta`` when the power flows to the wheel and
+``P_out * eta`` when it flows back (:func:`constant_efficiency_input_w`); no map, no temperature.
+
 All functions take and return Python floats (the plant's hot path runs them ten times per control
 step); OCV and temperature tables are evaluated by :func:`interp_scalar`.
 """
@@ -173,3 +177,18 @@ def ocv_energy_ws(soc_high: float, soc_low: float, battery, capacity_ah: float) 
     for a, b in zip(xs, xs[1:]):
         total += 0.5 * (ocv_v(a, battery) + ocv_v(b, battery)) * (b - a)
     return total * capacity_ah * 3600.0
+
+
+# ------------------------------------------------------------------------------------------------
+# Constant-efficiency mode
+# ------------------------------------------------------------------------------------------------
+
+def constant_efficiency_input_w(output_w: float, efficiency: float) -> float:
+    """Input power of a component with a fixed efficiency: ``P/eta`` forward, ``P*eta`` in reverse.
+
+    Example
+    -------
+    >>> constant_efficiency_input_w(900.0, 0.9), constant_efficiency_input_w(-900.0, 0.9)
+    (1000.0, -810.0)
+    """
+    return output_w / efficiency if output_w >= 0.0 else output_w * efficiency

@@ -128,6 +128,8 @@ class Battery(Section):
     resistance_factor_table: LookupTable | None = None
     #: multiplier of the capacity versus cell temperature, 1.0 at 25 C (Table 3.4)
     capacity_factor_table: LookupTable | None = None
+    #: fixed efficiency of the pack in the constant-efficiency plant (Table 3.5, fourth column)
+    constant_efficiency: Annotated[float, Field(gt=0, le=1)] | None = None
 
 
 class Inverter(Section):
@@ -144,6 +146,8 @@ class Inverter(Section):
     temperature_c: float = 25.0
     #: R_ds_on in ohm versus junction temperature (Table 3.4)
     rds_on_table: LookupTable | None = None
+    #: fixed efficiency of the inverter in the constant-efficiency plant (Table 3.5, fourth column)
+    constant_efficiency: Annotated[float, Field(gt=0, le=1)] | None = None
 
 
 class Efficiency(Section):
@@ -174,6 +178,8 @@ class Efficiency(Section):
     #: error analysis along the operating points of a drive cycle (thesis §4.2.1)
     cycle_rms_error_pct: NonNegative | None = None
     cycle_name: str | None = None
+    #: fixed motor efficiency in the constant-efficiency plant (Table 3.5, fourth column)
+    constant_efficiency: Annotated[float, Field(gt=0, le=1)] | None = None
 
     @model_validator(mode="after")
     def _check(self) -> Efficiency:

@@ -51,6 +51,8 @@ DEFAULT_TOLERANCE_PCT = 1.5
 FEASIBILITY_MARGIN = 0.02
 #: summary keys (inside ``"nmpc"``) that measure the machine, not the trip
 TIMING_KEYS = ("solve_time_median_s", "solve_time_p99_s", "solve_time_max_s")
+#: the loss rows of thesis Table 3.6, carried cumulatively (Wh) by the trace and in the summary's energy table
+LOSS_COMPONENTS = ("motor", "inverter", "battery")
 
 
 @dataclass
@@ -78,6 +80,7 @@ class TripConfig:
     calibrate_curve: bool = True         # scale xi(beta2) by the energy measured / predicted over finished road stretches
     road_forecast: bool = True           # forecast xi over the road categories ahead (False: one profile curve)
     energy_account: bool = True          # the loop counts energy at the curves' battery losses (False: chemical Ws)
+    plant_model: str = "full"            # "full" loss chain, or "constant-efficiency" (Table 3.5, fourth column)
 
 
 @dataclass
@@ -131,6 +134,9 @@ def check_config(config: TripConfig) -> None:
         raise InputError(f"start offset {config.start_offset_s:g} s: must be >= 0")
     if config.max_time_s is not None and config.max_time_s <= 0:
         raise InputError(f"max time {config.max_time_s:g} s: must be > 0")
+    from ecobench.sim.constant_efficiency import plant_class
+
+    plant_class(config.plant_model)
 
 
 def check_reference_feasible(params: ParameterSet, cycle: Cycle, grade_pct: float = 0.0) -> None:
@@ -225,8 +231,7 @@ def estimated_distance_km(params: ParameterSet, config: TripConfig, beta2: float
     ts = controller_section(params).sample_time_s
     steps = len(reference_period(setup.driven, ts))
     shift = int(round(config.start_offset_s / ts)) % steps
-    plant = Plant(params, initial_soc=config.initial_soc, route=setup.route, grade_pct=config.grade_pct,
-                  substep_s=config.substep_s, ambient_c=config.ambient_c)
+    plant = _plant(params, config, setup)
     usable = plant.usable_energy_ws
     segments = _road_segments(config, _driven_roads(setup.driven, steps, ts, shift), ts)
     curves = _Curves(params, config, plant.soc_min, None, setup.notes)
@@ -285,6 +290,15 @@ def run_trip(params: ParameterSet, config: TripConfig, progress: Callable[[float
     return _TripLoop(params, config, setup, controller, progress, controller_factory, model).run()
 
 
+def _plant(params: ParameterSet, config: TripConfig, setup: _Setup) -> Plant:
+    """The trip's plant: the full loss chain or the constant-efficiency one (``config.plant_model``)."""
+    from ecobench.sim.constant_efficiency import plant_class
+
+    return plant_class(config.plant_model)(params, initial_soc=config.initial_soc, route=setup.route,
+                                           grade_pct=config.grade_pct, substep_s=config.substep_s,
+                                           ambient_c=config.ambient_c)
+
+
 class _Curves:
     """The trip's curve source: xi(beta2) of a profile by open-loop runs of the nominal model
     (:func:`ecobench.sim.xi_curves.xi_curve`, cached), at the middle of the trip's SoC range; ``None``
@@ -339,8 +353,7 @@ class _TripLoop:
         csec = controller_section(self.model)
         self.ts = float(getattr(controller, "sample_time_s", csec.sample_time_s))
         self.n = int(getattr(controller, "horizon_steps", csec.horizon_steps))
-        self.plant = Plant(params, initial_soc=config.initial_soc, route=setup.route, grade_pct=config.grade_pct,
-                           substep_s=config.substep_s, ambient_c=config.ambient_c)
+        self.plant = _plant(params, config, setup)
         if hasattr(controller, "energy_budget_ws"):
             controller.energy_budget_ws = self.plant.usable_energy_ws
         self.required_m = config.distance_km * 1000.0
@@ -387,6 +400,9 @@ class _TripLoop:
         solve_times: list[float] = []
         failures = fallbacks = 0
         offsets = np.arange(1, self.n + 1)
+        # the pack's capacity follows its temperature (sim/plant.py): the energy the NMPC may still
+        # draw is re-read from the plant at every step, not fixed at the start
+        follow_budget = hasattr(ctrl, "energy_budget_ws")
         k = 0
         reported_m = 0.0
         outcome_stop = None
@@ -397,6 +413,8 @@ class _TripLoop:
             if estimate is not None:
                 self.outer.observe_window(estimate)
             beta2 = self.outer.make_step(s)
+            if follow_budget:
+                ctrl.energy_budget_ws = s.energy_drawn_ws + plant.remaining_energy_ws()
             preview = ref[(k + offsets) % n_ref]
             grade = self._grade_preview(s)
             step = ctrl.make_step(np.array([s.distance_m, v_seen, s.energy_drawn_ws]), preview, beta2, grade)
@@ -434,7 +452,8 @@ class _TripLoop:
         latest = self.style.latest
         return (s.time_s, s.distance_m, s.speed_mps, v_seen, v_ref, cmd, s.torque_nm, s.battery_power_w, s.soc,
                 s.energy_drawn_ws, s.temperatures_c["battery"], s.temperatures_c["inverter"], s.grade_pct, beta2,
-                xi, xi_est, expected, latest.style if latest else "", fallback)
+                xi, xi_est, expected, latest.style if latest else "", fallback,
+                *(s.energy_by_component_ws[name] / 3600.0 for name in LOSS_COMPONENTS))
 
     # -- results -------------------------------------------------------------------------------
     def _result(self, rows, solve_times, failures, fallbacks, outcome_stop) -> TripResult:
@@ -450,7 +469,8 @@ class _TripLoop:
 TRACE_COLUMNS = ["time_s", "distance_m", "speed_mps", "speed_measured_mps", "speed_ref_mps", "torque_cmd_nm",
                  "torque_nm", "battery_power_w", "soc", "energy_drawn_ws", "temperature_battery_c",
                  "temperature_inverter_c", "grade_pct", "beta2", "xi_ws_per_m", "xi_estimate_ws_per_m",
-                 "expected_autonomy_m", "style", "nmpc_fallback"]
+                 "expected_autonomy_m", "style", "nmpc_fallback",
+                 *(f"{name}_loss_wh" for name in LOSS_COMPONENTS)]
 
 
 def _summarise(run: _TripLoop, trace: pd.DataFrame, solve_times, failures, fallbacks, outcome_stop) -> dict:
@@ -471,7 +491,7 @@ def _summarise(run: _TripLoop, trace: pd.DataFrame, solve_times, failures, fallb
     outcome = "completed" if completed else ("short" if error < 0 else "surplus")
     e = s.energy_by_component_ws
     drawn = s.energy_drawn_ws
-    losses = {k: e[k] for k in ("motor", "inverter", "battery")}
+    losses = {k: e[k] for k in LOSS_COMPONENTS}
     xi_est0 = trace["xi_estimate_ws_per_m"].iloc[0] if len(trace) else float("nan")
     expected_start = plant.usable_energy_ws / xi_est0 if xi_est0 > 0 else float("nan")
     times = np.asarray(solve_times, dtype=float)

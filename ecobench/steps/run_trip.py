@@ -61,6 +61,7 @@ class TripInputs:
     driven_cycles: str | None = None
     ambient_range_c: str | None = None
     phase_max_s: float | None = None
+    plant_model: str = "full"
 
 
 def load_trip_params(params: Path | None):
@@ -81,7 +82,8 @@ def trip_config(inputs: TripInputs):
     return TripConfig(cycle=inputs.cycle, driven_cycle=inputs.driven_cycle, initial_soc=inputs.soc,
                       distance_km=inputs.distance_km, beta2=inputs.beta2, route=inputs.route,
                       grade_pct=inputs.grade_pct, noise=not inputs.no_noise, seed=inputs.seed,
-                      ambient_c=inputs.ambient_c, tolerance_pct=inputs.tolerance_pct, run_to_empty=inputs.run_to_empty)
+                      ambient_c=inputs.ambient_c, tolerance_pct=inputs.tolerance_pct, run_to_empty=inputs.run_to_empty,
+                      plant_model=inputs.plant_model)
 
 
 def distance_from_estimate(pset, config, beta2_text: str, fraction: float):
@@ -111,6 +113,10 @@ def _check_inputs(inputs: TripInputs) -> None:
         raise InputError(f"`seed` {inputs.seed}: must be a whole number >= 0")
     if inputs.trials is not None and (isinstance(inputs.trials, bool) or not 1 <= inputs.trials <= MAX_TRIALS):
         raise InputError(f"`trials` {inputs.trials}: expected 1 to {MAX_TRIALS}")
+    from ecobench.sim.constant_efficiency import PLANT_MODELS
+
+    if inputs.plant_model not in PLANT_MODELS:
+        raise InputError(f"`plant_model` '{inputs.plant_model}': expected one of {', '.join(PLANT_MODELS)}")
     check_target(inputs.trace_out, "trace_out", TRACE_SUFFIXES)
     check_target(inputs.plot, "plot", FIGURE_SUFFIXES)
     check_target(inputs.results_out, "results_out", TRACE_SUFFIXES)

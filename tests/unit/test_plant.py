@@ -29,6 +29,12 @@ def with_thermal(pset: ParameterSet) -> ParameterSet:
     return ParameterSet.model_validate(data)
 
 
+def without_thermal(pset: ParameterSet) -> ParameterSet:
+    data = pset.model_dump()
+    data["thermal"] = {}
+    return ParameterSet.model_validate(data)
+
+
 def follow(plant: Plant, speeds, grade_pct: float = 0.0):
     """Feed-forward torque to reach each next speed, one 1 s step each; returns (torques, distances)."""
     vh = plant.vehicle
@@ -44,7 +50,14 @@ def follow(plant: Plant, speeds, grade_pct: float = 0.0):
 
 
 def test_energy_balance_closes_within_0p1_percent(pset):
-    """Chemical energy from the SoC change = wheel work (torque x distance) + component losses."""
+    """Chemical energy from the SoC change = wheel work (torque x distance) + component losses.
+
+    The capacity is held (no capacity table): one SoC unit then stands for the same charge all along
+    (a warming pack's capacity is tested in test_warming_gives_back_charge_and_keeps_the_energy_balance).
+    """
+    data = pset.model_dump()
+    data["battery"]["capacity_factor_table"] = None
+    pset = ParameterSet.model_validate(data)
     plant = Plant(with_thermal(pset), initial_soc=0.8)
     cycle = load_cycle("wltc-class-1")
     torques, distances = follow(plant, cycle.speed_at(np.arange(1.0, 1023.0)))
@@ -124,7 +137,7 @@ def test_route_grade_costs_energy_uphill(pset):
 
 def test_thermal_networks_heat_up_and_raise_losses(pset):
     hot = Plant(with_thermal(pset), initial_soc=0.8)
-    cold = Plant(pset, initial_soc=0.8)
+    cold = Plant(without_thermal(pset), initial_soc=0.8)
     for p in (hot, cold):
         for _ in range(600):
             p.make_step(150.0 if p.state.speed_mps < 15 else 40.0, 1.0)
@@ -179,6 +192,7 @@ def test_soc_outside_range_is_refused(pset, soc):
 
 
 def test_remaining_energy_is_the_ocv_integral_down_to_soc_min(pset):
+    pset = without_thermal(pset)   # a constant temperature: the capacity holds
     plant = Plant(pset, initial_soc=0.63)
     assert plant.remaining_energy_ws() == pytest.approx(plant.usable_energy_ws, rel=1e-12)
     follow(plant, np.full(200, 12.0))
@@ -186,3 +200,84 @@ def test_remaining_energy_is_the_ocv_integral_down_to_soc_min(pset):
     assert plant.remaining_energy_ws() == pytest.approx(ocv_energy_ws(s.soc, 0.0, pset.battery, plant.capacity_ah), rel=1e-12)
     # what was drawn plus what is left is what there was (to the rounding of the SoC integration)
     assert s.energy_drawn_ws + plant.remaining_energy_ws() == pytest.approx(plant.usable_energy_ws, rel=1e-4)
+
+
+# -- temperatures in the trip (thesis §3.3, Tables 3.4-3.5) ----------------------------------------
+
+def test_forest_litio_has_battery_and_inverter_networks(pset):
+    assert set(pset.thermal) >= {"battery", "inverter"}
+    for name in ("battery", "inverter"):
+        assert "assumed" in pset.thermal[name].sources["geometry"]
+
+
+def test_cold_pack_warms_and_its_parameters_follow_the_lookups(pset):
+    from ecobench.models import lookup
+
+    plant = Plant(pset, initial_soc=0.9, ambient_c=0.0)
+    r0_cold, cap_cold = plant._r0, plant.capacity_ah
+    for _ in range(1800):
+        plant.make_step(150.0 if plant.state.speed_mps < 15 else 40.0, 1.0)
+    t_b = plant.state.temperatures_c["battery"]
+    t_i = plant.state.temperatures_c["inverter"]
+    assert t_b > 1.0 and t_i > t_b   # the small inverter heats faster than the 15 kg pack
+    # every Table 3.4 parameter is the lookup at the temperature the network reached
+    b = pset.battery
+    assert plant._r0 == pytest.approx(b.r0_ohm * lookup.battery_resistance_factor(b, t_b), rel=2e-3)
+    assert plant.capacity_ah == pytest.approx(b.capacity_ah * lookup.battery_capacity_factor(b, t_b), rel=2e-3)
+    assert plant._rds == pytest.approx(lookup.rds_on_ohm(pset.inverter, t_i), rel=2e-3)
+    assert plant._r0 < r0_cold and plant.capacity_ah > cap_cold
+
+
+def test_warming_gives_back_charge_and_keeps_the_energy_balance(pset):
+    plant = Plant(pset, initial_soc=0.9, ambient_c=0.0)
+    frozen = Plant(without_thermal(pset), initial_soc=0.9, ambient_c=0.0)
+    for p in (plant, frozen):
+        for _ in range(1800):
+            p.make_step(150.0 if p.state.speed_mps < 15 else 40.0, 1.0)
+    e = plant.state.energy_by_component_ws
+    assert plant.state.energy_drawn_ws == pytest.approx(sum(e.values()), rel=1e-9)
+    # warmer: less battery loss for the same drive, and more energy left
+    assert e["battery"] < frozen.state.energy_by_component_ws["battery"]
+    assert plant.remaining_energy_ws() > frozen.remaining_energy_ws()
+
+
+# -- constant-efficiency plant (Table 3.5, fourth column) -----------------------------------------
+
+def test_constant_efficiency_plant_books_fixed_shares(pset):
+    from ecobench.sim.constant_efficiency import ConstantEfficiencyPlant
+
+    plant = ConstantEfficiencyPlant(pset, initial_soc=0.8, ambient_c=0.0)
+    for _ in range(300):
+        plant.make_step(120.0 if plant.state.speed_mps < 12 else 30.0, 1.0)
+    e = plant.state.energy_by_component_ws
+    drawn = plant.state.energy_drawn_ws
+    assert drawn == pytest.approx(sum(e.values()), rel=1e-9)
+    # all motoring here: each stage passes 0.80 / 0.90 / 0.90 of its input (forest-litio preset)
+    assert e["battery"] / drawn == pytest.approx(1 - 0.90, rel=1e-9)
+    assert e["inverter"] / (drawn - e["battery"]) == pytest.approx(1 - 0.90, rel=1e-9)
+    assert e["traction"] / (e["traction"] + e["motor"]) == pytest.approx(0.80, rel=1e-9)
+    # no temperature effect: it stays at the ambient and the pack's resistance plays no part
+    assert plant.state.temperatures_c == {"battery": 0.0, "inverter": 0.0}
+
+
+def test_constant_efficiency_plant_regenerates_at_the_fixed_efficiencies(pset):
+    from ecobench.sim.constant_efficiency import ConstantEfficiencyPlant
+
+    plant = ConstantEfficiencyPlant(pset, initial_soc=0.8)
+    for _ in range(40):
+        plant.make_step(200.0, 1.0)
+    before = plant.regen_battery_ws
+    wheel_before = plant.regen_wheel_ws
+    for _ in range(5):
+        plant.make_step(-100.0, 1.0)
+    back = plant.regen_battery_ws - before
+    assert back == pytest.approx((plant.regen_wheel_ws - wheel_before) * 0.8 * 0.9 * 0.9, rel=1e-9)
+
+
+def test_constant_efficiency_plant_names_missing_keys(pset):
+    from ecobench.sim.constant_efficiency import ConstantEfficiencyPlant
+
+    data = pset.model_dump()
+    data["inverter"]["constant_efficiency"] = None
+    with pytest.raises(InputError, match=r"\[inverter\]\.constant_efficiency"):
+        ConstantEfficiencyPlant(ParameterSet.model_validate(data), initial_soc=0.5)
