@@ -14,21 +14,24 @@ the thesis's cost functions J0-J4 (Table 4.6), then drive the optimum through th
 report autonomy, losses by component and travel time.
 
 J0 tracking; J1 efficiency only; J2 efficiency + Q3 dT^2; J3 efficiency + Q2 tracking;
-J4 efficiency + Q2 tracking + Q3 |dT|.
+J4 efficiency + Q2 tracking + Q3 |dT|; losses: tracking + Q1 x (motor losses + energy drawn), the
+shipped NMPC's form (not a thesis cost): the one that buys autonomy on any profile (an eco trip).
 
 Examples:
 
   ecobench optimize-trip --cost J3 --cycle wltc-class-1
 
   ecobench optimize-trip --params bench.params.toml --cycle ece-15 --cost J0 --json
+
+  ecobench optimize-trip --cost losses --cycle manhattan
 """
 
 
 def command(
     params: Annotated[Path | None, typer.Option("--params", "-p", help="Parameter set (default: the forest-litio preset).")] = None,
     cycle: Annotated[str, typer.Option(help="Bundled cycle name or CSV (time_s, speed_*).")] = "wltc-class-1",
-    cost: Annotated[str, typer.Option(help="Cost function: J0, J1, J2, J3, J4.")] = "J3",
-    q1: Annotated[float, typer.Option(help="Weight of the efficiency reward.")] = 1.0,
+    cost: Annotated[str, typer.Option(help="Cost function: J0, J1, J2, J3, J4 (Table 4.6) or losses (an eco trip).")] = "J3",
+    q1: Annotated[float | None, typer.Option(help="Weight of the efficiency reward (1.0), or of the energy term for --cost losses (0.5).")] = None,
     q2: Annotated[float, typer.Option(help="Weight of the tracking error.")] = 1.0,
     q3: Annotated[float, typer.Option(help="Weight of the torque-change penalty.")] = 1e-3,
     soc: Annotated[float, typer.Option(help="Initial state of charge (0, 1] for the autonomy figure.")] = 1.0,
@@ -55,7 +58,7 @@ def command(
                     ("travel time (h)", summary["travel_time_h"]), ("mean motor efficiency (%)", summary["mean_motor_efficiency_pct"]),
                     ("RMS tracking error (m/s)", summary["rms_tracking_error_mps"])]
             rows += [(f"{k} losses (% of energy)", v) for k, v in summary["losses_pct_of_energy"].items()]
-            rows += [("thesis autonomy / travel time", f"{summary['thesis']['autonomy_km']} km / {summary['thesis']['travel_time_h']} h (Table 4.6, another trip)")]
+            rows += [("thesis autonomy / travel time", f"{summary['thesis']['autonomy_km']} km / {summary['thesis']['travel_time_h']} h (Table 4.6, another trip)")] if summary["thesis"]["autonomy_km"] is not None else []
             console.print(kv_table("Open-loop trip optimisation", rows))
             render_checks(console, outcome)
 

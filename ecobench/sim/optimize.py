@@ -11,6 +11,13 @@ one RK4 step per 1 s interval). The cost functions of Table 4.6, summed over the
 * ``J4`` = -Q1 eta + Q2 (v_ref - v)^2 + Q3 |dT|  the thesis writes "Q3 dT"; a signed linear term is
   unbounded below, so ecobench uses a smoothed |dT| and says so
 
+* ``losses`` = (v_ref - v)^2 + Q1 (P_loss Ts + de) / E_ref   tracking against the energy, in the
+  form the shipped NMPC uses (:mod:`ecobench.control.nmpc`, docs/method.md §8-§9): ``P_loss`` the
+  motor's losses ``P_batt - P_mech``, ``de`` the energy drawn over the step, ``E_ref`` one second of
+  cruising at the efficiency-centre speed / ``ECONOMY_WEIGHT``; Q1 plays beta2's part. Not a
+  thesis cost: it is the eco trip a user asking for autonomy gets (J1-J4 reward the efficiency
+  *value*, which on a fast profile buys speed, not range: docs/method.md §9).
+
 ``eta`` is the paraboloid efficiency in percent, ``dT`` the torque change between steps (Nm).
 The optimum is then driven through the full :class:`~ecobench.sim.plant.Plant` (loss chain of
 SPEC §2), with a light speed feedback that keeps the plant on the optimised speed profile, to
@@ -34,7 +41,9 @@ from ecobench.jsonable import jsonable
 from ecobench.params.schema import ParameterSet
 from ecobench.sim.plant import Plant
 
-COSTS = ("J0", "J1", "J2", "J3", "J4")
+COSTS = ("J0", "J1", "J2", "J3", "J4", "losses")
+#: the thesis's cost functions (Table 4.6); ``losses`` is ecobench's
+THESIS_COSTS = COSTS[:5]
 #: Table 4.6 (one mixed trip, simulated motorcycle): autonomy km and travel time h per cost
 THESIS_TABLE_4_6 = {
     "J0": (93.02, 11.8), "J1": (94.74, 5.3), "J2": (106.25, 5.9), "J3": (129.69, 7.6), "J4": (122.95, 6.7),
@@ -80,7 +89,7 @@ class TripOptimum:
         return self.distance_m / float(self.trace["time_s"].iloc[-1])
 
     def summary(self) -> dict:
-        thesis = THESIS_TABLE_4_6[self.cost]
+        thesis = THESIS_TABLE_4_6.get(self.cost, (None, None))
         total = self.energy_ws
         return jsonable({
             "cost": self.cost, "cycle": self.cycle, "weights": self.weights.__dict__,
@@ -97,8 +106,10 @@ class TripOptimum:
         })
 
 
-def _stage_cost(cost: str, w: CostWeights, eta, v, v_ref, dT):
+def _stage_cost(cost: str, w: CostWeights, eta, v, v_ref, dT, energy=None):
     track = (v - v_ref) ** 2
+    if cost == "losses":
+        return track + w.q1 * energy
     if cost == "J0":
         return track
     if cost == "J1":
@@ -166,7 +177,11 @@ def optimize_trip(
     eta = model.efficiency_pct(x[1, :n], u)
     dT = ca.horzcat(ca.DM.zeros(1, 1), u[1:] - u[:-1])
     # the torque applied over interval k moves the speed to v_{k+1}: track v_{k+1} against v_ref,{k+1}
-    stage = _stage_cost(cost, w, eta, x[1, 1:], ca.DM(v_ref[1:]).T, dT)
+    energy = None
+    if cost == "losses":
+        loss_w = model.battery_power_w(x[1, :n], u) - model.mechanical_power_w(x[1, :n], u)
+        energy = (loss_w * 1.0 + (x[2, 1:] - x[2, :n])) / _energy_scale_ws(model)
+    stage = _stage_cost(cost, w, eta, x[1, 1:], ca.DM(v_ref[1:]).T, dT, energy)
     opti.minimize(ca.sum2(stage) / n)
     # --- initial guess: the reference itself, with the torque that tracks it -------------------
     acc = np.diff(v_ref)
@@ -202,6 +217,16 @@ def optimize_trip(
     st = plant.state
     return TripOptimum(cost, cyc.name, w, trace, st.energy_drawn_ws, st.distance_m, dict(st.energy_by_component_ws),
                        plant.usable_energy_ws, elapsed, int(stats.get("iter_count", -1)), status)
+
+
+def _energy_scale_ws(model: PredictionModel) -> float:
+    """E_ref of the shipped NMPC: one second of cruising at the efficiency-centre speed / ECONOMY_WEIGHT."""
+    from ecobench.control.nmpc import ECONOMY_WEIGHT
+    from ecobench.models.efficiency import RAD_S_PER_RPM
+
+    v = ca.DM(max(model.eff.speed_center_rpm * RAD_S_PER_RPM * model.veh.wheel_radius_m, 1.0))
+    torque = -float(model.acceleration_mps2(v, 0.0, 0.0)) * model.veh.mass_kg * model.veh.wheel_radius_m
+    return max(float(model.battery_power_w(v, torque)), 1.0) / ECONOMY_WEIGHT
 
 
 def model_eta(params: ParameterSet, speed_mps: float, torque_nm: float) -> float:

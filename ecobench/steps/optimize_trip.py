@@ -1,5 +1,6 @@
 """Step ``optimize-trip``: one pass of a cycle optimised at once in open loop (IPOPT through CasADi)
-under one of the thesis's cost functions J0-J4 (thesis §4.3.4-4.3.5, Table 4.6)."""
+under one of the thesis's cost functions J0-J4 (thesis §4.3.4-4.3.5, Table 4.6) or ecobench's
+``losses`` cost (tracking against the energy drawn, the shipped NMPC's form: docs/method.md §9)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,9 @@ from ecobench.steps.base import (FIGURE_SUFFIXES, StepContext, StepOutcome, chec
                                  require_finite, write_figure, write_text)
 
 COMMAND = "optimize-trip"
+#: the energy weight of the ``losses`` cost when none is given: +19.5 % autonomy over J0 at 1.27x its
+#: travel time on the Manhattan cycle (1.0: +27 % at 1.43x; docs/method.md §9)
+DEFAULT_Q1 = {"losses": 0.5}
 
 
 @dataclass
@@ -21,7 +25,7 @@ class OptimizeInputs:
     params: Path | None = None
     cycle: str = "wltc-class-1"
     cost: str = "J3"
-    q1: float = 1.0
+    q1: float | None = None   # default: DEFAULT_Q1 of the cost (1.0 for J0-J4)
     q2: float = 1.0
     q3: float = 1e-3
     soc: float = 1.0
@@ -39,6 +43,7 @@ def run(inputs: OptimizeInputs, context: StepContext | None = None) -> StepOutco
         raise InputError(f"`cost` {inputs.cost}: expected one of {', '.join(COSTS)}")
     for name in ("q1", "q2", "q3"):
         require_finite(name, getattr(inputs, name), non_negative=True)
+    q1 = DEFAULT_Q1.get(inputs.cost, 1.0) if inputs.q1 is None else inputs.q1
     require_finite("soc", inputs.soc)
     require_finite("grade_pct", inputs.grade_pct)
     if not 0 < inputs.soc <= 1:
@@ -46,7 +51,7 @@ def run(inputs: OptimizeInputs, context: StepContext | None = None) -> StepOutco
     check_target(inputs.trace_out, "trace_out", (".csv",))
     check_target(inputs.plot, "plot", FIGURE_SUFFIXES)
     pset = load_trip_params(inputs.params)
-    result = optimize_trip(pset, inputs.cycle, inputs.cost, weights=CostWeights(inputs.q1, inputs.q2, inputs.q3),
+    result = optimize_trip(pset, inputs.cycle, inputs.cost, weights=CostWeights(q1, inputs.q2, inputs.q3),
                            initial_soc=inputs.soc, grade_pct=inputs.grade_pct)
     summary = result.summary()
     status = str(summary["solver"]["status"])

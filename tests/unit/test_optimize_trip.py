@@ -6,13 +6,16 @@ import pytest
 
 from ecobench.errors import InputError
 from ecobench.params import load_preset
-from ecobench.sim.optimize import optimize_trip
+from ecobench.sim.optimize import CostWeights, optimize_trip
+from ecobench.steps.optimize_trip import DEFAULT_Q1
 
 
 @pytest.fixture(scope="module")
 def results():
     params = load_preset("forest-litio")
-    return {cost: optimize_trip(params, "ece-15", cost) for cost in ("J0", "J1", "J3")}
+    out = {cost: optimize_trip(params, "ece-15", cost) for cost in ("J0", "J1", "J3")}
+    out["losses"] = optimize_trip(params, "ece-15", "losses", weights=CostWeights(q1=DEFAULT_Q1["losses"]))
+    return out
 
 
 def test_tracking_cost_tracks_the_reference(results):
@@ -38,3 +41,22 @@ def test_energy_balance_of_the_plant_replay(results):
 def test_unknown_cost_is_refused():
     with pytest.raises(InputError, match="unknown cost 'J9'"):
         optimize_trip(load_preset("forest-litio"), "ece-15", "J9")
+
+
+def test_losses_cost_buys_autonomy_at_a_modest_travel_time(results):
+    """The eco trip (docs/method.md §9): +10 % autonomy over pure tracking within 1.3x its travel time
+    (measured on ece-15: +11.1 % at 1.18x)."""
+    j0, eco = results["J0"].summary(), results["losses"].summary()
+    assert eco["solver"]["status"] == "Solve_Succeeded"
+    assert eco["autonomy_km"] >= 1.10 * j0["autonomy_km"]
+    assert eco["travel_time_h"] <= 1.3 * j0["travel_time_h"]
+    assert eco["thesis"]["autonomy_km"] is None   # not a Table 4.6 cost
+
+
+def test_optimize_step_defaults_the_losses_weight():
+    from ecobench.steps.optimize_trip import OptimizeInputs, run
+
+    with pytest.raises(InputError, match="`cost` J9"):
+        run(OptimizeInputs(cost="J9"))
+    with pytest.raises(InputError, match="`q1` -1"):
+        run(OptimizeInputs(cost="losses", q1=-1.0))
