@@ -14,7 +14,9 @@ one RK4 step per 1 s interval). The cost functions of Table 4.6, summed over the
 * ``losses`` = (v_ref - v)^2 + Q1 (P_loss Ts + de) / E_ref   tracking against the energy, in the
   form the shipped NMPC uses (:mod:`ecobench.control.nmpc`, docs/method.md §8-§9): ``P_loss`` the
   motor's losses ``P_batt - P_mech``, ``de`` the energy drawn over the step, ``E_ref`` one second of
-  cruising at the efficiency-centre speed / ``ECONOMY_WEIGHT``; Q1 plays beta2's part. Not a
+  cruising at the efficiency-centre speed / ``ECONOMY_WEIGHT``; Q1 plays beta2's part; the pass
+  must cover ``min_distance_fraction`` (95 %) of the reference's distance, so the pace stays within
+  5 % of the rider's (without it a large Q1 buys range by crawling). Not a
   thesis cost: it is the eco trip a user asking for autonomy gets (J1-J4 reward the efficiency
   *value*, which on a fast profile buys speed, not range: docs/method.md §9).
 
@@ -130,6 +132,7 @@ def optimize_trip(
     initial_soc: float = 1.0,
     grade_pct: float = 0.0,
     max_iter: int = 3000,
+    min_distance_fraction: float = 0.95,
 ) -> TripOptimum:
     """Optimise one pass of ``cycle`` under cost ``cost`` and evaluate it on the full plant.
 
@@ -173,6 +176,10 @@ def optimize_trip(
     if limit is not None:
         opti.subject_to(u <= limit)
     opti.subject_to(x[2, n] <= plant_probe.usable_energy_ws)
+    if cost == "losses":
+        # the eco trip keeps the rider's pace: at least this share of the reference's distance in
+        # the cycle's time (without it a large Q1 buys range by crawling)
+        opti.subject_to(x[0, n] >= min_distance_fraction * float(np.sum(0.5 * (v_ref[1:] + v_ref[:-1]))))
     # --- objective -------------------------------------------------------------------------------
     eta = model.efficiency_pct(x[1, :n], u)
     dT = ca.horzcat(ca.DM.zeros(1, 1), u[1:] - u[:-1])

@@ -45,11 +45,12 @@ def test_unknown_cost_is_refused():
 
 def test_losses_cost_buys_autonomy_at_a_modest_travel_time(results):
     """The eco trip (docs/method.md §9): +10 % autonomy over pure tracking within 1.3x its travel time
-    (measured on ece-15: +11.1 % at 1.18x)."""
+    and at least 95 % of its pace (measured on ece-15: +11.1 % at 1.17x)."""
     j0, eco = results["J0"].summary(), results["losses"].summary()
     assert eco["solver"]["status"] == "Solve_Succeeded"
     assert eco["autonomy_km"] >= 1.10 * j0["autonomy_km"]
     assert eco["travel_time_h"] <= 1.3 * j0["travel_time_h"]
+    assert eco["mean_speed_mps"] >= 0.95 * j0["mean_speed_mps"] * (1 - 5e-3)   # the plant replay, not the plan
     assert eco["thesis"]["autonomy_km"] is None   # not a Table 4.6 cost
 
 
