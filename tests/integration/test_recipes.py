@@ -13,7 +13,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 RECIPES = REPO / "recipes"
-SHIPPED = ["quick.toml", "bench.toml", "thesis-simulation.toml", "tyre-sensitivity.toml"]
+SHIPPED = ["quick.toml", "bench.toml", "thesis-simulation.toml", "tyre-sensitivity.toml", "thermal-effect.toml"]
 
 THROTTLE_STEP = """
 [[steps]]
