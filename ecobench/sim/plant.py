@@ -20,11 +20,12 @@ equals traction + motor + inverter + battery losses to rounding.
 Temperatures: with a ``[thermal.battery]`` / ``[thermal.inverter]`` network the losses of the
 control step heat it (:class:`ecobench.models.thermal.ThermalNetwork`, stepped once per control
 step: the networks' time constants are many seconds) and the temperature-dependent parameters
-(battery R0/R1 factor, capacity factor, MOSFET R_ds_on from Table 3.4) are re-read once per control
-step. Without a network the section's ``temperature_c`` (or ``ambient_c``) holds. The capacity
-factor scales the charge one unit of SoC stands for (``dSoC = -i dt / (3600 Q f(T))``): a cold pack
-that warms on the trip gets back the charge the cold hid (docs/method.md §5); ``usable_energy_ws``
-is the energy at the starting temperature, ``remaining_energy_ws`` at the present one.
+(battery R0/R1 factor, MOSFET R_ds_on from Table 3.4) are re-read once per control step. Without a
+network the section's ``temperature_c`` (or ``ambient_c``) holds. The capacity factor is taken at
+the starting temperature and fixes the usable energy of the trip, unless ``[battery]
+capacity_follows_temperature``: then it scales the charge one unit of SoC stands for
+(``dSoC = -i dt / (3600 Q f(T))``), a cold pack that warms getting back the charge the cold hid
+(docs/method.md §5), and ``remaining_energy_ws`` is at the present temperature.
 
 The hot path is scalar Python (``math``), no numpy allocation per substep.
 """
@@ -199,7 +200,8 @@ class Plant:
         tau = self._r1 * b.c1_f
         self._decay = math.exp(-self.substep_s / tau) if tau > 0 else 0.0
         self._rds = lookup.rds_on_ohm(self.inv, temps[1])
-        self.capacity_ah = b.capacity_ah * lookup.battery_capacity_factor(b, temps[0])
+        if b.capacity_follows_temperature:
+            self.capacity_ah = b.capacity_ah * lookup.battery_capacity_factor(b, temps[0])
 
     def _temps(self) -> dict:
         return {"battery": self._t_batt.value_c, "inverter": self._t_inv.value_c}

@@ -210,9 +210,19 @@ def test_forest_litio_has_battery_and_inverter_networks(pset):
         assert "assumed" in pset.thermal[name].sources["geometry"]
 
 
+def following(pset: ParameterSet) -> ParameterSet:
+    return pset.model_copy(update={"battery": pset.battery.model_copy(update={"capacity_follows_temperature": True})})
+
+
 def test_cold_pack_warms_and_its_parameters_follow_the_lookups(pset):
     from ecobench.models import lookup
 
+    held = Plant(pset, initial_soc=0.9, ambient_c=0.0)
+    for _ in range(300):
+        held.make_step(150.0 if held.state.speed_mps < 15 else 40.0, 1.0)
+    assert held.state.temperatures_c["battery"] > 0.1
+    assert held.capacity_ah == pytest.approx(0.82 * pset.battery.capacity_ah, rel=1e-12)   # by default
+    pset = following(pset)
     plant = Plant(pset, initial_soc=0.9, ambient_c=0.0)
     r0_cold, cap_cold = plant._r0, plant.capacity_ah
     for _ in range(1800):
@@ -229,6 +239,7 @@ def test_cold_pack_warms_and_its_parameters_follow_the_lookups(pset):
 
 
 def test_warming_gives_back_charge_and_keeps_the_energy_balance(pset):
+    pset = following(pset)
     plant = Plant(pset, initial_soc=0.9, ambient_c=0.0)
     frozen = Plant(without_thermal(pset), initial_soc=0.9, ambient_c=0.0)
     for p in (plant, frozen):
