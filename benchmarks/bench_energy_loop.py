@@ -3,7 +3,7 @@
 The thesis's protocol (Tables 4.10 and 5.6): the required distance is the estimator's expected
 autonomy at a beta2 (``estimated_distance_km``; the largest beta2's row at ``--max-fraction`` of
 it, 0.9 as the thesis does); the trip then runs with the energy loop, the style estimator and the
-SPEC §8 disturbances of its seed. The seed of the cell (SoC i, region j) in seed set k is
+docs/method.md §8 disturbances of its seed. The seed of the cell (SoC i, region j) in seed set k is
 ``1000 k + 10 i + j``: seed set 0 is tests/unit/test_trip.py::test_table_4_10_grid. This prints,
 per SoC and beta2 region, every trip's signed distance error and how many end within 1.5 %.
 

@@ -1,17 +1,17 @@
-"""Time the NMPC on the issue-8 reference problem over the whole WLTC class 1 cycle, closed loop.
+"""Time the NMPC on the reference problem of benchmarks/bench_nmpc.py over the whole WLTC class 1 cycle, closed loop.
 
-Reference problem (issue 8): Forest-Litio preset, x = [d, v, e], Ts = 1 s, N = 10, the plain
+Reference problem: Forest-Litio preset, x = [d, v, e], Ts = 1 s, N = 10, the plain
 paraboloid efficiency floored at 5 %, P/eta motoring and P*eta generating, stage cost
 -beta2 eta + (v - v_ref)^2 + 1e-3 (T/T_max)^2, terminal beta1 beta2 (e_N - e_0)/3600 with
 beta1 = beta2 = 1, -220 <= T <= 280 Nm, 0 <= v <= 30 m/s, flat road.
 
 Plant: the same model integrated at 0.1 s (RK4 substeps, speed held at >= 0 by the brakes), with
-the seeded disturbances of SPEC §8 from :mod:`ecobench.sim.disturbances`: integrated uniform noise
+the seeded disturbances of docs/method.md §8 from :mod:`ecobench.sim.disturbances`: integrated uniform noise
 updated every 10 s, 15 % of T_max on the applied torque and 5 % of v_max on the measured speed.
 
 Run::
 
-    /work/venv/bin/python benchmarks/bench_nmpc.py [--form reference|shipped] [--beta2 1] [--seed 0]
+    python benchmarks/bench_nmpc.py [--form reference|shipped] [--beta2 1] [--seed 0]
         [--no-noise] [--vm] [--json]
 """
 

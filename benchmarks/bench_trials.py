@@ -1,4 +1,4 @@
-"""Benchmark of the Monte Carlo trial engine (issue 10).
+"""Benchmark of the Monte Carlo trial engine.
 
 Prints, for 1 and 2 local workers:
 
@@ -20,10 +20,10 @@ makes the 20 km close to the autonomy: the loop works at beta2 ~ 2, where the NM
 
 Usage::
 
-    /work/venv/bin/python benchmarks/bench_trials.py                 # both parts
-    /work/venv/bin/python benchmarks/bench_trials.py --engine-trials 0 --real-trials 24
-    /work/venv/bin/python benchmarks/bench_trials.py --engine-trials 0 --real-trials 12 --soc 0.085
-    /work/venv/bin/python benchmarks/bench_trials.py --full 1000     # really run 1,000 trips on 2 workers
+    python benchmarks/bench_trials.py                 # both parts
+    python benchmarks/bench_trials.py --engine-trials 0 --real-trials 24
+    python benchmarks/bench_trials.py --engine-trials 0 --real-trials 12 --soc 0.085
+    python benchmarks/bench_trials.py --full 1000     # really run 1,000 trips on 2 workers
 """
 
 from __future__ import annotations

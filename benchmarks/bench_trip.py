@@ -1,4 +1,4 @@
-"""Benchmark of the closed-loop trip (issue 8): plant substeps and a whole 100 km trip.
+"""Benchmark of the closed-loop trip: plant substeps and a whole 100 km trip.
 
 Prints
 * the plant alone: microseconds per 1 s control step (ten 0.1 s substeps, full loss chain),
@@ -6,7 +6,7 @@ Prints
   wall time with the xi(beta2) curves computed (cold, no cache) and read from the cache (warm),
   simulated time, real-time factor, NMPC solve-time median / p99 / max, failures.
 
-Run: ``/work/venv/bin/python benchmarks/bench_trip.py [--soc 0.45 --distance-km 100]``
+Run: ``python benchmarks/bench_trip.py [--soc 0.45 --distance-km 100]``
 """
 
 from __future__ import annotations

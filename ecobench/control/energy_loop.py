@@ -1,4 +1,4 @@
-"""The outer energy loop (SPEC §8, thesis §4.5.2): pick beta2 so the trip can be finished.
+"""The outer energy loop (docs/method.md §8, thesis §4.5.2): pick beta2 so the trip can be finished.
 
 >>> import numpy as np
 >>> curve = XiCurve(np.array([0.0, 1.0, 2.0, 5.0]), np.array([60.0, 50.0, 45.0, 40.0]))

@@ -1,4 +1,4 @@
-"""Eco-driving NMPC (SPEC §8, thesis eq. 4.24): torque plan over a 10 s horizon, one move applied.
+"""Eco-driving NMPC (docs/method.md §8, thesis eq. 4.24): torque plan over a 10 s horizon, one move applied.
 
 Problem (multiple shooting: decision ``w = [T_0..T_{N-1}, v_1..v_N]``, the speeds tied to the
 torques by equality constraints)::
@@ -6,7 +6,7 @@ torques by equality constraints)::
     min_w  beta1 beta2 phi1(e_N)
            + sum_{k=0}^{N-1} [ beta2 * r(v_k, T_k) + (v_{k+1} - v_ref,k)^2
                                + w_T (T_k / T_max)^2 + w_dT ((T_k - T_{k-1}) / T_max)^2 ]
-    s.t.   v_{k+1} = RK4(v_k, T_k)  (SPEC §1 aero, rolling, grade; torque held over the sample)
+    s.t.   v_{k+1} = RK4(v_k, T_k)  (docs/method.md §1 aero, rolling, grade; torque held over the sample)
            T_min <= T_k <= T_max,   T_k <= T_limit(v_k)  (smooth envelope of [torque_limit])
            v_min <= v_{k+1} <= v_max,   e_{k+1} - e_0 <= energy left in the battery
 
@@ -22,7 +22,7 @@ Efficiency term ``r`` (the shipped choice)
 The thesis rewards ``-eta`` at every step. That reward is paid whatever the motor does: at rest with
 ``v_ref = 0`` a torque near the efficiency centre ``T_c`` earns ~7 points per step, so the plain
 form pushes the bike off and brakes it again, spending energy to collect "efficiency"; with more
-beta2 it also drives faster than asked, towards the centre speed (the issue-8 reference problem uses
+beta2 it also drives faster than asked, towards the centre speed (the reference problem of benchmarks/bench_nmpc.py uses
 *more* energy as beta2 rises: ``benchmarks/RESULTS.md``). The shipped form charges the motor's
 *losses* instead::
 
@@ -61,7 +61,7 @@ configuration (``compiled=``). The solver and the prediction are evaluated by Ca
 ``FunctionBuffer`` objects bound once to slices of preallocated numpy arrays (the Python binding's
 per-argument conversions cost more than the solve), and the solver raises when a solve does not
 succeed (``error_on_fail``, after writing its iterate), so a successful step needs no statistics
-read either. Measured on the issue-8 reference problem over WLTC class 1 with noise: 0.1-0.26 ms
+read either. Measured on the reference problem of benchmarks/bench_nmpc.py over WLTC class 1 with noise: 0.1-0.26 ms
 median, 0.3-0.6 ms p99 CPU time, no failures (IPOPT would not get near).
 The solve is warm-started from the shifted previous solution and its multipliers: the cost has
 several local optima (pulse-and-glide against steady torque) and the start decides which one you
@@ -158,7 +158,7 @@ class NmpcController:
         ``[controller]`` are used when present.
     form
         ``"shipped"`` (smoothed model, loss-based efficiency term, grade, torque limit, energy
-        bound) or ``"reference"`` (the issue-8 reference problem, for side-by-side timing).
+        bound) or ``"reference"`` (the reference problem of benchmarks/bench_nmpc.py, for side-by-side timing).
     horizon_steps, sample_time_s, beta1, control_horizon_steps
         Override ``[controller]`` (defaults 10, 1 s, 1, 10). With a control horizon ``N_c < N``
         the torque is held constant after ``N_c`` moves (capped at ``N``).

@@ -1,18 +1,18 @@
-"""The NMPC's own model of the vehicle, written in CasADi (SPEC §1–§3, thesis eq. 4.10/4.24).
+"""The NMPC's own model of the vehicle, written in CasADi (docs/method.md §1–§3, thesis eq. 4.10/4.24).
 
 State x = [d, v, e] (distance m, speed m/s, battery energy drawn Ws), input T (wheel torque, Nm).
-The controller predicts with a simplified loss chain: the motor paraboloid of SPEC §3 and nothing
+The controller predicts with a simplified loss chain: the motor paraboloid of docs/method.md §3 and nothing
 else (the plant adds inverter and battery losses; the energy loop corrects for the gap).
 
 Two forms share this module:
 
 ``"reference"``
-    the issue-8 reference problem, exactly: ``eta = max(B0 - B1 (n - n_c)^2 - B2 (|T| - T_c)^2,
+    the reference problem of benchmarks/bench_nmpc.py, exactly: ``eta = max(B0 - B1 (n - n_c)^2 - B2 (|T| - T_c)^2,
     floor)``, ``P_batt = P_mech / eta`` when ``P_mech >= 0`` and ``P_mech * eta`` otherwise, flat road.
 ``"shipped"``
     the same physics with the two kinks smoothed (``|T| ~ sqrt(T^2 + (5 Nm)^2)``, the motoring /
     generating switch blended by ``tanh(P / 100 W)``, exact beyond a few hundred watts) so that
-    Newton steps see continuous curvature, and the route grade and wind of SPEC §1.
+    Newton steps see continuous curvature, and the route grade and wind of docs/method.md §1.
 
 Rolling resistance opposes motion through ``tanh(v / 0.1 m/s)``, so a bike at rest with no torque
 stays at rest instead of being pushed backwards by a force that only exists while rolling.
@@ -127,7 +127,7 @@ class PredictionModel:
         return torque_nm * speed_mps / self.veh.wheel_radius_m
 
     def battery_power_w(self, speed_mps, torque_nm):
-        """Battery-side power: ``P/eta`` motoring, ``P*eta`` generating (SPEC §2)."""
+        """Battery-side power: ``P/eta`` motoring, ``P*eta`` generating (docs/method.md §2)."""
         p = self.mechanical_power_w(speed_mps, torque_nm)
         eta = self.efficiency_pct(speed_mps, torque_nm) / 100.0
         if self.form == "reference":
@@ -143,7 +143,7 @@ class PredictionModel:
 
     # --- vehicle -----------------------------------------------------------------------------
     def acceleration_mps2(self, speed_mps, torque_nm, grade_pct=0.0):
-        """dv/dt from wheel torque against aero, rolling and grade forces (SPEC §1)."""
+        """dv/dt from wheel torque against aero, rolling and grade forces (docs/method.md §1)."""
         veh = self.veh
         theta = ca.atan(grade_pct / 100.0)
         v_rel = speed_mps + veh.wind_speed_mps * np.cos(veh.wind_angle_rad)

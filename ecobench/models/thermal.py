@@ -1,4 +1,4 @@
-"""Thermal networks: Foster impedance, exact simulation, Cauer ladder, networks from geometry (SPEC §5).
+"""Thermal networks: Foster impedance, exact simulation, Cauer ladder, networks from geometry (docs/method.md §5).
 
 A Foster network of ``n`` stages (``R_i`` in K/W, ``C_i`` in J/K, ``tau_i = R_i C_i``) has the
 step impedance ``Z_th(t) = sum_i R_i (1 - exp(-t / tau_i))``. Driven by a dissipated power ``P(t)``

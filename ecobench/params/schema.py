@@ -1,4 +1,4 @@
-"""Pydantic schema of the parameter-set file (SPEC §11).
+"""Pydantic schema of the parameter-set file (docs/method.md §11).
 
 Keys carry their units (``mass_kg``, ``tau_s``); values are SI except where the unit in the name
 says otherwise (the efficiency paraboloid is in rpm and Nm, as the thesis publishes it). Unknown
@@ -120,7 +120,7 @@ class LookupTable(Strict):
 
 
 class Vehicle(Section):
-    """Longitudinal vehicle model (SPEC §1)."""
+    """Longitudinal vehicle model (docs/method.md §1)."""
 
     name: str = ""
     mass_kg: Positive
@@ -161,7 +161,7 @@ class OcvTable(Strict):
 
 
 class Battery(Section):
-    """Thevenin battery pack model with one RC pair (SPEC §2)."""
+    """Thevenin battery pack model with one RC pair (docs/method.md §2)."""
 
     voltage_nominal_v: Positive
     capacity_ah: Positive
@@ -179,10 +179,14 @@ class Battery(Section):
     resistance_factor_table: LookupTable | None = None
     #: multiplier of the capacity versus cell temperature, 1.0 at 25 C (Table 3.4)
     capacity_factor_table: LookupTable | None = None
+    #: fixed efficiency of the pack in the constant-efficiency plant (Table 3.5, fourth column)
+    constant_efficiency: Annotated[float, Field(gt=0, le=1)] | None = None
+    #: the capacity factor follows the pack temperature during a trip (else: taken at the start)
+    capacity_follows_temperature: bool = False
 
 
 class Inverter(Section):
-    """Three-phase MOSFET inverter losses (SPEC §2, thesis §3.2.2)."""
+    """Three-phase MOSFET inverter losses (docs/method.md §2, thesis §3.2.2)."""
 
     device: str = ""
     devices: Annotated[Whole, Field(ge=1)] = 6
@@ -195,10 +199,12 @@ class Inverter(Section):
     temperature_c: Real = 25.0
     #: R_ds_on in ohm versus junction temperature (Table 3.4)
     rds_on_table: LookupTable | None = None
+    #: fixed efficiency of the inverter in the constant-efficiency plant (Table 3.5, fourth column)
+    constant_efficiency: Annotated[float, Field(gt=0, le=1)] | None = None
 
 
 class Efficiency(Section):
-    """Paraboloid motor efficiency model eta = B0 - B1 (n - n_c)^2 - B2 (T - T_c)^2 (SPEC §3)."""
+    """Paraboloid motor efficiency model eta = B0 - B1 (n - n_c)^2 - B2 (T - T_c)^2 (docs/method.md §3)."""
 
     b0_pct: Annotated[Real, Field(gt=0, le=100)]
     b1_per_rpm2: NonNegative
@@ -225,6 +231,8 @@ class Efficiency(Section):
     #: error analysis along the operating points of a drive cycle (thesis §4.2.1)
     cycle_rms_error_pct: NonNegative | None = None
     cycle_name: str | None = None
+    #: fixed motor efficiency in the constant-efficiency plant (Table 3.5, fourth column)
+    constant_efficiency: Annotated[float, Field(gt=0, le=1)] | None = None
 
     @model_validator(mode="after")
     def _check(self) -> Efficiency:
@@ -239,7 +247,7 @@ class TorqueLine(Strict):
 
 
 class TorqueLimit(Section):
-    """Torque-speed limit as the clipped upper envelope of straight lines (SPEC §4)."""
+    """Torque-speed limit as the clipped upper envelope of straight lines (docs/method.md §4)."""
 
     torque_max_nm: Positive
     speed_max_mps: Positive
@@ -261,7 +269,7 @@ class ThermalStage(Strict):
 
 
 class Thermal(Section):
-    """Foster RC network of one component (SPEC §5)."""
+    """Foster RC network of one component (docs/method.md §5)."""
 
     ambient_c: Real = 25.0
     initial_c: Real | None = None
@@ -278,7 +286,7 @@ class Thermal(Section):
 
 
 class Pacejka(Strict):
-    """Lateral magic-formula coefficients (SPEC §6)."""
+    """Lateral magic-formula coefficients (docs/method.md §6)."""
 
     b: Positive
     c: Positive
@@ -306,7 +314,7 @@ class Tyre(Section):
 
 
 class Lateral(Section):
-    """Geometry and inertia of the lateral motorcycle model (SPEC §6, Table 3.7)."""
+    """Geometry and inertia of the lateral motorcycle model (docs/method.md §6, Table 3.7)."""
 
     lf_m: Positive
     lr_m: Positive
@@ -315,7 +323,7 @@ class Lateral(Section):
 
 
 class Throttle(Section):
-    """Throttle voltage <-> wheel speed line, with dead band and saturation (SPEC §7)."""
+    """Throttle voltage <-> wheel speed line, with dead band and saturation (docs/method.md §7)."""
 
     volts_per_mps: Positive
     offset_v: Real
@@ -334,7 +342,7 @@ class Throttle(Section):
 
 
 class Controller(Section):
-    """NMPC and energy-loop settings (SPEC §8)."""
+    """NMPC and energy-loop settings (docs/method.md §8)."""
 
     horizon_steps: Annotated[Whole, Field(ge=1, le=200)] = 10
     control_horizon_steps: Annotated[Whole, Field(ge=1, le=200)] = 10
@@ -354,12 +362,12 @@ class Controller(Section):
     #: corrects the estimate by the measured/predicted energy, and the two together over-save
     #: (Table 4.10 beta2 = 0 cells +1.8 % vs +1.2 % mean surplus, docs/method.md)
     energy_loop_gain: NonNegative = 0.0
-    #: disturbance amplitudes of a trial (SPEC §8: 15 % of T_max, 5 % of v_max), which the xi
+    #: disturbance amplitudes of a trial (docs/method.md §8: 15 % of T_max, 5 % of v_max), which the xi
     #: estimate also expects
     torque_noise_fraction: Annotated[Real, Field(ge=0.0, le=1.0)] = 0.15
     speed_noise_fraction: Annotated[Real, Field(ge=0.0, le=1.0)] = 0.05
     #: noisy driving (s) behind each point of the xi(beta2) estimate: open-loop passes of the profile
-    #: with the SPEC §8 disturbances (fixed seeds), energy-averaged; 0 = one noise-free pass
+    #: with the docs/method.md §8 disturbances (fixed seeds), energy-averaged; 0 = one noise-free pass
     xi_estimate_noise_s: Annotated[NonNegative, bounded(0.0, 1e6, "s", "noisy driving simulated behind each point of "
                                                          "the xi(beta2) estimate (more is days of work)")] = 6000.0
     style_window_s: Annotated[Positive, bounded(1.0, 1e5, "s", "the driving-style estimator's window")] = 100.0

@@ -1,4 +1,4 @@
-"""Seeded disturbances of the closed-loop trial (SPEC §8, thesis §4.5.1).
+"""Seeded disturbances of the closed-loop trial (docs/method.md §8, thesis §4.5.1).
 
 Actuator (torque) and speed-sensor noise are *integrated uniform random signals*: every
 ``hold_s`` seconds a new rate is drawn uniformly so that the signal can move by at most
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-#: SPEC §8 amplitudes as fractions of the bounds
+#: docs/method.md §8 amplitudes as fractions of the bounds
 TORQUE_NOISE_FRACTION = 0.15
 SPEED_NOISE_FRACTION = 0.05
 HOLD_S = 10.0
@@ -84,7 +84,7 @@ def params_noises(params, seed: int, enabled: bool = True):
 
 def trip_noises(torque_max_nm: float, speed_max_mps: float, seed: int, enabled: bool = True, *,
                 torque_fraction: float = TORQUE_NOISE_FRACTION, speed_fraction: float = SPEED_NOISE_FRACTION):
-    """The actuator and speed-sensor noise of SPEC §8 from one seed (independent streams), with
+    """The actuator and speed-sensor noise of docs/method.md §8 from one seed (independent streams), with
     amplitudes ``torque_fraction * torque_max_nm`` and ``speed_fraction * speed_max_mps``.
 
     Returns

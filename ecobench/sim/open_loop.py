@@ -52,7 +52,7 @@ def open_loop_run(params: ParameterSet, profile: str | Cycle, beta2: float, *, i
     """Drive one pass of ``profile`` with the NMPC at a fixed ``beta2`` on the nominal plant.
 
     Flat road, the cycle's own speed as reference (previewed over the horizon). No noise, or with
-    ``noise_seed`` the actuator and speed-sensor disturbances of a trip (SPEC §8) from that seed.
+    ``noise_seed`` the actuator and speed-sensor disturbances of a trip (docs/method.md §8) from that seed.
     """
     cycle, _ = capped_profile(load_profile(profile), speed_limit_mps(params))
     ctrl = make_controller(params, controller_factory)

@@ -1,4 +1,4 @@
-"""The simulated vehicle: longitudinal dynamics with the full loss chain (SPEC §1-§2).
+"""The simulated vehicle: longitudinal dynamics with the full loss chain (docs/method.md §1-§2).
 
 :class:`Plant` is the stepping object of the closed loop: ``make_step(torque_cmd_nm, dt_s)``
 holds the commanded wheel torque for one control step and integrates it in substeps of
@@ -22,7 +22,10 @@ control step heat it (:class:`ecobench.models.thermal.ThermalNetwork`, stepped o
 step: the networks' time constants are many seconds) and the temperature-dependent parameters
 (battery R0/R1 factor, MOSFET R_ds_on from Table 3.4) are re-read once per control step. Without a
 network the section's ``temperature_c`` (or ``ambient_c``) holds. The capacity factor is taken at
-the starting temperature and fixes the usable energy of the trip.
+the starting temperature and fixes the usable energy of the trip, unless ``[battery]
+capacity_follows_temperature``: then it scales the charge one unit of SoC stands for
+(``dSoC = -i dt / (3600 Q f(T))``), a cold pack that warms getting back the charge the cold hid
+(docs/method.md §5), and ``remaining_energy_ws`` is at the present temperature.
 
 The hot path is scalar Python (``math``), no numpy allocation per substep.
 """
@@ -197,6 +200,8 @@ class Plant:
         tau = self._r1 * b.c1_f
         self._decay = math.exp(-self.substep_s / tau) if tau > 0 else 0.0
         self._rds = lookup.rds_on_ohm(self.inv, temps[1])
+        if b.capacity_follows_temperature:
+            self.capacity_ah = b.capacity_ah * lookup.battery_capacity_factor(b, temps[0])
 
     def _temps(self) -> dict:
         return {"battery": self._t_batt.value_c, "inverter": self._t_inv.value_c}

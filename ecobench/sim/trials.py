@@ -1,4 +1,4 @@
-"""Trip-completion probability by Monte Carlo trials (issue 10, thesis §5.3.3).
+"""Trip-completion probability by Monte Carlo trials (thesis §5.3.3).
 
 One trial is one closed-loop trip (:func:`ecobench.sim.trip.run_trip`) whose uncertain inputs are
 drawn from the trial's own seed (:func:`ecobench.sim.executors.seed_sequence`), so a trial's outcome
@@ -272,7 +272,7 @@ def _get(summary: dict, path: str, default: Any = float("nan")) -> Any:
 def trip_row(result: Any, config: Any, tolerance_pct: float = 1.5) -> dict:
     """The scalar outcome of one trip, from a :class:`~ecobench.sim.trip.TripResult` or its summary dict.
 
-    ``completed`` is the trip's own verdict (``|distance error| <= tolerance``, SPEC §8) when the
+    ``completed`` is the trip's own verdict (``|distance error| <= tolerance``, docs/method.md §8) when the
     summary has it; ``reached`` (error >= -tolerance) and ``energy_left`` (error > 0) are the
     one-sided views.
     """

@@ -1,10 +1,10 @@
 """The xi(beta2) curves of the energy loop: open-loop runs of a profile, averaged and cached.
 
-The energy loop (SPEC §8, thesis §4.5.2) needs, for the estimated speed profile, the energy
+The energy loop (docs/method.md §8, thesis §4.5.2) needs, for the estimated speed profile, the energy
 coefficient xi (Ws/m) the controller reaches at each beta2. :func:`xi_curve` computes it as the
 thesis does, by open-loop runs: the NMPC drives the nominal plant (flat road) over passes of the
 profile for every beta2 of a grid, and xi = energy drawn / distance covered. The passes carry the
-trip's disturbances (SPEC §8, the estimator's own seeds, ``[controller] xi_estimate_noise_s`` of
+trip's disturbances (docs/method.md §8, the estimator's own seeds, ``[controller] xi_estimate_noise_s`` of
 driving per point) and the curve is anchored at the noise-free value at beta2_min (see :func:`_anchored`).
 
 Curves are cached in memory, keyed by the parameter set's hash, the profile, the grid, the SoC
@@ -100,7 +100,7 @@ def xi_curve(params: ParameterSet, profile: str, grid: Sequence[float] | None = 
         SoC of the open-loop runs (rounded to :data:`SOC_STEP`); the trip passes the middle of
         its SoC range so battery losses match the trip on average.
     noise
-        Estimate what the controller reaches under the trip's disturbances (SPEC §8): each point
+        Estimate what the controller reaches under the trip's disturbances (docs/method.md §8): each point
         is the energy-weighted average of the noisy passes of :func:`estimate_seeds`. ``False``: one
         noise-free pass per point (the thesis's plain estimate; a trip without noise uses it).
 

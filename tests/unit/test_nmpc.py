@@ -1,4 +1,4 @@
-"""NMPC controller (SPEC §8, eq. 4.24): tracking, bounds, warm start, fallback, beta2 and energy."""
+"""NMPC controller (docs/method.md §8, eq. 4.24): tracking, bounds, warm start, fallback, beta2 and energy."""
 
 from __future__ import annotations
 
@@ -136,7 +136,7 @@ def test_raising_beta2_never_raises_energy(forest):
 
 
 def test_reference_form_uses_more_energy_as_beta2_rises(forest):
-    """The plain thesis form (issue-8 reference problem) is the one that does not have that property."""
+    """The plain thesis form (the reference problem of benchmarks/bench_nmpc.py) is the one that does not have that property."""
     from ecobench.data.cycles import load_cycle
 
     cycle = load_cycle("wltc-class-1")

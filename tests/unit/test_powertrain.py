@@ -1,4 +1,4 @@
-"""Loss chain (SPEC §2): motor power direction, inverter losses, Thevenin battery, OCV energy."""
+"""Loss chain (docs/method.md §2): motor power direction, inverter losses, Thevenin battery, OCV energy."""
 
 from __future__ import annotations
 
