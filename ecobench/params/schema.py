@@ -130,8 +130,8 @@ class Battery(Section):
     capacity_factor_table: LookupTable | None = None
     #: fixed efficiency of the pack in the constant-efficiency plant (Table 3.5, fourth column)
     constant_efficiency: Annotated[float, Field(gt=0, le=1)] | None = None
-    #: the capacity factor follows the pack temperature during a trip (else: taken at the start)
-    capacity_follows_temperature: bool = False
+    #: true: the capacity factor follows the pack temperature during a trip (else: taken at the start)
+    capacity_follows_temperature: bool | None = None
 
 
 class Inverter(Section):
