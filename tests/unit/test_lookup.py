@@ -56,8 +56,12 @@ def test_preset_table_3_4_values():
     # R_ds_on rises with temperature over the whole table (MOSFET physics)
     temps = np.linspace(-15, 100, 60)
     assert (np.diff(rds_on_ohm(pset.inverter, temps)) >= 0).all()
+    # the preset holds the table's end value up to its margin (a hot MOSFET never stops a trip)...
+    assert rds_on_ohm(pset.inverter, 130.0) == pytest.approx(rds_on_ohm(pset.inverter, 100.0))
+    # ...and refuses a temperature far outside it
+    margin = pset.inverter.rds_on_table.extrapolation_margin
     with pytest.raises(InputError, match="rds_on_table"):
-        rds_on_ohm(pset.inverter, 130.0)
+        rds_on_ohm(pset.inverter, 100.0 + margin + 1.0)
 
 
 def test_without_a_table_the_constant_is_used():
