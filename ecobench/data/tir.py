@@ -278,7 +278,7 @@ def write_tir(path: str | os.PathLike, b: float, c: float, mu: float, e: float, 
 
 
 def force_slip_from_tir(lat: Pac2002Lateral, loads_n: ArrayLike, cambers_rad: ArrayLike = (0.0,), slip_max_rad: float = 0.25, points: int = 41):
-    """Force-slip table sampled from the file (columns as :func:`ecobench.fit.tyre.load_force_slip` reads)."""
+    """Force-slip table sampled from the file (columns as :func:`ecobench.data.force_slip.load_force_slip` reads)."""
     import pandas as pd
 
     alpha = np.linspace(-slip_max_rad, slip_max_rad, points)
