@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import strip_envelope
 
 from ecobench.data.files import file_sha256
 
@@ -78,7 +79,7 @@ def test_json_equals_library_summary(cli, short_cycle, tmp_path):
                           results_path=out, resume=True).summary()
     assert lib["resumed_trials"] == 2
     strip = lambda d: {k: v for k, v in d.items() if k not in TIMING + ("plot_file",)}  # noqa: E731
-    assert strip(data) == strip(lib)
+    assert strip(strip_envelope(data, "checks", "results_file")) == strip(lib)
 
 
 def _fake_trip(params, config, nominal=None) -> dict:
