@@ -22,9 +22,9 @@ of that parameter set is written (other tables are kept).
 
 Examples:
 
-  ecobench calibrate-throttle datasets/bench/throttle_sweep.csv --params bench.params.toml
+  ecobench calibrate-throttle "$(ecobench datasets path bench/throttle_sweep)" --params bench.params.toml
 
-  ecobench calibrate-throttle sweep.csv --max-rms 0.5 --plot throttle.png --json
+  ecobench calibrate-throttle "$(ecobench datasets path bench/throttle_sweep)" --max-rms 0.5 --plot throttle.png --json
 
   ecobench calibrate-throttle --inverse 7.5 --params bench.params.toml
 """

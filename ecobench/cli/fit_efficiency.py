@@ -24,9 +24,10 @@ HELP = (
     "(b) along --cycle driven by the parameter set's \\[vehicle], (c) at the points of --operating-points. "
     "--max-rms checks (a).\n\n"
     "Examples:\n\n"
-    "  ecobench fit-efficiency fea_map.csv --params bench.params.toml --cycle wltc-class-1 --plot eff.png\n\n"
-    "  ecobench fit-efficiency MC_PM8_eff_map.csv --method centroid --max-rms 8 --json\n\n"
-    "  ecobench fit-efficiency datasheet.png --speed-range 0 800 --torque-range 0 185 --colorbar-range 60 96 "
+    "  ecobench params preset test-bench -o bench.params.toml\n\n"
+    "  ecobench fit-efficiency \"$(ecobench datasets path bench/efficiency_map_grid)\" --params bench.params.toml --cycle wltc-class-1 --plot eff.png\n\n"
+    "  ecobench fit-efficiency \"$(ecobench datasets path motor_maps/advisor-pm8)\" --method centroid --max-rms 8 --json\n\n"
+    "  ecobench fit-efficiency \"$(ecobench datasets path maps/datasheet-viridis-continuous)\" --speed-range 0 800 --torque-range 0 190 --colorbar-range 40 96 "
     "--overlay check.png\n"
 )
 

@@ -23,11 +23,11 @@ node when the log has several); other tables are kept.
 
 Examples:
 
-  ecobench fit-thermal datasets/bench/inverter_temperature.csv --component inverter --params bench.params.toml
+  ecobench fit-thermal "$(ecobench datasets path bench/inverter_temperature)" --component inverter --params bench.params.toml
 
-  ecobench fit-thermal log.csv --stages auto --validate other.csv --plot thermal.png --json
+  ecobench fit-thermal "$(ecobench datasets path bench/battery_temperature)" --component battery --stages auto --validate "$(ecobench datasets path bench/battery_temperature_validation)" --plot thermal.png --json
 
-  ecobench fit-thermal log.csv --constant-power 35 --limit-c 80 --bootstrap 50 --seed 1
+  ecobench fit-thermal "$(ecobench datasets path bench/inverter_temperature)" --constant-power 35 --limit-c 80 --bootstrap 50 --seed 1
 """
 
 

@@ -29,9 +29,9 @@ optimistic are reported. With --params the torque_limit table is written (others
 
 Examples:
 
-  ecobench fit-torque-limit datasets/bench/rotor_blocking.csv --torque-max-nm 98 --params bench.params.toml
+  ecobench fit-torque-limit "$(ecobench datasets path bench/rotor_blocking)" --torque-max-nm 98 --params bench.params.toml
 
-  ecobench fit-torque-limit log.csv --lines 5 --power-max-w 1200 --eta-bat 0.95 --eta-inv 0.98 --eta-mot 0.85 --wheel-radius-m 0.29 --plot tl.png
+  ecobench fit-torque-limit "$(ecobench datasets path bench/rotor_blocking)" --lines 4 --torque-max-nm 98 --power-max-w 1200 --eta-bat 0.95 --eta-inv 0.98 --eta-mot 0.85 --wheel-radius-m 0.29 --plot tl.png
 """
 
 

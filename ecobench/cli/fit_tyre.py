@@ -30,9 +30,9 @@ C2 = camber thrust x load). With --params, \\[tyre] (this axle's linear coeffici
 
 Examples:
 
-  ecobench fit-tyre pacejka datasets/tyre/force_slip_front.csv --axle front --params lateral.params.toml
+  ecobench fit-tyre pacejka "$(ecobench datasets path tyre/force_slip_front)" --axle front --params lateral.params.toml
 
-  ecobench fit-tyre pacejka datasets/tyres/mf_185_80R14.tir --tir-out fitted.tir --json
+  ecobench fit-tyre pacejka "$(ecobench datasets path tyres/mf_185_80R14)" --tir-out fitted.tir --json
 """
 
 SENSITIVITY_HELP = """Tune the four linear tyre coefficients by the one-at-a-time sweep of thesis §3.4 (Table 3.9).
@@ -46,9 +46,9 @@ references (e.g. the constant-speed and the variable-speed runs) every value's e
 
 Examples:
 
-  ecobench fit-tyre sensitivity datasets/tyre/reference_variable.csv --plot sweep.png
+  ecobench fit-tyre sensitivity "$(ecobench datasets path tyre/reference_variable)" --plot sweep.png
 
-  ecobench fit-tyre sensitivity ref.csv --params lateral.params.toml --range cf1=20000:60000:50 --update
+  ecobench fit-tyre sensitivity "$(ecobench datasets path tyre/reference_variable)" --params lateral.params.toml --range cf1=20000:60000:50 --update
 """
 
 

@@ -21,6 +21,8 @@ Examples:
 
   ecobench optimize-trip --cost J3 --cycle wltc-class-1
 
+  ecobench params preset test-bench -o bench.params.toml
+
   ecobench optimize-trip --params bench.params.toml --cycle ece-15 --cost J0 --json
 
   ecobench optimize-trip --cost losses --cycle manhattan

@@ -32,7 +32,7 @@ def _flatten(data: dict, prefix: str = "") -> list[tuple[str, str]]:
     return rows
 
 
-@app.command("show", help="Print a parameter set as a readable table, one block per section.\n\nExample: ecobench params show bench.params.toml")
+@app.command("show", help="Print a parameter set as a readable table, one block per section.\n\nExamples:\n\n  ecobench params preset test-bench -o bench.params.toml\n\n  ecobench params show bench.params.toml")
 def show(
     file: Annotated[Path, typer.Argument(help="Parameter-set TOML file.")],
     json_out: JsonOpt = False,
@@ -66,7 +66,7 @@ def show(
         finish(outcome, as_json=json_out, quiet=quiet, render=render)
 
 
-@app.command("validate", help="Check a parameter set against the schema: exit 0 when valid, 2 with the key's path when not.\n\nExample: ecobench params validate bench.params.toml")
+@app.command("validate", help="Check a parameter set against the schema: exit 0 when valid, 2 with the key's path when not.\n\nExamples:\n\n  ecobench params preset test-bench -o bench.params.toml\n\n  ecobench params validate bench.params.toml")
 def validate(
     file: Annotated[Path, typer.Argument(help="Parameter-set TOML file.")],
     json_out: JsonOpt = False,

@@ -19,6 +19,8 @@ Examples:
 
   ecobench sweep-beta2 --cycles wltc-class-1 --beta2 0:2:0.5
 
+  ecobench params preset test-bench -o bench.params.toml
+
   ecobench sweep-beta2 --params bench.params.toml --cycles wltc-class-1,manhattan --beta2 0:2:0.25 --distance-km 10 --json
 """
 
