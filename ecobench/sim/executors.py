@@ -24,6 +24,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from itertools import islice
 from multiprocessing import get_context
 from typing import Any
 
@@ -130,15 +131,29 @@ def dask_client(scheduler: Any):
 
 
 def _dask(fn, indices: Iterable[int], seed: int, scheduler: Any) -> Iterator[tuple[int, Any]]:
+    """Items on a Dask cluster, at most ``threads * IN_FLIGHT_PER_WORKER`` submitted at a time (the
+    cluster's threads when the client connects; a lazy index range of any size is never listed)."""
     client, owned = dask_client(scheduler)
     from distributed import as_completed
 
-    futures = {}
+    pending = iter(indices)
+    threads = sum((client.nthreads() or {}).values())
+    limit = max(threads, 1) * IN_FLIGHT_PER_WORKER
+    futures: dict = {}
+    queue = as_completed(loop=client.loop)
+
+    def submit(count: int) -> None:
+        for i in islice(pending, count):
+            future = client.submit(_call, fn, i, seed, pure=False)
+            futures[future] = i
+            queue.add(future)
+
     try:
-        for i in indices:
-            futures[client.submit(_call, fn, i, seed, pure=False)] = i
-        for future in as_completed(list(futures), loop=client.loop):
-            yield futures[future], future.result()
+        submit(limit)
+        for future in queue:
+            index = futures.pop(future)
+            submit(1)
+            yield index, future.result()
     finally:
         for future in futures:
             future.cancel()

@@ -131,6 +131,38 @@ def test_trials_identical_for_1_and_2_workers_and_dask(params):
     assert local2.summary()["workers"] == 2
 
 
+class _Counted:
+    """An endless index stream that counts how many indices were taken from it."""
+
+    def __init__(self) -> None:
+        self.taken = 0
+
+    def __iter__(self):
+        while True:
+            self.taken += 1
+            yield self.taken - 1
+
+
+@pytest.mark.parametrize("backend", ["pool", "dask"])
+def test_indices_are_taken_as_the_results_are_consumed(backend):
+    """A run of any size is never listed up front: the executor holds a bounded number in flight."""
+    stream = _Counted()
+    if backend == "pool":
+        results = executors.iter_seeded(square, stream, seed=3, workers=2)
+        bound = 2 * executors.IN_FLIGHT_PER_WORKER + 5
+        taken = [next(results) for _ in range(5)]
+        results.close()
+    else:
+        distributed = pytest.importorskip("distributed")
+        with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as cluster:
+            results = executors.iter_seeded(square, stream, seed=3, scheduler=cluster.scheduler_address)
+            taken = [next(results) for _ in range(5)]
+            results.close()
+        bound = 2 * executors.IN_FLIGHT_PER_WORKER + 5
+    assert len({i for i, _ in taken}) == 5
+    assert stream.taken <= bound
+
+
 def test_each_trial_draws_its_own_inputs(params):
     spec = TrialSpec(driven_cycles={"wltc-class-1": 0.75, "wltc-class-2": 0.25}, ambient_c_range=(10.0, 30.0),
                      phase_max_s=100.0)
