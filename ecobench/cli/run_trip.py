@@ -37,7 +37,7 @@ Examples:
 
   ecobench run-trip --cycle wltc-class-1:urban --driven-cycle wltc-class-2:urban --route vail-to-golden --trace-out trip.csv --plot trip.png
 
-  ecobench run-trip --beta2 2 --no-noise --json --check-error-pct 1.5
+  ecobench run-trip --beta2 2 --no-noise --json --check-reach
 
 Monte Carlo trials (each trial draws its noise, the cycle driven, the estimator-window phase,
 the ambient temperature and the parameters from their stored uncertainty, all from --seed):

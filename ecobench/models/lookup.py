@@ -83,6 +83,19 @@ def battery_capacity_factor(battery, temperature_c: ArrayLike) -> np.ndarray | f
     return _const(1.0, temperature_c) if table is None else lookup(table, temperature_c, name="battery.capacity_factor_table")
 
 
+def check_temperature(battery, inverter, temperature_c: float, input_name: str) -> None:
+    """Refuse a temperature the parameter set's Table 3.4 lookups cannot answer, naming the input
+    that asked for it (an ambient the trip starts from, an end of a drawn range)."""
+    try:
+        if battery is not None:
+            battery_resistance_factor(battery, temperature_c)
+            battery_capacity_factor(battery, temperature_c)
+        if inverter is not None:
+            rds_on_ohm(inverter, temperature_c)
+    except InputError as exc:
+        raise InputError(f"`{input_name}` {temperature_c:g} C: {exc}") from None
+
+
 def _get(section, key: str):
     return section.get(key) if isinstance(section, Mapping) else getattr(section, key, None)
 

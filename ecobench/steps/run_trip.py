@@ -27,6 +27,8 @@ DEFAULT_DISTANCE_KM = 45.0
 BALANCE_LIMIT_PCT = 0.5
 #: the most trials one run may ask for (each is a whole trip)
 MAX_TRIALS = 1_000_000
+#: steepest constant grade a trip takes, in % (the trip's own limit, :func:`ecobench.sim.trip.check_config`)
+MAX_GRADE_PCT = 40.0
 TRACE_SUFFIXES = (".csv", ".parquet")
 
 
@@ -110,6 +112,13 @@ def _check_inputs(inputs: TripInputs) -> None:
                  "check_error_pct", "phase_max_s"):
         require_finite(name, getattr(inputs, name))
     require_finite("check_error_pct", inputs.check_error_pct, positive=True)
+    require_finite("distance_km", inputs.distance_km, positive=True)
+    require_finite("beta2", inputs.beta2, non_negative=True)
+    if not 0.0 < inputs.soc <= 1.0:
+        raise InputError(f"`soc` {inputs.soc:g}: a state of charge must be in (0, 1]")
+    if abs(inputs.grade_pct) > MAX_GRADE_PCT:
+        raise InputError(f"`grade_pct` {inputs.grade_pct:g} %: must be within +-{MAX_GRADE_PCT:g} % "
+                         "(steeper than any road a two-wheeler climbs)")
     require_finite("tolerance_pct", inputs.tolerance_pct, positive=True)
     if isinstance(inputs.seed, bool) or not isinstance(inputs.seed, int) or inputs.seed < 0:
         raise InputError(f"`seed` {inputs.seed}: must be a whole number >= 0")
@@ -119,6 +128,14 @@ def _check_inputs(inputs: TripInputs) -> None:
 
     if inputs.plant_model not in PLANT_MODELS:
         raise InputError(f"`plant_model` '{inputs.plant_model}': expected one of {', '.join(PLANT_MODELS)}")
+    from ecobench.data.cycles import load_profile, load_route
+
+    for name, loader in (("cycle", load_profile), ("driven_cycle", load_profile), ("route", load_route)):
+        if getattr(inputs, name) is not None:
+            try:
+                loader(getattr(inputs, name))
+            except InputError as exc:
+                raise InputError(f"`{name}`: {exc}") from None
     check_target(inputs.trace_out, "trace_out", TRACE_SUFFIXES)
     check_target(inputs.plot, "plot", FIGURE_SUFFIXES)
     check_target(inputs.results_out, "results_out", TRACE_SUFFIXES)
@@ -129,6 +146,10 @@ def run(inputs: TripInputs, context: StepContext | None = None) -> StepOutcome:
     context = context or StepContext()
     _check_inputs(inputs)
     pset = load_trip_params(inputs.params)
+    if inputs.ambient_c is not None:
+        from ecobench.models.lookup import check_temperature
+
+        check_temperature(pset.battery, pset.inverter, inputs.ambient_c, "ambient_c")
     config = trip_config(inputs)
     if inputs.distance_of_estimate is not None:
         config = distance_from_estimate(pset, config, inputs.distance_of_estimate, inputs.distance_fraction)
@@ -215,6 +236,11 @@ def _trials(pset, config, inputs: TripInputs, context: StepContext) -> StepOutco
     from ecobench.sim.trials import run_trip_trials
 
     spec = trial_spec(inputs)
+    if inputs.ambient_range_c is not None:
+        from ecobench.models.lookup import check_temperature
+
+        for end_c in spec.ambient_c_range:
+            check_temperature(pset.battery, pset.inverter, end_c, "ambient_range_c")
     with context.progress_bar("trials", inputs.trials, "trials") as advance:
         result = run_trip_trials(pset, config, trials=inputs.trials, seed=inputs.seed, workers=inputs.workers,
                                  scheduler=inputs.scheduler, results_path=inputs.results_out, resume=inputs.resume,

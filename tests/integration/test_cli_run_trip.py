@@ -98,7 +98,16 @@ def test_parameter_set_missing_plant_tables(cli, tmp_path):
     (("--trials", "3", "--trace-out", "t.csv"), "are for one trip"),
 ])
 def test_bad_options(cli, params_file, args, message):
-    assert message in _bad(cli, "--params", params_file, *args)
+    line = _bad(cli, "--params", params_file, *args)
+    assert message in line
+    assert args[0] in line, f"the message names no {args[0]}: {line}"
+
+
+@pytest.mark.parametrize("args", [("--ambient-c", "100"), ("--ambient-c", "-60"),
+                                  ("--trials", "2", "--ambient-range-c", "10:90")])
+def test_an_ambient_the_temperature_tables_cannot_answer_is_refused_by_its_name(cli, params_file, args):
+    line = _bad(cli, "--params", params_file, *args)
+    assert line.startswith(f"error: {args[-2]} ") and "outside its range" in line
 
 
 def test_unknown_cycle_lists_the_known_ones(cli, params_file):

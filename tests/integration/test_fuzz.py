@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -72,7 +73,13 @@ class Bench:
         return name
 
 
-def _run(bench: Bench, args: list[str], outputs: tuple[str, ...] = ()) -> int:
+#: a Python warning printed as such (``file.py:12: RuntimeWarning: ...``): the tool speaks in its own words
+PYTHON_WARNING = re.compile(r"\b\w+Warning: ")
+
+
+def _run(bench: Bench, args: list[str], outputs: tuple[str, ...] = (), blame: str | tuple[str, ...] = ()) -> int:
+    """Run a command in the bench folder and check the contracts; ``blame``: the input(s) at fault,
+    one of which a refusal (exit 2) must name."""
     before = _snapshot(bench.folder)
     cwd = os.getcwd()
     os.chdir(bench.folder)
@@ -83,6 +90,10 @@ def _run(bench: Bench, args: list[str], outputs: tuple[str, ...] = ()) -> int:
     code, err = result.exit_code, result.stderr
     assert code in (0, 1, 2), (args, code, err[-500:])
     assert "Traceback" not in err and "Traceback" not in result.stdout, (args, err[-500:])
+    assert not PYTHON_WARNING.search(err), (args, err[-500:])
+    if code == 2 and blame:
+        names = (blame,) if isinstance(blame, str) else blame
+        assert any(name in err for name in names), (args, f"the message names none of {names}", err[-300:])
     after = _snapshot(bench.folder)
     if code != 0:
         assert after == before, (args, code, err[-300:])
@@ -103,6 +114,9 @@ def _in_fresh_folder(test):
     return wrapper
 
 
+#: what a command needs beside its file and --params, so that the value under test is what it refuses
+NEEDS = {"fit-torque-limit": ["--torque-max-nm", "98"], "fit-thermal": ["--component", "inverter"]}
+
 FILE_COMMANDS = [
     ["calibrate-throttle"], ["fit-efficiency"], ["fit-torque-limit"], ["fit-thermal"],
     ["fit-tyre", "pacejka"], ["fit-tyre", "sensitivity"],
@@ -115,8 +129,10 @@ FILE_COMMANDS = [
 def test_garbage_input_file(command, kind, suffix):
     @_in_fresh_folder
     def body(bench):
-        name = bench.garbage(kind, "input" + suffix)
-        code = _run(bench, [*command, name, "--params", "existing.toml", "-q"])
+        name = bench.garbage(kind, "garbage_input" + suffix)
+        # what a command needs beside the file, so that the file is what it refuses
+        needs = NEEDS.get(command[0], [])
+        code = _run(bench, [*command, name, *needs, "--params", "existing.toml", "-q"], blame=(name, "existing.toml"))
         assert code != 0, f"{command} accepted garbage {kind}"
     body()
 
@@ -130,7 +146,7 @@ def test_garbage_parameter_set_and_recipe(kind):
         for args in (["params", "show", name], ["params", "validate", name], ["recipe", "check", name],
                      ["recipe", "run", name, "--out", "run_out"], ["run-trip", "--params", name, "--trials", "1"],
                      ["optimize-trip", "--params", name], ["sweep-beta2", "--params", name]):
-            code = _run(bench, args, outputs=("run_out/",))
+            code = _run(bench, args, outputs=("run_out/",), blame=name)
             # an empty TOML, or one of nothing but a [meta] name, is a valid (empty) parameter set
             assert code != 0 or (kind in ("markup", "empty") and args[0] == "params"), (args, kind)
     body()
@@ -147,11 +163,11 @@ def test_garbage_cycle_and_results_file(kind):
         readable = kind == "semicolons"   # a ';' logger file with decimal commas is a cycle ecobench reads
         for args in (["run-trip", "--cycle", name, *quick], ["optimize-trip", "--cycle", name],
                      ["sweep-beta2", "--cycles", name, "--beta2", "0"]):
-            code = _run(bench, args, outputs=())
+            code = _run(bench, args, outputs=(), blame=name)
             assert code != 0 or readable, (args, kind)
         results = bench.garbage(kind, "results.csv")
         code = _run(bench, ["run-trip", *quick, "--trials", "2", "--results-out", results, "--resume"],
-                    outputs=("results.csv",) if kind == "empty" else ())
+                    outputs=("results.csv",) if kind == "empty" else (), blame=results)
         assert code != 0 or kind == "empty"   # an empty results file is a run not started yet
     body()
 
@@ -173,14 +189,16 @@ NUMERIC = [
 def test_bad_number(option, value):
     @_in_fresh_folder
     def body(bench):
-        extra = ["--params", "out.toml"] if option[0].startswith(("fit-", "calibrate")) else []
+        extra = ["--params", "out.toml", *NEEDS.get(option[0], [])] if option[0].startswith(("fit-", "calibrate")) else []
+        if "--torque-max-nm" in option:
+            extra = ["--params", "out.toml"]
         if option[0] == "run-trip":   # keep a trip that is accepted short
             extra += [a for a in ("--distance-km", "0.5", "--beta2", "0") if a not in option] + ["--no-noise"]
             if "--distance-km" in option:
                 extra = extra[:0] + ["--beta2", "0", "--no-noise"]
             if "--beta2" in option:
                 extra = ["--distance-km", "0.5", "--no-noise"]
-        code = _run(bench, [*option, value, *extra, "-q"], outputs=("out.toml",))
+        code = _run(bench, [*option, value, *extra, "-q"], outputs=("out.toml",), blame=option[-1])
         if value in ("nan", "inf", "-inf"):
             assert code != 0, (option, value)
     body()
@@ -208,7 +226,7 @@ def test_bad_output_target(command, _, target):
             return       # an existing, valid parameter set is what --params updates; preset refuses it without --force
         if command[0] == "recipe" and target in ("folder", "missing_folder", "unknown_suffix"):
             return       # a recipe's output folder may exist or be created (any name): not a bad target
-        code = _run(bench, [*command, path, "-q"])
+        code = _run(bench, [*command, path, "-q"], blame=(path, command[-1]))
         assert code != 0, (command, target)
     body()
 

@@ -88,3 +88,50 @@ def test_shipped_recipe_by_name_and_datasets(installed, tmp_path):
     assert (tmp_path / "q" / "report.html").is_file()
     listing = _run(installed, "ecobench datasets list --json", tmp_path)
     assert listing.returncode == 0 and "bench/throttle_sweep.csv" in listing.stdout and "motor_maps/" in listing.stdout
+
+
+#: prints every command's help examples as JSON lines ``[command, example]``, in the order the help gives them
+_EXAMPLES = r"""
+import json, typer
+from ecobench.cli.app import app
+
+def walk(command, path):
+    if hasattr(command, "commands"):
+        for name, sub in command.commands.items():
+            yield from walk(sub, path + [name])
+    else:
+        yield " ".join(path), command.help or ""
+
+for name, text in walk(typer.main.get_command(app), []):
+    for line in text.splitlines():
+        line = line.strip().removeprefix("Example: ")
+        if line.startswith("ecobench "):
+            print(json.dumps([name, line]))
+"""
+
+
+def test_every_help_example_runs_from_the_wheel_in_an_empty_folder(installed, tmp_path):
+    """Each command's examples, read from the installed package, run in order in a folder of their
+    own that starts empty: what they need comes from ``ecobench datasets path`` or an earlier example
+    of the same help."""
+    import json
+    import os
+
+    python = installed.parent / "python"
+    listed = subprocess.run([str(python), "-c", _EXAMPLES], cwd=tmp_path, capture_output=True, text=True, check=True)
+    examples = [json.loads(row) for row in listed.stdout.splitlines()]
+    commands = {name for name, _ in examples}
+    assert {"calibrate-throttle", "fit-efficiency", "fit-thermal", "fit-torque-limit", "fit-tyre pacejka",
+            "run-trip", "recipe run", "params preset"} <= commands
+    env = dict(os.environ, PATH=f"{installed.parent}{os.pathsep}{os.environ['PATH']}")
+    failed = []
+    for name in sorted(commands):
+        folder = tmp_path / name.replace(" ", "-")
+        folder.mkdir()
+        for command, line in examples:
+            if command != name:
+                continue
+            done = subprocess.run(["bash", "-c", line], cwd=folder, env=env, capture_output=True, text=True, timeout=900)
+            if done.returncode != 0:
+                failed.append((line, done.returncode, done.stderr.strip()[-300:]))
+    assert not failed, failed
