@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from ecobench.cli.common import DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, finish, info, kv_table, render_checks, step_context
+from ecobench.cli.common import DebugOpt, JsonOpt, PlotOpt, QuietOpt, cli_errors, finish, kv_table, render_checks, step_context
 
 HELP = """Optimise one pass of a drive cycle at once (open loop, IPOPT through CasADi) under one of
 the thesis's cost functions J0-J4 (Table 4.6), then drive the optimum through the full plant and
@@ -49,7 +49,6 @@ def command(
 
         inputs = OptimizeInputs(params=params, cycle=cycle, cost=cost, q1=q1, q2=q2, q3=q3, soc=soc, grade_pct=grade_pct,
                                 trace_out=trace_out, plot=plot)
-        info(f"optimising {cycle} under {cost} with IPOPT ...", quiet or json_out)
         outcome = run(inputs, step_context(quiet))
         summary = outcome.summary
 

@@ -56,8 +56,10 @@ def run(inputs: OptimizeInputs, context: StepContext | None = None) -> StepOutco
     check_target(inputs.trace_out, "trace_out", (".csv",))
     check_target(inputs.plot, "plot", FIGURE_SUFFIXES)
     pset = load_trip_params(inputs.params)
-    result = optimize_trip(pset, inputs.cycle, inputs.cost, weights=CostWeights(q1, inputs.q2, inputs.q3),
-                           initial_soc=inputs.soc, grade_pct=inputs.grade_pct)
+    context = context or StepContext()
+    with context.progress_bar(f"optimising {inputs.cycle} under {inputs.cost} with IPOPT", None):
+        result = optimize_trip(pset, inputs.cycle, inputs.cost, weights=CostWeights(q1, inputs.q2, inputs.q3),
+                               initial_soc=inputs.soc, grade_pct=inputs.grade_pct)
     summary = result.summary()
     status = str(summary["solver"]["status"])
     solved = summary["solver"].get("success", status in ("Solve_Succeeded", "Solved_To_Acceptable_Level"))
