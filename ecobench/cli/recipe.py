@@ -14,7 +14,7 @@ from ecobench.recipe import check_recipe, run_recipe
 app = typer.Typer(help="Run or check recipes: the pipeline from bench logs to a verdict.", no_args_is_help=True)
 
 
-@app.command("run", help="Run every step of a recipe into one parameter set and an output folder; writes report.md and report.html.\n\nA failing step stops the recipe (earlier outputs are kept) and its exit code is returned.\n\nExamples:\n\n  ecobench recipe run quick --out out/quick\n\n  ecobench recipe run bench --json")
+@app.command("run", help="Run every step of a recipe into one parameter set and an output folder; writes report.md and report.html.\n\nA failing step stops the recipe (earlier outputs are kept) and its exit code is returned.\n\nExamples:\n\n  ecobench recipe run quick --out out/quick\n\n  ecobench recipe run tyre-sensitivity --json")
 def run(
     file: Annotated[Path, typer.Argument(help="Recipe TOML file, or the name of a shipped recipe (ecobench recipe list).")],
     out: Annotated[Path | None, typer.Option("--out", "-o", help="Output folder (default out/<recipe name>).")] = None,

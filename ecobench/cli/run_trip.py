@@ -33,18 +33,18 @@ Examples:
 
   ecobench params preset forest-litio -o bike.params.toml
 
-  ecobench run-trip --params bike.params.toml --cycle wltc-class-1 --soc 0.5 --distance-km 35
+  ecobench run-trip --params bike.params.toml --cycle wltc-class-1 --soc 0.3 --distance-km 15
 
-  ecobench run-trip --cycle wltc-class-1:urban --driven-cycle wltc-class-2:urban --route vail-to-golden --trace-out trip.csv --plot trip.png
+  ecobench run-trip --cycle wltc-class-1:urban --driven-cycle wltc-class-2:urban --route vail-to-golden --distance-km 10 --trace-out trip.csv --plot trip.png
 
   ecobench run-trip --beta2 2 --no-noise --json --check-reach
 
 Monte Carlo trials (each trial draws its noise, the cycle driven, the estimator-window phase,
 the ambient temperature and the parameters from their stored uncertainty, all from --seed):
 
-  ecobench run-trip --trials 40 --seed 1 --distance-km 20 --workers 2 --results-out trials.parquet
+  ecobench run-trip --trials 20 --seed 1 --distance-km 20 --workers 2 --results-out trials.parquet
 
-  ecobench run-trip --trials 20 --seed 1 --driven-cycles "wltc-class-1:0.8,wltc-class-2:urban:0.2" --ambient-range-c 15:35 --results-out trials.csv
+  ecobench run-trip --trials 10 --seed 1 --driven-cycles "wltc-class-1:0.8,wltc-class-2:urban:0.2" --ambient-range-c 15:35 --results-out trials.csv
 """
 
 
