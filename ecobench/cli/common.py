@@ -218,11 +218,7 @@ def step_context(quiet: bool):
 
 def finish(outcome, *, as_json: bool, quiet: bool, render: Callable[[Console], None]) -> None:
     """Print a step's outcome (its JSON document or the rich view) and exit 1 when a check failed."""
-    doc = outcome.to_json()
-    for check in doc.get("checks", []):   # the checks' messages in the words of the command line
-        if isinstance(check.get("message"), str):
-            check["message"] = translate(check["message"])
-    emit(doc, as_json=as_json, quiet=quiet, render=render)
+    emit(outcome.to_json(), as_json=as_json, quiet=quiet, render=render)
     if not outcome.passed:
         stderr.print(f"error: {translate(outcome.failure_message())}", markup=False)
         raise typer.Exit(EXIT_CHECK_FAILED)

@@ -43,8 +43,6 @@ from ecobench.jsonable import jsonable
 from ecobench.params.schema import ParameterSet
 from ecobench.sim.plant import Plant
 
-#: share of the reference's distance the ``losses`` cost covers in the cycle's time (the rider's pace within 5 %)
-DEFAULT_MIN_DISTANCE_FRACTION = 0.95
 COSTS = ("J0", "J1", "J2", "J3", "J4", "losses")
 #: the thesis's cost functions (Table 4.6); ``losses`` is ecobench's
 THESIS_COSTS = COSTS[:5]
@@ -134,7 +132,7 @@ def optimize_trip(
     initial_soc: float = 1.0,
     grade_pct: float = 0.0,
     max_iter: int = 3000,
-    min_distance_fraction: float = DEFAULT_MIN_DISTANCE_FRACTION,
+    min_distance_fraction: float = 0.95,
 ) -> TripOptimum:
     """Optimise one pass of ``cycle`` under cost ``cost`` and evaluate it on the full plant.
 
