@@ -80,6 +80,9 @@ def test_max_rms_exits_1_after_reporting(cli, grid_file):
     code, out, err = cli("fit-efficiency", grid_file, "--max-rms", "1.0", "--json")
     assert code == 1
     assert "above --max-rms 1" in err and json.loads(out)["quality"]["rms_error_pct"] > 1.0
+    doc = json.loads(out)
+    failed = [c for c in doc["checks"] if not c["passed"]]
+    assert doc["passed"] is False and [c["name"] for c in failed] == ["rms_error_pct"]
     code, _, err = cli("fit-efficiency", grid_file, "--max-rms", "50", "-q")
     assert code == 0, err
 
