@@ -127,3 +127,42 @@ class EnergyAccount:
             return table[-1]
         j = bisect_right(g, soc)
         return table[j - 1] + (table[j] - table[j - 1]) * (soc - g[j - 1]) / (g[j] - g[j - 1])
+
+
+class PackCharge:
+    """Chemical energy of the pack against SoC: ``3600 Q * integral OCV(s) ds`` (Ws), both ways.
+
+    The road forecast walks the road ahead with the SoC falling as the energy is spent
+    (:meth:`ecobench.control.road_forecast.RoadForecast.curve_ahead`), so it needs the SoC after
+    a given chemical energy, for an array of beta2 at once. The OCV is linear between its table's
+    knots, so the integral is exact on a grid holding the knots.
+
+    >>> charge = PackCharge([0.0, 1.0], [60.0, 84.0], capacity_ah=1.0)
+    >>> round(float(charge.energy_ws(1.0, 0.0)) / 3600, 6)         # 1 Ah at a mean 72 V
+    72.0
+    >>> round(float(charge.soc_after(1.0, 36.0 * 3600)), 4)         # half the energy: above mid-SoC
+    0.5414
+    """
+
+    def __init__(self, ocv_soc: Sequence[float], ocv_volts: Sequence[float], *, capacity_ah: float,
+                 soc_min: float = 0.0) -> None:
+        xs, ys = np.asarray(ocv_soc, dtype=float), np.asarray(ocv_volts, dtype=float)
+        if xs.size < 1 or xs.shape != ys.shape or (np.diff(xs) <= 0).any() or (ys <= 0).any():
+            raise InputError("pack charge: the OCV table needs ascending SoC values and positive volts")
+        if not (np.isfinite(capacity_ah) and capacity_ah > 0):
+            raise InputError(f"pack charge: capacity {capacity_ah:g} Ah must be > 0")
+        self.soc_min = float(soc_min)
+        grid = np.union1d(np.linspace(0.0, 1.0, GRID_POINTS + 1), xs[(xs > 0.0) & (xs < 1.0)])
+        self._grid = grid
+        self._cum_ws = 3600.0 * float(capacity_ah) * cumulative_trapezoid(np.interp(grid, xs, ys), grid, initial=0.0)
+
+    def _cum(self, soc):
+        return np.interp(soc, self._grid, self._cum_ws)
+
+    def energy_ws(self, soc_high, soc_low):
+        """Chemical energy (Ws) between two SoC values (clipped to [0, 1])."""
+        return self._cum(soc_high) - self._cum(soc_low)
+
+    def soc_after(self, soc, energy_ws):
+        """SoC after drawing ``energy_ws`` from ``soc`` (never below 0; regeneration raises it)."""
+        return np.interp(self._cum(soc) - np.asarray(energy_ws, dtype=float), self._cum_ws, self._grid)

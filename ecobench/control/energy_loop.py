@@ -39,6 +39,9 @@ MEET_RTOL = 1e-9
 #: below this distance covered, no xi is measured (the first metres say nothing about the trip)
 MIN_MEASURED_DISTANCE_M = 1.0
 
+#: updates the loop keeps for the rest of the trip (see :class:`EnergyLoop`, docs/method.md "Update period")
+UPDATES_AHEAD = 3.0
+
 
 @dataclass(frozen=True)
 class XiCurve:
@@ -135,14 +138,20 @@ class EnergyLoop:
     beta2_min, beta2_max
         Range the chosen beta2 is clipped to.
     min_period_s
-        Shortest period near the end of the trip (default: ``period_s``, the thesis's fixed period).
-        When the remaining distance at the recent speed takes less than three periods, the next
-        update comes after a third of that time, but not sooner than ``min_period_s``: a fixed
-        1000 s period leaves the last stretch of a trip uncorrected.
+        Shortest period (default: ``period_s``, the thesis's fixed period). The next update comes
+        after the time the remaining distance takes divided by ``updates_ahead``, within
+        ``[min_period_s, period_s]``: a trip of many periods keeps the thesis's period, a short one
+        (or a long one's end) is corrected more often; a fixed 1000 s period leaves a trip shorter
+        than one period, and the last stretch of every trip, uncorrected. The time left is the
+        remaining distance at the trip's mean speed so far, or, at the first update, at the curve's
+        mean speed for the chosen beta2.
+    updates_ahead
+        Updates the loop keeps for the rest of the trip (docs/method.md "Update period").
     """
 
     def __init__(self, curve: XiCurve, *, period_s: float = 1000.0, gain: float = 1.0,
-                 beta2_min: float = 0.0, beta2_max: float = 5.0, min_period_s: float | None = None) -> None:
+                 beta2_min: float = 0.0, beta2_max: float = 5.0, min_period_s: float | None = None,
+                 updates_ahead: float = UPDATES_AHEAD) -> None:
         if not (np.isfinite(period_s) and period_s > 0):
             raise InputError(f"energy loop period must be > 0 s, got {period_s}")
         if not (np.isfinite(gain) and gain >= 0):
@@ -154,6 +163,9 @@ class EnergyLoop:
         self.min_period_s = self.period_s if min_period_s is None else min(float(min_period_s), self.period_s)
         if not (np.isfinite(self.min_period_s) and self.min_period_s > 0):
             raise InputError(f"energy loop minimum period must be > 0 s, got {min_period_s}")
+        if not (np.isfinite(updates_ahead) and updates_ahead >= 1):
+            raise InputError(f"energy loop updates ahead must be >= 1, got {updates_ahead}")
+        self.updates_ahead = float(updates_ahead)
         self._last = (0.0, 0.0)  # time and distance at the last update
         self.gain = float(gain)
         self.beta2_min = float(beta2_min)
@@ -194,14 +206,19 @@ class EnergyLoop:
         return self._next_update_s
 
     def _interval(self, time_s: float, distance_m: float, distance_remaining_m: float) -> float:
-        """Time to the next update: the period, refined near the end of the trip."""
-        t0, d0 = self._last
-        if self.min_period_s >= self.period_s or time_s <= t0 or distance_m <= d0:
+        """Time to the next update: the time left over ``updates_ahead``, within the period bounds."""
+        if self.min_period_s >= self.period_s:
             return self.period_s
-        time_left_s = distance_remaining_m / ((distance_m - d0) / (time_s - t0))
-        if time_left_s >= 3.0 * self.period_s:
+        if time_s > 0 and distance_m > 0:
+            speed = distance_m / time_s
+        elif self.curve.speed_mps is not None:   # nothing driven yet: the forecast's speed at this beta2
+            speed = float(np.interp(self.beta2, self.curve.beta2, self.curve.speed_mps))
+        else:
             return self.period_s
-        return float(np.clip(time_left_s / 3.0, self.min_period_s, self.period_s))
+        if not (np.isfinite(speed) and speed > 0):
+            return self.period_s
+        time_left_s = distance_remaining_m / speed
+        return float(np.clip(time_left_s / self.updates_ahead, self.min_period_s, self.period_s))
 
     def _update(self, time_s: float, energy_used_ws: float, distance_m: float,
                 energy_remaining_ws: float, distance_remaining_m: float) -> None:

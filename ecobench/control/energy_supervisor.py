@@ -16,12 +16,17 @@ it expects: its xi(beta2) curve, the xi at a beta2, the energy left as it counts
     replaced by the road category of the route;
   - the calibration over whole road stretches: at each update every road's curve is scaled by its
     energy measured / energy predicted over the finished stretches (whole runs of one road category);
-  - the energy account (:mod:`ecobench.control.energy_account`): energy drawn and left counted at
-    the curves' battery losses.
+  - the SoC table (``xi_table``, :mod:`ecobench.sim.xi_table`): xi over beta2 x SoC x piece of the
+    cycle from held-SoC open-loop passes, the forecast walking the road ahead from the present time
+    and SoC with the SoC falling as the energy is spent; each road's calibration then carries
+    :data:`CALIBRATION_PRIOR_S` of the table's own prediction;
+  - without the SoC table, the energy account (:mod:`ecobench.control.energy_account`): energy drawn
+    and left counted at the curves' battery losses.
 
 The trip (:mod:`ecobench.sim.trip`) gives the supervisor the plant's states, the driven cycle's road
 categories and a *curve source* ``(profile, grid, required) -> XiCurve | None`` (open-loop runs,
-cached: :func:`ecobench.sim.xi_curves.xi_curve`); the supervisor never runs the plant itself.
+cached: :func:`ecobench.sim.xi_curves.xi_curve`) or, with the SoC table, a *forecast source*
+``(profile, required) -> RoadForecast | None``; the supervisor never runs the plant itself.
 """
 
 from __future__ import annotations
@@ -37,6 +42,13 @@ from ecobench.data.cycles import load_profile, split_profile
 
 #: the forecast's single road category when the road forecast is off
 ALL_ROADS = "all"
+
+#: seconds of driving the SoC table's own prediction weighs in each road's calibration (see
+#: :meth:`EnergySupervisor._calibration`)
+CALIBRATION_PRIOR_S = 600.0
+#: how much better (|predicted / measured - 1|) another profile must explain the finished stretches
+#: before the style estimate swaps the curves (see :meth:`EnergySupervisor._follow_style`)
+STYLE_SWITCH_MARGIN = 0.15
 
 #: ``curve_source(profile, grid, required)``: the xi(beta2) curve of a profile (``None`` when it cannot
 #: be had and is not required); ``grid=None`` for the supervisor's own grid
@@ -78,7 +90,8 @@ class SupervisorSettings:
     road_forecast: bool = True
     road_category: str | None = None
     calibrate_curve: bool = True
-    energy_account: bool = True
+    energy_account: bool = False
+    xi_table: bool = False          # the forecast walks SoC tables from the present SoC (forecast source)
 
 
 class FixedBeta2:
@@ -121,9 +134,11 @@ class EnergySupervisor:
 
     def __init__(self, settings: SupervisorSettings, *, style, driven_road: list[str], segments: list,
                  curve_source: CurveSource, controller, account: EnergyAccount,
-                 remaining_energy_ws: Callable[[], float], soc_min: float) -> None:
+                 remaining_energy_ws: Callable[[], float], soc_min: float,
+                 forecast_source: Callable[[str, bool], RoadForecast | None] | None = None) -> None:
         self.settings, self.style, self.driven_road, self.segments = settings, style, driven_road, segments
         self.curve_source, self.account = curve_source, account
+        self.forecast_source = forecast_source
         self.remaining_energy_ws, self.soc_min = remaining_energy_ws, soc_min
         self.ts = settings.sample_time_s
         self.required_m = settings.required_m
@@ -134,14 +149,15 @@ class EnergySupervisor:
         self.calibrations: list[dict] = []
         self.factor = 1.0
         # finished road stretches, what the calibration and the profile guard compare with the
-        # curves: (beta2, distance and energy on the stretch's road category), one entry per beta2
-        # driven on the stretch. A stretch is a whole run of one road category of the driven cycle
+        # curves: (beta2, distance and energy on the stretch's road category, mean SoC, time span),
+        # one entry per beta2 and update driven on the stretch. A stretch is a whole run of one road category of the driven cycle
         # (a part such as WLTC class 1's rural part), closed when the road changes, or at each
         # update when the forecast has one category: the curves are averages over whole parts, and
         # a period's cut through a part (its costly start, say) is not one.
-        self.stretches: list[tuple[float, dict[str, float], dict[str, float]]] = []
+        self.stretches: list[tuple[float, dict[str, float], dict[str, float], float, tuple[float, float]]] = []
         self._open_road: str | None = None
-        self._open_chunks: dict[float, list[float]] = {}   # beta2 -> [distance, energy] of the open stretch
+        # (beta2, update) -> [distance, energy, distance x SoC, start and end time] of the open stretch
+        self._open_chunks: dict[tuple[float, int], list[float]] = {}
         # the last period's distance and energy per road category (the road-fallback check)
         self.period_road_m: dict[str, float] = {}
         self.period_road_ws: dict[str, float] = {}
@@ -149,12 +165,18 @@ class EnergySupervisor:
         # time, distance, energy drawn, SoC and battery losses at the previous control step
         self._last_step = (0.0, 0.0, 0.0, settings.initial_soc, 0.0)
         self.forecast = self._forecast(self.profile, required=True)
-        self.curve = self.forecast.curve_ahead(0.0, self.required_m, profile=self.profile)
+        self.curve = self.forecast.curve_ahead(0.0, self.required_m, profile=self.profile,
+                                               soc=self._soc_ahead(settings.initial_soc))
         self.loop = EnergyLoop(self.curve, period_s=controller.energy_loop_period_s, gain=controller.energy_loop_gain,
                                beta2_min=controller.beta2_min, beta2_max=controller.beta2_max,
                                min_period_s=controller.energy_loop_min_period_s)
         self.next_update_s = 0.0
         self.last_update_m = 0.0   # distance at the previous update
+        self.last_update_soc = settings.initial_soc
+
+    def _soc_ahead(self, soc: float) -> float | None:
+        """The SoC the forecast walks from (``None``: it reads its tables at one SoC)."""
+        return soc if self.settings.xi_table else None
 
     def observe_window(self, estimate) -> None:
         """A style window's estimate: its profile counts at the next update."""
@@ -165,6 +187,8 @@ class EnergySupervisor:
         return road_profiles(profile, self.segments, self.settings.road_forecast)
 
     def _forecast(self, profile: str, required: bool = False):
+        if self.forecast_source is not None:
+            return self.forecast_source(profile, required)
         return forecast_of(profile, self.segments, self.settings.road_forecast, self.curve_source, required)
 
     def _road_key(self, time_s: float) -> str:
@@ -202,9 +226,13 @@ class EnergySupervisor:
         if road != self._open_road:
             self._close_stretch()
             self._open_road = road
-        chunk = self._open_chunks.setdefault(self.loop.beta2, [0.0, 0.0])   # the beta2 of this step
+        # one chunk per beta2 and update: a beta2 met again later in the stretch is another time span
+        key = (self.loop.beta2, len(self.loop.history))
+        chunk = self._open_chunks.setdefault(key, [0.0, 0.0, 0.0, t_prev, s.time_s])
         chunk[0] += step_m
         chunk[1] += drawn_ref
+        chunk[2] += step_m * 0.5 * (soc_prev + s.soc)
+        chunk[4] = s.time_s
 
     def _outer_update(self, s) -> None:
         """At an energy-loop update: road fallback check, profile of the recent windows, calibration,
@@ -215,7 +243,9 @@ class EnergySupervisor:
         if s.time_s > 0 and s.distance_m - d0 > 1.0 and beta2_used is not None:
             xi_period = sum(self.period_road_ws.values()) / (s.distance_m - d0)
             road = self.settings.road_category or self._road_now(s.time_s)
-            xi_open_loop = sum(self.forecast.energy_ws(self.period_road_m, beta2_used).values()) / (s.distance_m - d0)
+            soc_period = self._soc_ahead(0.5 * (self.last_update_soc + s.soc))
+            xi_open_loop = (sum(self.forecast.energy_ws(self.period_road_m, beta2_used, soc_period).values())
+                            / (s.distance_m - d0))
             if not self.style.road_fallback and self.style.apply_road_fallback(xi_open_loop, xi_period, road):
                 self.window_profiles.append(self.style.profile)
             if len(self.forecast.curves) == 1:
@@ -227,11 +257,13 @@ class EnergySupervisor:
             self.calibrations.append({"time_s": s.time_s, "profile": self.profile, "beta2": beta2_used,
                                       "xi_period_ws_per_m": xi_period, "factor": dict(self.factor)})
         remaining_m = max(self.required_m - s.distance_m, 0.0)
-        self.curve = self.forecast.curve_ahead(s.time_s, remaining_m, self.factor, profile=self.profile)
+        self.curve = self.forecast.curve_ahead(s.time_s, remaining_m, self.factor, profile=self.profile,
+                                               soc=self._soc_ahead(s.soc))
         self.loop.set_curve(self.curve)
         self.window_profiles = []
         self.period_road_m, self.period_road_ws = {}, {}
         self.last_update_m = s.distance_m
+        self.last_update_soc = s.soc
         if self.settings.energy_account:
             self.account.update()   # the battery's loss share measured so far, for the loop's inputs
 
@@ -257,13 +289,19 @@ class EnergySupervisor:
         profile = next(p for p in reversed(recent) if counts[p] == max(counts.values()))
         if self.road_profiles(profile) != self.road_profiles(self.profile):
             forecast = self._forecast(profile)
-            if forecast is not None and self._prediction_error(forecast) < self._prediction_error(self.forecast):
+            # better by more than one noisy stretch's error: under the docs/method.md §8 disturbances a
+            # stretch reads up to ~14 % off the right profile, and WMTC from 10 % SoC (seed 202) swapped
+            # to WLTC class 1 on one urban stretch (10.6 % against 0.9 %), whose rural curve then
+            # forecast WMTC's 108 km/h parts: -47.7 %
+            if forecast is not None and (self._prediction_error(forecast) + STYLE_SWITCH_MARGIN
+                                         < self._prediction_error(self.forecast)):
                 self.profile, self.forecast = profile, forecast
 
     def _close_stretch(self) -> None:
         """The open road stretch is finished: hand it to the calibration."""
-        for beta2, (m, ws) in self._open_chunks.items():
-            self.stretches.append((beta2, {self._open_road: m}, {self._open_road: ws}))
+        for (beta2, _), (m, ws, soc_m, t0, t1) in self._open_chunks.items():
+            soc = soc_m / m if m > 0 else self._last_step[3]
+            self.stretches.append((beta2, {self._open_road: m}, {self._open_road: ws}, soc, (t0, t1)))
         self._open_chunks = {}
 
     def _period_energy(self, forecast) -> tuple[Counter, Counter]:
@@ -271,8 +309,11 @@ class EnergySupervisor:
         predict at each stretch's beta2, and energy measured."""
         predicted: Counter = Counter()
         measured: Counter = Counter()
-        for beta2, road_m, road_ws in self.stretches:
-            predicted.update(forecast.energy_ws(road_m, beta2))
+        for beta2, road_m, road_ws, soc, (t0, t1) in self.stretches:
+            if getattr(forecast, "in_phase", False):   # pieces of the driven cycle: over the stretch's cycle time
+                predicted.update({r: forecast.energy_over(t0, t1, beta2, soc) for r in road_m})
+            else:
+                predicted.update(forecast.energy_ws(road_m, beta2, self._soc_ahead(soc)))
             measured.update(road_ws)
         return predicted, measured
 
@@ -282,8 +323,22 @@ class EnergySupervisor:
         return abs(predicted / measured - 1.0) if measured > 0 else 0.0
 
     def _calibration(self) -> dict[str, float]:
-        """Per road category: energy measured / energy the curves predict over the finished stretches."""
+        """Per road category: energy measured / energy the curves predict over the finished stretches.
+
+        With the SoC table the prediction carries :data:`CALIBRATION_PRIOR_S` seconds of its own
+        driving at factor 1 on each road: the table is the noise-free plant's within ~1 % and the
+        noise's mean effect, while one stretch under the docs/method.md §8 disturbances reads up to
+        ~14 % off (a tight 20 km trip: urban 1.143, rural 0.887 after the first stretches, 0.998 /
+        1.01 without noise), and the loop acted on that.
+        """
         predicted, measured = self._period_energy(self.forecast)
+        if self.settings.xi_table and CALIBRATION_PRIOR_S > 0:
+            seconds: Counter = Counter()
+            for _, road_m, _, _, (t0, t1) in self.stretches:
+                seconds.update(dict.fromkeys(road_m, t1 - t0))
+            prior = {r: predicted[r] * CALIBRATION_PRIOR_S / seconds[r] for r in predicted if seconds[r] > 0}
+            predicted = Counter({r: predicted[r] + prior.get(r, 0.0) for r in predicted})
+            measured = Counter({r: measured[r] + prior.get(r, 0.0) for r in predicted})
         total_predicted = sum(predicted.values())
         total = sum(measured.values()) / total_predicted if total_predicted > 0 else 1.0
         # a road with little driving yet (or with regeneration dominating) takes the overall factor

@@ -24,16 +24,38 @@ metres, until the remaining distance is covered; the forecast xi is energy / dis
 [40.0, 36.0]
 >>> round(fc.curve_ahead(0.0, 1500.0).xi_at(0.0), 2)    # 500 m urban then 1000 m rural
 66.67
+
+With SoC tables (:class:`XiSocTable`, xi and speed over beta2 x SoC from open-loop passes at a held
+SoC, :mod:`ecobench.sim.xi_table`) and the pack's charge (:class:`PackCharge`), the walk also
+follows the SoC down as the energy is spent, and each stretch of road costs its xi at the SoC the
+pack has there: the battery's losses per Ws grow as the OCV falls, and near empty the pack's
+power limit slows the bike (noise-free HWFET at beta2 = 0: 173 Ws/m at 100 % SoC, 198 at 20 %,
+210 at 1 %). The keys of the segments may be *pieces* of a road category (``"rural@3"``, the
+fourth piece of the cycle, a few tens of seconds): a trip shorter than a few passes of its cycle
+depends on where in the cycle it ends (HWFET's first 350 s cost 21 % less per metre than the
+whole cycle at 10 % SoC). A piece key's road category is the text before ``@``.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from bisect import bisect_right
+from dataclasses import dataclass
+
+from ecobench.control.energy_account import PackCharge
 from ecobench.control.energy_loop import XiCurve
 from ecobench.errors import InputError
+
+#: longest stretch (s) the SoC walk takes at one SoC; longer segments are cut (the SoC falls inside)
+CHUNK_S = 60.0
+#: largest SoC drop of a whole pass the walk takes in one go (at the pass's mid SoC)
+PASS_SOC_STEP = 0.02
+#: smallest xi of a forecast curve (a stretch ahead that regenerates more than it draws)
+MIN_XI_WS_PER_M = 1e-3
 
 
 def road_segments(roads: Sequence[str], step_s: float) -> list[tuple[str, float]]:
@@ -49,81 +71,262 @@ def road_segments(roads: Sequence[str], step_s: float) -> list[tuple[str, float]
     return segments
 
 
+def road_of(key: str) -> str:
+    """Road category of a forecast key: ``"rural@3"`` (a piece of the rural part) -> ``"rural"``."""
+    return key.split("@", 1)[0]
+
+
+@dataclass(frozen=True)
+class XiSocTable:
+    """Battery power (W) and mean speed (m/s) over beta2 x SoC for one road category or piece.
+
+    ``power_w`` and ``speed_mps`` have shape ``(len(beta2), len(soc))``: the chemical energy
+    drawn and the distance covered per second of the cycle. A piece may regenerate (power < 0)
+    or stand still (speed 0); xi is ``power / speed``.
+    """
+
+    beta2: np.ndarray
+    soc: np.ndarray
+    power_w: np.ndarray
+    speed_mps: np.ndarray
+    profile: str = ""
+
+    def __post_init__(self) -> None:
+        b = np.asarray(self.beta2, dtype=float).ravel()
+        soc = np.asarray(self.soc, dtype=float).ravel()
+        if b.size < 1 or soc.size < 1 or (np.diff(b) <= 0).any() or (np.diff(soc) <= 0).any():
+            raise InputError("xi SoC table: beta2 and SoC must be non-empty and ascending")
+        p = np.asarray(self.power_w, dtype=float).reshape(b.size, soc.size)
+        v = np.asarray(self.speed_mps, dtype=float).reshape(b.size, soc.size)
+        if not (np.isfinite(p).all() and np.isfinite(v).all() and (v >= 0).all()):
+            raise InputError(f"xi SoC table '{self.profile}': power and speed must be finite, speed >= 0")
+        for name, value in (("beta2", b), ("soc", soc), ("power_w", p), ("speed_mps", v)):
+            object.__setattr__(self, name, value)
+
+    @classmethod
+    def from_curve(cls, curve: XiCurve) -> XiSocTable:
+        """A one-column table of an xi(beta2) curve with its speeds (the SoC is not followed)."""
+        return cls(curve.beta2, [0.0], (curve.xi_ws_per_m * curve.speed_mps)[:, None], curve.speed_mps[:, None],
+                   curve.profile)
+
+    def at_soc(self, soc: float) -> XiCurve:
+        """The xi(beta2) curve at one SoC (linear in SoC between the table's columns, held beyond)."""
+        p = np.array([np.interp(soc, self.soc, row) for row in self.power_w])
+        v = np.array([np.interp(soc, self.soc, row) for row in self.speed_mps])
+        return XiCurve(self.beta2, p / v, profile=self.profile, speed_mps=v)
+
+
+def _interp(x: float, xs: list[float], ys: list[float]) -> float:
+    """``np.interp`` for one value on short lists (the walk's hot path)."""
+    if len(xs) == 1 or x <= xs[0]:
+        return ys[0]
+    if x >= xs[-1]:
+        return ys[-1]
+    j = bisect_right(xs, x)
+    w = (x - xs[j - 1]) / (xs[j] - xs[j - 1])
+    return ys[j - 1] + w * (ys[j] - ys[j - 1])
+
+
 class RoadForecast:
     """xi(beta2) over the rest of a trip from per-road curves and the road segments ahead.
 
     Parameters
     ----------
     curves
-        ``road -> XiCurve`` with ``speed_mps``, for every road category in ``segments``.
+        ``key -> XiCurve`` with ``speed_mps``, or ``key -> XiSocTable``, for every key in
+        ``segments``. A key is a road category or a piece of one (``"rural@3"``, see :func:`road_of`).
     segments
-        One period of the road ahead as ``(road, duration_s)``, repeated end to end; time 0 is the
+        One period of the road ahead as ``(key, duration_s)``, repeated end to end; time 0 is the
         start of the first segment.
+    charge
+        The pack's charge against SoC; with it (and a ``soc`` given to the walks) the forecast
+        follows the SoC down the road ahead. Without it, or without a ``soc``, every table is read
+        at ``soc_ref``.
+    soc_ref
+        SoC at which the tables are read when the walk does not follow the SoC (default: the
+        middle of the tables' SoC range).
     """
 
-    def __init__(self, curves: Mapping[str, XiCurve], segments: Sequence[tuple[str, float]]) -> None:
-        missing = sorted({road for road, _ in segments} - set(curves))
+    def __init__(self, curves: Mapping[str, XiCurve | XiSocTable], segments: Sequence[tuple[str, float]], *,
+                 charge: PackCharge | None = None, soc_ref: float | None = None) -> None:
+        missing = sorted({key for key, _ in segments} - set(curves))
         if missing:
             raise InputError(f"road forecast: no xi curve for road categor{'ies' if len(missing) > 1 else 'y'} "
                              f"{', '.join(missing)}")
-        if any(c.speed_mps is None for c in curves.values()):
+        if any(isinstance(c, XiCurve) and c.speed_mps is None for c in curves.values()):
             raise InputError("road forecast: every xi curve needs its mean speeds (speed_mps)")
         if not segments or any(d <= 0 for _, d in segments):
             raise InputError("road forecast: segments need positive durations")
-        self.curves = dict(curves)
+        self.tables = {k: c if isinstance(c, XiSocTable) else XiSocTable.from_curve(c) for k, c in curves.items()}
         self.segments = [(str(r), float(d)) for r, d in segments]
         self.period_s = float(sum(d for _, d in self.segments))
-        grids = [c.beta2 for c in self.curves.values()]
+        self.charge = charge
+        #: set by a caller whose segments are the driven cycle's own pieces, time 0 the trip's start
+        self.in_phase = False
+        grids = [c.beta2 for c in self.tables.values()]
         self.beta2 = grids[0]
         for g in grids[1:]:
             self.beta2 = np.intersect1d(self.beta2, g)
         if self.beta2.size == 0:
             raise InputError("road forecast: the per-road xi curves share no beta2 value")
+        socs = np.unique(np.concatenate([t.soc for t in self.tables.values()]))
+        self.soc_ref = float(0.5 * (socs[0] + socs[-1]) if soc_ref is None else soc_ref)
+        # per key and beta2 of the shared grid: (SoC knots, power, speed) as lists for the walk
+        self._rows = {k: [(t.soc.tolist(), [float(np.interp(b, t.beta2, t.power_w[:, i])) for i in range(t.soc.size)],
+                           [float(np.interp(b, t.beta2, t.speed_mps[:, i])) for i in range(t.soc.size)])
+                          for b in self.beta2] for k, t in self.tables.items()}
+        self.roads = sorted({road_of(k) for k, _ in self.segments})
+        # the road-level curves at soc_ref (distance-weighted over a road's pieces): what the
+        # calibration and the profile guard compare with the energy measured per road category
+        self.curves = {r: self._road_curve(r, self.soc_ref) for r in self.roads}
+        # the walk's chunks: segments cut to at most CHUNK_S when the SoC is followed
+        self._chunks = [(k, d / n) for k, d in self.segments for n in [max(1, int(np.ceil(d / CHUNK_S - 1e-9)))]
+                        for _ in range(n)]
 
-    def _tables(self, factor: float | Mapping[str, float]) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-        scale = factor if isinstance(factor, Mapping) else dict.fromkeys(self.curves, float(factor))
-        xi = {r: np.interp(self.beta2, c.beta2, c.xi_ws_per_m) * scale.get(r, 1.0) for r, c in self.curves.items()}
-        speed = {r: np.interp(self.beta2, c.beta2, c.speed_mps) for r, c in self.curves.items()}
-        return xi, speed
+    # -- reading the tables --------------------------------------------------------------------
+    def _at(self, key: str, j: int, soc: float, factor: Mapping[str, float]) -> tuple[float, float]:
+        """(power scaled by its road's factor, speed) of ``key`` at beta2 index ``j`` and ``soc``."""
+        socs, p, v = self._rows[key][j]
+        return _interp(soc, socs, p) * factor.get(road_of(key), 1.0), _interp(soc, socs, v)
+
+    def _road_curve(self, road: str, soc: float) -> XiCurve:
+        m = np.zeros(self.beta2.size)
+        ws = np.zeros(self.beta2.size)
+        for key, dur in self.segments:
+            if road_of(key) != road:
+                continue
+            for j in range(self.beta2.size):
+                p, v = self._at(key, j, soc, {})
+                m[j] += dur * v
+                ws[j] += dur * p
+        if (m <= 0).any():
+            raise InputError(f"road forecast: the bike never moves on road '{road}'")
+        return XiCurve(self.beta2, np.maximum(ws / m, MIN_XI_WS_PER_M), profile=road, speed_mps=m / self.period_s)
+
+    def _scale(self, factor: float | Mapping[str, float]) -> dict[str, float]:
+        return dict(factor) if isinstance(factor, Mapping) else dict.fromkeys(self.roads, float(factor))
+
+    # -- the walk ------------------------------------------------------------------------------
+    def _walk(self, j: int, start_s: float, soc: float | None, factor: Mapping[str, float], *,
+              distance_m: float = math.inf, energy_ws: float = math.inf) -> tuple[float, float]:
+        """Drive beta2 index ``j`` from ``start_s`` until ``distance_m`` is covered or ``energy_ws``
+        is spent; returns (distance, energy)."""
+        follow = soc is not None and self.charge is not None
+        s = soc if follow else self.soc_ref
+        chunks = self._chunks if follow else self.segments
+        i, into = _locate(chunks, float(start_s) % self.period_s)
+        covered = spent = 0.0
+        for _ in range(100_000_000):
+            if i == 0 and into == 0.0:   # at a pass's start: whole passes in one go while they fit
+                n, pm, pws = self._passes(j, s, factor, follow, distance_m - covered, energy_ws - spent)
+                if n > 0:
+                    covered += n * pm
+                    spent += n * pws
+                    if follow:
+                        s = float(self.charge.soc_after(s, n * pws))
+            key, dur = chunks[i]
+            p, v = self._at(key, j, s, factor)
+            if follow:   # midpoint in SoC over the chunk
+                p, v = self._at(key, j, float(self.charge.soc_after(s, 0.5 * (dur - into) * p)), factor)
+            dm, de = (dur - into) * v, (dur - into) * p
+            f = min(1.0, (distance_m - covered) / dm if dm > 0 else math.inf,
+                    (energy_ws - spent) / de if de > 0 else math.inf)
+            covered += f * dm
+            spent += f * de
+            if follow:
+                s = float(self.charge.soc_after(s, f * de))
+            if f < 1.0 or covered >= distance_m * (1 - 1e-12) or spent >= energy_ws * (1 - 1e-12):
+                return covered, spent
+            i, into = (i + 1) % len(chunks), 0.0
+        raise InputError("road forecast: the walk did not end")   # pragma: no cover (speeds are > 0)
+
+    def _passes(self, j, soc, factor, follow, left_m, left_ws) -> tuple[int, float, float]:
+        """Whole passes that fit in what is left (one at most while the SoC is followed), with the
+        distance and energy of one at the pass's mid SoC."""
+        def one(s):
+            pm = pws = 0.0
+            for key, dur in self.segments:
+                p, v = self._at(key, j, s, factor)
+                pm += dur * v
+                pws += dur * p
+            return pm, pws
+
+        pm, pws = one(soc)
+        if pm <= 0 or pws <= 0:
+            return 0, pm, pws
+        if follow:
+            if soc - float(self.charge.soc_after(soc, pws)) > PASS_SOC_STEP:
+                return 0, pm, pws
+            pm, pws = one(float(self.charge.soc_after(soc, 0.5 * pws)))
+            n = 1 if pm < left_m and pws < left_ws else 0
+        else:
+            n = int(max(0.0, min(np.floor(left_m / pm), np.floor(left_ws / pws) if math.isfinite(left_ws) else math.inf)))
+            if n * pm >= left_m or n * pws >= left_ws:   # the last pass is walked, so the walk ends inside it
+                n -= 1
+        return max(n, 0), pm, pws
 
     def curve_ahead(self, time_s: float, distance_m: float, factor: float | Mapping[str, float] = 1.0,
-                    profile: str = "") -> XiCurve:
+                    profile: str = "", soc: float | None = None) -> XiCurve:
         """xi(beta2) over the next ``distance_m`` metres from ``time_s``, each road's curve scaled by
-        ``factor`` (one number, or ``road -> factor``; a road left out keeps its curve)."""
-        xi, speed = self._tables(factor)
+        ``factor`` (one number, or ``road -> factor``; a road left out keeps its curve); from
+        ``soc`` down when given (and the forecast has the pack's charge)."""
+        scale = self._scale(factor)
         distance = max(float(distance_m), 0.0)
-        start = float(time_s) % self.period_s
-        # whole passes of the route first (same for every start), then the walk from the present segment
-        pass_m = sum(d * speed[r] for r, d in self.segments)
-        pass_ws = sum(d * speed[r] * xi[r] for r, d in self.segments)
-        passes = np.floor(distance / pass_m)
-        left = distance - passes * pass_m
-        energy = passes * pass_ws
-        i, into = self._locate(start)
-        if distance == 0.0:   # nothing left to drive: the present segment's xi
-            return XiCurve(self.beta2, xi[self.segments[i][0]], profile=profile, speed_mps=speed[self.segments[i][0]])
-        covered = np.zeros_like(left)
-        for _ in range(2 * len(self.segments) + 1):
-            road, dur = self.segments[i]
-            reach = (dur - into) * speed[road]
-            take = np.minimum(reach, left - covered)
-            energy = energy + take * xi[road]
-            covered = covered + take
-            if np.all(covered >= left - 1e-9):
-                break
+        if distance == 0.0:   # nothing left to drive: the present segment's road
+            i, _ = _locate(self.segments, float(time_s) % self.period_s)
+            road = road_of(self.segments[i][0])
+            c = self._road_curve(road, soc if soc is not None and self.charge is not None else self.soc_ref)
+            return XiCurve(self.beta2, c.xi_ws_per_m * scale.get(road, 1.0), profile=profile, speed_mps=c.speed_mps)
+        energy = np.array([self._walk(j, time_s, soc, scale, distance_m=distance)[1] for j in range(self.beta2.size)])
+        mean_speed = np.array([sum(d * self._at(k, j, self.soc_ref, {})[1] for k, d in self.segments) / self.period_s
+                               for j in range(self.beta2.size)])
+        # the last metres of a trip may lie in a braking piece that gives energy back: nothing is
+        # needed there, which any beta2 meets (xi is kept positive for the loop's curve)
+        return XiCurve(self.beta2, np.maximum(energy / distance, MIN_XI_WS_PER_M), profile=profile, speed_mps=mean_speed)
+
+    def distance_on(self, time_s: float, energy_ws: float, soc: float | None = None,
+                    factor: float | Mapping[str, float] = 1.0) -> np.ndarray:
+        """Distance (m) ``energy_ws`` covers from ``time_s`` at each beta2 of :attr:`beta2`, from
+        ``soc`` down when given: the estimator's expected autonomy when ``energy_ws`` is the usable
+        energy."""
+        scale = self._scale(factor)
+        return np.array([self._walk(j, time_s, soc, scale, energy_ws=max(float(energy_ws), 0.0))[0]
+                         for j in range(self.beta2.size)])
+
+    def energy_over(self, t0_s: float, t1_s: float, beta2: float, soc: float | None = None) -> float:
+        """Energy the unscaled tables predict for driving from ``t0_s`` to ``t1_s`` at ``beta2`` (at
+        ``soc`` held, else at ``soc_ref``): a stretch of the road ahead measured in time."""
+        s = self.soc_ref if soc is None else float(soc)
+        power = {k: np.interp(beta2, self.beta2, [self._at(k, j, s, {})[0] for j in range(self.beta2.size)])
+                 for k in {k for k, _ in self.segments}}
+        left = max(float(t1_s) - float(t0_s), 0.0)
+        passes = np.floor(left / self.period_s)
+        energy = passes * sum(d * power[k] for k, d in self.segments)
+        left -= passes * self.period_s
+        i, into = _locate(self.segments, float(t0_s) % self.period_s)
+        while left > 1e-9:
+            key, dur = self.segments[i]
+            take = min(dur - into, left)
+            energy += take * power[key]
+            left -= take
             i, into = (i + 1) % len(self.segments), 0.0
-        mean_speed = np.full_like(left, pass_m / self.period_s)
-        return XiCurve(self.beta2, energy / distance, profile=profile, speed_mps=mean_speed)
+        return float(energy)
 
     def _locate(self, t_s: float) -> tuple[int, float]:
         """Index of the segment containing ``t_s`` (within one period) and the time into it."""
-        elapsed = 0.0
-        for i, (_, dur) in enumerate(self.segments):
-            if t_s < elapsed + dur:
-                return i, t_s - elapsed
-            elapsed += dur
-        return len(self.segments) - 1, self.segments[-1][1]
+        return _locate(self.segments, t_s)
 
-    def energy_ws(self, distance_by_road: Mapping[str, float], beta2: float) -> dict[str, float]:
-        """Energy the unscaled curves predict, per road, for the distances driven on each at ``beta2``."""
-        return {r: d * self.curves[r].xi_at(beta2) for r, d in distance_by_road.items()}
+    def energy_ws(self, distance_by_road: Mapping[str, float], beta2: float, soc: float | None = None) -> dict[str, float]:
+        """Energy the unscaled road-level curves predict, per road, for the distances driven on each
+        at ``beta2`` (at ``soc`` when given, else at ``soc_ref``)."""
+        curves = self.curves if soc is None else {r: self._road_curve(r, soc) for r in distance_by_road}
+        return {r: d * curves[r].xi_at(beta2) for r, d in distance_by_road.items()}
+
+
+def _locate(segments: Sequence[tuple[str, float]], t_s: float) -> tuple[int, float]:
+    elapsed = 0.0
+    for i, (_, dur) in enumerate(segments):
+        if t_s < elapsed + dur:
+            return i, t_s - elapsed
+        elapsed += dur
+    return len(segments) - 1, segments[-1][1]

@@ -32,6 +32,9 @@ class OpenLoopRun:
     #: plant energy breakdown (traction, motor, inverter, battery) and mechanical energy regenerated
     energy_by_component_ws: dict = field(default_factory=dict)
     regen_wheel_ws: float = 0.0
+    #: with ``record=True``: distance (m) and chemical energy drawn (Ws) at the end of each control
+    #: step (cumulative from the start of the pass)
+    trace: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def mean_speed_mps(self) -> float:
@@ -48,11 +51,12 @@ class OpenLoopRun:
 
 def open_loop_run(params: ParameterSet, profile: str | Cycle, beta2: float, *, initial_soc: float = 0.6,
                   substep_s: float = 0.1, controller_factory: Callable | None = None,
-                  noise_seed: int | None = None) -> OpenLoopRun:
+                  noise_seed: int | None = None, record: bool = False) -> OpenLoopRun:
     """Drive one pass of ``profile`` with the NMPC at a fixed ``beta2`` on the nominal plant.
 
     Flat road, the cycle's own speed as reference (previewed over the horizon). No noise, or with
     ``noise_seed`` the actuator and speed-sensor disturbances of a trip (docs/method.md §8) from that seed.
+    ``record`` keeps the cumulative distance and energy of every step (:attr:`OpenLoopRun.trace`).
     """
     cycle, _ = capped_profile(load_profile(profile), speed_limit_mps(params))
     ctrl = make_controller(params, controller_factory)
@@ -65,6 +69,7 @@ def open_loop_run(params: ParameterSet, profile: str | Cycle, beta2: float, *, i
     n = getattr(ctrl, "horizon_steps", 10)
     steps = len(ref)
     sq = 0.0
+    trace_m, trace_ws = [], []
     for k in range(steps):
         s = plant.state
         preview = ref[(k + 1 + np.arange(n)) % steps]
@@ -72,12 +77,16 @@ def open_loop_run(params: ParameterSet, profile: str | Cycle, beta2: float, *, i
         step = ctrl.make_step(np.array([s.distance_m, v_seen, s.energy_drawn_ws]), preview, beta2)
         s = plant.make_step(step.torque_nm + torque_noise.make_step(s.time_s), ts)
         sq += (s.speed_mps - ref[(k + 1) % steps]) ** 2
+        if record:
+            trace_m.append(s.distance_m)
+            trace_ws.append(s.energy_drawn_ws)
         if s.depleted:
             break
     s = plant.state
     xi = s.energy_drawn_ws / s.distance_m if s.distance_m > 0 else float("inf")
     return OpenLoopRun(float(beta2), float(xi), s.distance_m, s.energy_drawn_ws, s.time_s, float(np.sqrt(sq / max(k + 1, 1))),
-                       dict(s.energy_by_component_ws), float(plant.regen_wheel_ws))
+                       dict(s.energy_by_component_ws), float(plant.regen_wheel_ws),
+                       (np.array(trace_m), np.array(trace_ws)) if record else None)
 
 
 def reference_period(cycle: Cycle, sample_time_s: float) -> np.ndarray:

@@ -19,8 +19,18 @@ unless ``run_to_empty`` asks for the full protocol.
 beta2 comes from the trip's *outer controller* (:mod:`ecobench.control.energy_supervisor`): a fixed
 value, or the energy supervisor (the thesis's energy loop with the road forecast, the profile
 following the style estimator, the road-category fallback, the calibration over whole road
-stretches and the energy account; docs/method.md §8). The trip gives it the plant's states and a
-source of xi(beta2) curves (open-loop runs of the nominal model, :func:`ecobench.sim.xi_curves.xi_curve`).
+stretches; docs/method.md §8). The trip gives it the plant's states and a source of its forecasts.
+
+SoC table (``xi_table``, on by default; :mod:`ecobench.sim.xi_table`): xi depends on the SoC (the
+pack's losses go as 1 / OCV^2, its power limit slows the bike near empty), so the estimate is a
+table over beta2 x SoC x piece of the cycle from open-loop passes at a held SoC, and the forecast
+walks the road ahead from the present time and SoC with the SoC falling as the energy is spent
+(the estimator's autonomy is the distance the usable energy covers on that walk). When the rider
+drives the estimated cycle itself, the forecast walks its pieces (<= 50 s) in phase with the trip
+and a stretch's energy is predicted over its cycle time; otherwise it walks the road categories
+(the sums of their pieces). ``xi_table=False`` restores one curve per road at the middle of the
+trip's SoC range (open-loop runs, :func:`ecobench.sim.xi_curves.xi_curve`), with the energy account
+(``energy_account``, :mod:`ecobench.control.energy_account`).
 """
 
 from __future__ import annotations
@@ -35,8 +45,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ecobench.control.energy_loop import XiCurve
 from ecobench.control.energy_supervisor import ALL_ROADS
-from ecobench.data.cycles import Cycle, Route, capped_profile, load_profile, load_route
+from ecobench.data.cycles import Cycle, Route, capped_profile, load_profile, load_route, split_profile
 from ecobench.errors import InputError
 from ecobench.models.torque_limit import torque_limit_nm
 from ecobench.models.vehicle import wheel_torque_for_nm
@@ -79,7 +90,8 @@ class TripConfig:
     start_offset_s: float = 0.0          # where in the driven cycle the trip starts (phase of the style windows)
     calibrate_curve: bool = True         # scale xi(beta2) by the energy measured / predicted over finished road stretches
     road_forecast: bool = True           # forecast xi over the road categories ahead (False: one profile curve)
-    energy_account: bool = True          # the loop counts energy at the curves' battery losses (False: chemical Ws)
+    energy_account: bool = False         # the loop counts energy at the curves' battery losses (only without xi_table)
+    xi_table: bool = True                # xi over beta2 x SoC x cycle piece, the forecast following the SoC (False: one curve per road)
     strict_reference: bool = False       # refuse a cycle above the top speed (False: cap the reference there, with a note)
     plant_model: str = "full"            # "full" loss chain, or "constant-efficiency" (Table 3.5, fourth column)
 
@@ -135,6 +147,9 @@ def check_config(config: TripConfig) -> None:
         raise InputError(f"start offset {config.start_offset_s:g} s: must be >= 0")
     if config.max_time_s is not None and config.max_time_s <= 0:
         raise InputError(f"max time {config.max_time_s:g} s: must be > 0")
+    if config.xi_table and config.energy_account:
+        raise InputError("energy_account goes with xi_table=False: the SoC table already holds the battery's "
+                         "losses as the pack empties")
     from ecobench.sim.constant_efficiency import plant_class
 
     plant_class(config.plant_model)
@@ -249,6 +264,11 @@ def estimated_distance_km(params: ParameterSet, config: TripConfig, beta2: float
     usable = plant.usable_energy_ws
     segments = _road_segments(config, _driven_roads(setup.driven, steps, ts, shift), ts)
     curves = _Curves(params, config, plant.soc_min, None, setup.notes)
+    if config.xi_table:
+        # the walk spends the usable energy down the road ahead, the SoC falling with it
+        fc = _Tables(params, config, plant, None, setup.notes, segments, steps, ts).forecast(str(config.cycle), True)
+        xi = np.interp(beta2, fc.beta2, usable / fc.distance_on(0.0, usable, soc=config.initial_soc))
+        return fraction * usable / xi / 1000.0
     forecast = forecast_of(str(config.cycle), segments, config.road_forecast, curves, required=True)
     # the forecast depends on the distance (where the trip ends): fixed point, started from the
     # long-trip average so the answer does not depend on the config's own distance
@@ -341,6 +361,77 @@ class _Curves:
         return curve
 
 
+
+class _Tables:
+    """The trip's forecast source with the SoC table: the road forecast of a profile from
+    :func:`ecobench.sim.xi_table.cycle_tables` (held-SoC open-loop passes of the nominal model,
+    cached), walking the SoC down from the present one; ``None`` (and a note) when the tables cannot
+    be had and are not ``required``."""
+
+    def __init__(self, model: ParameterSet, config: TripConfig, plant: Plant, factory, notes: list[str],
+                 segments: list, steps: int, ts: float) -> None:
+        from ecobench.control.energy_account import PackCharge
+        from ecobench.sim.xi_table import table_grid
+
+        self.model, self.config, self.factory, self.notes = model, config, factory, notes
+        self.segments, self.steps, self.ts = segments, steps, ts
+        self.grid = tuple(config.beta2_grid) if config.beta2_grid else table_grid(model)
+        ocv = plant.battery.ocv_table
+        self.charge = PackCharge(ocv.soc, ocv.volts, capacity_ah=plant.capacity_ah, soc_min=plant.soc_min)
+        self.soc = 0.5 * (config.initial_soc + plant.soc_min)
+        self.used: dict[str, dict] = {}
+
+    def tables(self, profile: str, grid=None, required: bool = True):
+        """The SoC tables of a profile's cycle (``None``, and a note, when they cannot be had)."""
+        from ecobench.sim.xi_table import cycle_tables, soc_points
+
+        try:
+            return cycle_tables(self.model, profile, tuple(grid or self.grid),
+                                soc_points(self.model, self.config.initial_soc), substep_s=self.config.substep_s,
+                                controller_factory=self.factory, noise=self.config.noise,
+                                noise_soc=estimate_soc(self.soc), sample_time_s=self.ts,
+                                noise_grid=None if grid else default_beta2_grid(self.model))
+        except InputError as exc:
+            if required:
+                raise
+            self.notes.append(f"no xi estimate for '{profile}': {exc}")
+            return None
+
+    def _note(self, table) -> None:
+        """Keep a road's table for the summary: its curve at the middle of the trip's SoC, and xi by SoC."""
+        curve = table.at_soc(self.soc)
+        self.used[table.profile] = curve.summary() | {
+            "soc": table.soc.tolist(), "xi_by_soc_ws_per_m": (table.power_w / table.speed_mps).tolist()}
+
+    def forecast(self, profile: str, required: bool = False, grid=None):
+        """The road forecast of ``profile`` (see the class docstring)."""
+        from ecobench.control.energy_supervisor import road_profiles
+        from ecobench.control.road_forecast import RoadForecast, road_segments
+
+        tables = self.tables(profile, grid, required)
+        if tables is None:
+            return None
+        cfg = self.config
+        driven = cfg.driven_cycle or cfg.cycle
+        if (cfg.road_forecast and cfg.road_category is None and split_profile(driven)[1] is None
+                and split_profile(driven)[0] == tables.cycle and len(tables.step_keys()) == self.steps):
+            # the rider drives the estimated cycle itself: forecast on its pieces, in phase
+            shift = int(round(cfg.start_offset_s / self.ts)) % self.steps
+            keys = list(np.roll(np.array(tables.step_keys(), dtype=object), -shift))
+            forecast = RoadForecast(tables.tables, road_segments(keys, self.ts), charge=self.charge, soc_ref=self.soc)
+            for road in tables.cycle_roads:
+                self._note(tables.road_table(road))
+            forecast.in_phase = True   # its time 0 is the trip's start: stretches are predicted over their time
+            return forecast
+        curves = {road: tables.road_table(road) for road in road_profiles(profile, self.segments, cfg.road_forecast)}
+        for table in curves.values():
+            self._note(table)
+        return RoadForecast(curves, self.segments, charge=self.charge, soc_ref=self.soc)
+
+    def __call__(self, profile: str, required: bool = False):
+        return self.forecast(profile, required)
+
+
 def _driven_roads(driven: Cycle, steps: int, ts: float, shift: int) -> list[str]:
     """The road category of each control step of the driven cycle, started ``shift`` steps in."""
     return list(np.roll(driven.road_at(np.arange(steps) * ts + driven.time_s[0]), -shift))
@@ -391,6 +482,11 @@ class _TripLoop:
         self.profile = str(cfg.cycle)
         self.style = StyleEstimator(window_s=csec.style_window_s, road=self.est_road[0])
         self.segments = _road_segments(cfg, self.driven_road, self.ts)
+        tables = None
+        if cfg.xi_table:
+            tables = _Tables(self.model, cfg, self.plant, self.factory, self.setup.notes, self.segments,
+                             len(self.ref), self.ts)
+            self.curves_used = tables.used
         if cfg.beta2 is None:
             # the loop's energy counted at the curves' battery losses (energy_account.py)
             ocv = self.plant.battery.ocv_table
@@ -398,12 +494,21 @@ class _TripLoop:
             settings = SupervisorSettings(profile=self.profile, required_m=self.required_m, initial_soc=cfg.initial_soc,
                                           sample_time_s=self.ts, road_forecast=cfg.road_forecast,
                                           road_category=cfg.road_category, calibrate_curve=cfg.calibrate_curve,
-                                          energy_account=cfg.energy_account)
+                                          energy_account=cfg.energy_account, xi_table=cfg.xi_table)
             self.outer = EnergySupervisor(settings, style=self.style, driven_road=self.driven_road, segments=self.segments,
                                           curve_source=self.curves, controller=csec, account=account,
-                                          remaining_energy_ws=self.plant.remaining_energy_ws, soc_min=self.plant.soc_min)
+                                          remaining_energy_ws=self.plant.remaining_energy_ws, soc_min=self.plant.soc_min,
+                                          forecast_source=tables)
         else:
-            curve = self.curves(self.profile, grid=(float(cfg.beta2),), required=False) if cfg.estimate_autonomy else None
+            curve = None
+            if cfg.estimate_autonomy and tables is not None:
+                fc = tables.forecast(self.profile, grid=(float(cfg.beta2),))
+                if fc is not None:   # the expected autonomy: the usable energy spent down the road ahead
+                    usable = self.plant.usable_energy_ws
+                    curve = XiCurve(fc.beta2, usable / fc.distance_on(0.0, usable, soc=cfg.initial_soc),
+                                    profile=self.profile)
+            elif cfg.estimate_autonomy:
+                curve = self.curves(self.profile, grid=(float(cfg.beta2),), required=False)
             self.outer = FixedBeta2(cfg.beta2, curve, self.plant.remaining_energy_ws)
 
 

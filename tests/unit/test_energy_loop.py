@@ -162,3 +162,27 @@ def test_period_refines_near_the_end_of_the_trip():
         d = speed * t
         fixed.make_step(float(t), 50.0 * d, d, 50.0 * (total_m - d), total_m - d)
     assert [h["time_s"] for h in fixed.history] == [0.0, 1000.0, 2000.0, 3000.0]
+
+
+def test_a_trip_shorter_than_one_period_is_updated_from_its_start():
+    """The first update knows no driven speed: the curve's speed at the chosen beta2 sets the time
+    left, so an 850 s trip gets its next update after a third of it, not after 1000 s."""
+    speeds = np.array([20.0, 18.0, 16.0, 15.0, 12.0])
+    c = XiCurve(BETA2, XI, speed_mps=speeds)
+    loop = EnergyLoop(c, period_s=1000.0, min_period_s=100.0)
+    total_m = 17_000.0
+    for t in range(0, 900):
+        d = min(20.0 * t, total_m)
+        loop.make_step(float(t), 80.0 * d, d, 80.0 * (total_m - d), total_m - d)
+    times = [h["time_s"] for h in loop.history]
+    assert times[0] == 0.0 and loop.history[0]["beta2"] == 0.0
+    assert times[1] == pytest.approx(np.ceil(850.0 / 3.0), abs=1.0)        # 17 km at 20 m/s: 850 s left
+    assert len(times) >= 5 and np.diff(times).min() >= 100.0 - 1.0
+    # a long trip keeps the thesis's period until its last three
+    long = EnergyLoop(c, period_s=1000.0, min_period_s=100.0)
+    for t in range(0, 5001, 10):
+        d = 20.0 * t
+        long.make_step(float(t), 80.0 * d, d, 80.0 * (400_000.0 - d), 400_000.0 - d)
+    assert [h["time_s"] for h in long.history] == [0.0, 1000.0, 2000.0, 3000.0, 4000.0, 5000.0]
+    with pytest.raises(InputError, match="updates ahead"):
+        EnergyLoop(c, updates_ahead=0.5)

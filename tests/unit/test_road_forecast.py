@@ -93,3 +93,77 @@ def test_grids_are_intersected():
 def test_bad_forecasts_are_refused(make, message):
     with pytest.raises(InputError, match=message):
         make()
+
+
+# -- the SoC walk and the pieces (SoC tables, ecobench/sim/xi_table.py) -----------------------------
+
+from scipy.integrate import quad  # noqa: E402
+
+from ecobench.control.energy_account import PackCharge  # noqa: E402
+from ecobench.control.road_forecast import XiSocTable  # noqa: E402
+
+OCV_SOC, OCV_V = [0.0, 0.5, 1.0], [60.0, 72.0, 84.0]
+
+
+def soc_table(xi_full=40.0, xi_empty=60.0, speed=10.0) -> XiSocTable:
+    """xi linear in SoC from ``xi_empty`` at 0 to ``xi_full`` at 1 (two beta2 values, the second 20 % cheaper)."""
+    socs = np.array([0.0, 1.0])
+    xi = np.array([[xi_empty, xi_full], [0.8 * xi_empty, 0.8 * xi_full]])
+    return XiSocTable(np.array([0.0, 2.0]), socs, xi * speed, np.full((2, 2), speed))
+
+
+def test_the_walk_follows_the_soc_down_as_the_energy_is_spent():
+    """Known truth: the distance the usable energy covers is integral 3600 Q OCV(s) / xi(s) ds."""
+    charge = PackCharge(OCV_SOC, OCV_V, capacity_ah=45.0)
+    fc = RoadForecast({"rural": soc_table()}, [("rural", 100.0)], charge=charge)
+    ocv = lambda s: np.interp(s, OCV_SOC, OCV_V)  # noqa: E731
+    for soc0 in (1.0, 0.4):
+        usable = charge.energy_ws(soc0, 0.0)
+        for j, k in enumerate((1.0, 0.8)):
+            truth, _ = quad(lambda s: 3600 * 45.0 * ocv(s) / (k * (60.0 - 20.0 * s)), 0.0, soc0, points=[0.5])
+            assert fc.distance_on(0.0, usable, soc=soc0)[j] == pytest.approx(truth, rel=1e-4)
+    # without the SoC (or the charge) the table is read at one SoC: the middle of its range
+    flat = fc.distance_on(0.0, charge.energy_ws(1.0, 0.0))
+    assert flat[0] == pytest.approx(charge.energy_ws(1.0, 0.0) / 50.0)
+
+
+def test_the_curve_ahead_and_the_distance_on_agree():
+    charge = PackCharge(OCV_SOC, OCV_V, capacity_ah=2.0)
+    fc = RoadForecast({"rural": soc_table()}, [("rural", 100.0)], charge=charge)
+    usable = charge.energy_ws(0.6, 0.0)
+    d = fc.distance_on(30.0, usable, soc=0.6)
+    curve = fc.curve_ahead(30.0, float(d[0]), soc=0.6)
+    assert curve.xi_at(0.0) * d[0] == pytest.approx(usable, rel=1e-9)
+    # a longer trip from the same SoC reaches lower SoC, where each metre costs more
+    assert fc.curve_ahead(30.0, 0.5 * d[0], soc=0.6).xi_at(0.0) < curve.xi_at(0.0)
+
+
+def test_pieces_forecast_the_part_of_the_cycle_driven():
+    """A cheap first piece and a dear second one: a trip that ends inside the first costs its xi."""
+    cheap, dear = soc_table(20.0, 20.0), soc_table(60.0, 60.0)
+    fc = RoadForecast({"rural@0": cheap, "rural@1": dear}, [("rural@0", 50.0), ("rural@1", 50.0)])
+    assert fc.roads == ["rural"]
+    assert fc.curve_ahead(0.0, 400.0).xi_at(0.0) == pytest.approx(20.0)             # 40 s of the first piece
+    assert fc.curve_ahead(0.0, 1000.0).xi_at(0.0) == pytest.approx(40.0)            # one pass: the average
+    assert fc.curves["rural"].xi_at(0.0) == pytest.approx(40.0)                      # the road's table
+    assert fc.curve_ahead(0.0, 400.0, {"rural": 1.5}).xi_at(0.0) == pytest.approx(30.0)  # a road's factor
+    # energy over cycle time: 30 s of the first piece and 20 s of the second, at 10 m/s
+    assert fc.energy_over(20.0, 70.0, 0.0) == pytest.approx(30 * 10 * 20.0 + 20 * 10 * 60.0)
+    assert fc.energy_over(20.0, 270.0, 0.0) == pytest.approx(2 * 1000 * 40.0 + 30 * 10 * 20.0 + 20 * 10 * 60.0)
+
+
+def test_a_piece_may_stand_still_or_regenerate():
+    stop = XiSocTable(np.array([0.0]), np.array([0.0]), np.array([[-50.0]]), np.array([[0.0]]))
+    go = XiSocTable(np.array([0.0]), np.array([0.0]), np.array([[500.0]]), np.array([[10.0]]))
+    fc = RoadForecast({"urban@0": go, "urban@1": stop}, [("urban@0", 10.0), ("urban@1", 10.0)])
+    # 100 m cost 5000 Ws, then 10 s standing still give 500 Ws back: a pass is 4500 Ws for 100 m;
+    # 1000 m end in the tenth pass's first piece, after nine stops
+    assert fc.curve_ahead(0.0, 1000.0).xi_at(0.0) == pytest.approx((10 * 5000.0 - 9 * 500.0) / 1000.0)
+    # 9000 Ws: one pass (4500 Ws), then 4500 Ws buy 90 m of the next
+    assert fc.distance_on(0.0, 9000.0)[0] == pytest.approx(190.0)
+    # the last metres in a braking piece need nothing: the curve stays positive (any beta2 meets it)
+    brake = XiSocTable(np.array([0.0]), np.array([0.0]), np.array([[-500.0]]), np.array([[5.0]]))
+    fc = RoadForecast({"urban@0": go, "urban@1": brake}, [("urban@0", 10.0), ("urban@1", 10.0)])
+    assert fc.curve_ahead(12.0, 5.0).xi_at(0.0) == pytest.approx(1e-3)
+    with pytest.raises(InputError, match="speed must be finite"):
+        XiSocTable(np.array([0.0]), np.array([0.0]), np.array([[1.0]]), np.array([[-1.0]]))

@@ -1,0 +1,348 @@
+"""The energy loop's xi estimate over beta2 x SoC x piece of the cycle (docs/method.md "The closed loop").
+
+The thesis estimates the energy coefficient xi(beta2) by open-loop runs of the estimated profile
+and the autonomy as usable energy / xi (§4.5.2). One open-loop pass at one SoC is not the trip's
+xi when the pack's behaviour changes over the trip's SoC range, and on the Forest-Litio pack it
+does: for the same power at the terminals the current goes as 1 / OCV and the losses as 1 / OCV^2,
+and near the pack's power and current limit the bike cannot hold the cycle's speed. Noise-free
+HWFET at beta2 = 0 costs 173 Ws/m at 100 % SoC, 198 at 20 % and 210 at 1 % (the pack's losses
+30-40 % of the energy drawn). A pass started at a low SoC also runs out before the pass ends, and
+its xi is then that of the cycle's first part only (from 10 % SoC HWFET's pass stops after 354 of
+765 s, whose xi is 21 % below the whole cycle's).
+
+Here the estimate is a table. Each point is a noise-free open-loop pass of the whole (capped)
+cycle at a *held* SoC: the pack's capacity multiplied by :data:`HOLD_CAPACITY_FACTOR`, so the OCV,
+the losses and the power limit are those of that SoC all pass long. The SoC points are the OCV
+table's knots (the OCV is linear between them) from just above ``soc_min`` up to the trip's
+start. Each pass is cut into pieces of at most :data:`PIECE_S` seconds within each road part,
+and each piece keeps its energy and distance: the road forecast walks the pieces ahead with the
+SoC falling (:class:`ecobench.control.road_forecast.RoadForecast`), so a trip of a fraction of a
+pass is forecast on the part of the cycle it drives. The road categories' tables are the sums of
+their pieces.
+
+The trip's disturbances (docs/method.md §8) are carried as today's curves carry them
+(:func:`ecobench.sim.xi_curves.xi_curve` with noise: noisy passes anchored at the noise-free
+beta2_min), at one held SoC: each road's xi and speed are scaled at every SoC by the noisy / noise-free
+ratio of its curve at that beta2.
+
+Passes are cached as the curves are (memory and ``$ECOBENCH_CACHE_DIR``/``xi``), keyed by the
+parameter set, the cycle's speed trace, beta2, SoC, substep and the code's fingerprint.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ecobench.control.road_forecast import XiSocTable, road_of
+from ecobench.cache import source_fingerprint
+from ecobench.data.cycles import Cycle, capped_profile, load_profile, split_profile
+from ecobench.errors import InputError
+from ecobench.params.schema import ParameterSet, controller_section, speed_limit_mps
+from ecobench.sim.open_loop import open_loop_run, reference_period
+from ecobench.sim.xi_curves import MIN_COVERAGE, cache_dir, params_hash, xi_curve
+
+#: capacity multiplier that holds the SoC over a pass (a 765 s HWFET pass moves it by ~2e-7)
+HOLD_CAPACITY_FACTOR = 1e6
+#: longest piece (s) of a road part: the forecast's resolution within the cycle
+PIECE_S = 50.0
+#: lowest SoC point above ``soc_min`` (the plant starts above it)
+SOC_FLOOR_STEP = 0.01
+#: largest OCV change (V) between two SoC points of the table
+MAX_OCV_STEP_V = 2.0
+#: beta2 grid of the table as fractions of [beta2_min, beta2_max]: xi(beta2) is convex, and linear
+#: interpolation on the curves' five points (xi_curves.GRID_FRACTIONS) was up to 4.5 % high between
+#: them (noise-free HWFET at 60 % SoC, beta2 = 4); on these nine, within 1 % (docs/method.md)
+GRID_FRACTIONS = (0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.7, 1.0)
+
+_PASSES: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def table_grid(params: ParameterSet) -> tuple[float, ...]:
+    """The table's beta2 grid: :data:`GRID_FRACTIONS` of ``[beta2_min, beta2_max]``.
+
+    >>> from ecobench.params.presets import load_preset
+    >>> table_grid(load_preset("forest-litio"))
+    (0.0, 0.25, 0.5, 1.0, 1.5, 2.0, 2.5, 3.5, 5.0)
+    """
+    c = controller_section(params)
+    return tuple(sorted({round(c.beta2_min + f * (c.beta2_max - c.beta2_min), 6) for f in GRID_FRACTIONS}))
+
+
+def held_soc_params(params: ParameterSet) -> ParameterSet:
+    """``params`` with a pack so large that a pass does not move its SoC."""
+    battery = params.battery.model_copy(update={"capacity_ah": params.battery.capacity_ah * HOLD_CAPACITY_FACTOR})
+    return params.model_copy(update={"battery": battery})
+
+
+def soc_points(params: ParameterSet, soc_high: float) -> tuple[float, ...]:
+    """SoC points of the table: ``soc_min + SOC_FLOOR_STEP`` and the OCV table's knots above it, each
+    interval cut so the OCV moves by at most :data:`MAX_OCV_STEP_V` between points, up to the first
+    point at or above ``soc_high``.
+
+    Near empty the pack's power limit makes xi bend between the knots (noise-free HWFET at 7.4 %
+    SoC: a piece's energy 1.3 % below the straight line between 5 % and 10 %), so the points are
+    denser where the OCV falls fastest.
+
+    >>> from ecobench.params.presets import load_preset
+    >>> soc_points(load_preset("forest-litio"), 0.3)
+    (0.01, 0.0167, 0.0333, 0.05, 0.075, 0.1, 0.2, 0.3)
+    """
+    b = params.battery
+    xs, vs = [float(x) for x in b.ocv_table.soc], [float(v) for v in b.ocv_table.volts]
+    floor = round(b.soc_min + SOC_FLOOR_STEP, 9)
+    points = {floor, 1.0}
+    for (x0, v0), (x1, v1) in zip(zip(xs, vs), zip(xs[1:], vs[1:])):
+        n = max(1, int(np.ceil(abs(v1 - v0) / MAX_OCV_STEP_V - 1e-9)))
+        points |= {round(x0 + (x1 - x0) * k / n, 4) for k in range(1, n + 1)}
+    knots = sorted(x for x in points if floor <= x <= 1.0)
+    top = next((k for k in knots if k >= soc_high - 1e-9), knots[-1])
+    return tuple(k for k in knots if k <= top)
+
+
+@dataclass(frozen=True)
+class Piece:
+    """A stretch of the cycle: its key (``"rural@3"``), road category and control steps ``[start, end)``."""
+
+    key: str
+    road: str
+    start: int
+    end: int
+
+
+def cycle_pieces(cycle: Cycle, sample_time_s: float, piece_s: float = PIECE_S) -> list[Piece]:
+    """The cycle's road parts, in time order, cut into near-equal pieces of at most ``piece_s``.
+
+    >>> from ecobench.data.cycles import load_cycle
+    >>> [(p.key, p.end - p.start) for p in cycle_pieces(load_cycle("nedc"), 1.0, 400.0)]
+    [('urban@0', 390), ('urban@1', 390), ('rural@2', 399)]
+    """
+    steps = len(reference_period(cycle, sample_time_s))
+    roads = list(cycle.road_at(np.arange(steps) * sample_time_s + cycle.time_s[0]))
+    pieces: list[Piece] = []
+    start = 0
+    for k in range(1, steps + 1):
+        if k < steps and roads[k] == roads[start]:
+            continue
+        n = max(1, int(np.ceil((k - start) * sample_time_s / piece_s - 1e-9)))
+        edges = np.round(np.linspace(start, k, n + 1)).astype(int)
+        for a, b in zip(edges, edges[1:]):
+            pieces.append(Piece(f"{roads[start]}@{len(pieces)}", str(roads[start]), int(a), int(b)))
+        start = k
+    return pieces
+
+
+class CycleTables:
+    """The tables of one cycle: per piece and per road category (see the module docstring).
+
+    Made by :func:`cycle_tables`; a road's noise ratio is computed when a table of that road is
+    first asked for (the noisy passes are the costly part).
+    """
+
+    def __init__(self, cycle: str, pieces: list[Piece], sample_time_s: float, grid: tuple, socs: tuple,
+                 distance_m: np.ndarray, energy_ws: np.ndarray, noise_ratio: Callable | None) -> None:
+        self.cycle, self.pieces, self.sample_time_s = cycle, pieces, float(sample_time_s)
+        self.grid, self.socs = tuple(grid), tuple(socs)
+        self._m, self._ws = distance_m, energy_ws          # (piece, beta2, soc)
+        self._dur = np.array([(p.end - p.start) * self.sample_time_s for p in pieces])
+        self._noise_ratio = noise_ratio
+        self._ratios: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._road_tables: dict[str, XiSocTable] = {}
+        self._piece_tables: dict[str, XiSocTable] | None = None
+        self.cycle_roads = sorted({p.road for p in pieces})
+
+    def step_keys(self) -> list[str]:
+        """The piece key of every control step of one pass."""
+        return [p.key for p in self.pieces for _ in range(p.end - p.start)]
+
+    def _group(self, road: str) -> str:
+        """The cycle's road whose pieces stand for ``road`` (``"all"``: every piece)."""
+        if road in self.cycle_roads and len(self.cycle_roads) > 1:
+            return road
+        return self.cycle_roads[0] if len(self.cycle_roads) == 1 else "all"
+
+    def _ratio(self, group: str) -> tuple[np.ndarray, np.ndarray]:
+        """(xi, speed) noisy / noise-free ratios of a group over the grid (1 without noise)."""
+        if group not in self._ratios:
+            ones = np.ones(len(self.grid))
+            profile = self.cycle if group == "all" or len(self.cycle_roads) == 1 else f"{self.cycle}:{group}"
+            self._ratios[group] = self._noise_ratio(profile) if self._noise_ratio is not None else (ones, ones)
+        return self._ratios[group]
+
+    def _table(self, idx: list[int], group: str, profile: str) -> XiSocTable:
+        r_xi, r_v = self._ratio(group)
+        total_s = self._dur[idx].sum()
+        # xi scaled by the noise ratio and speed by its own: the power goes as their product
+        return XiSocTable(self.grid, self.socs, self._ws[idx].sum(axis=0) / total_s * (r_xi * r_v)[:, None],
+                          self._m[idx].sum(axis=0) / total_s * r_v[:, None], profile=profile)
+
+    def road_table(self, road: str) -> XiSocTable:
+        """The table of a road category (``"all"``: the whole cycle); a road the cycle lacks takes
+        the whole cycle's."""
+        group = self._group(road)
+        if group not in self._road_tables:
+            idx = [k for k, p in enumerate(self.pieces) if group == "all" or p.road == group]
+            self._road_tables[group] = self._table(idx, group, self.cycle if group == "all" or len(self.cycle_roads) == 1
+                                                   else f"{self.cycle}:{group}")
+        return self._road_tables[group]
+
+    @property
+    def tables(self) -> dict[str, XiSocTable]:
+        """Piece key -> table."""
+        if self._piece_tables is None:
+            self._piece_tables = {p.key: self._table([k], self._group(p.road), f"{self.cycle}:{p.key}")
+                                  for k, p in enumerate(self.pieces)}
+        return self._piece_tables
+
+
+def cycle_tables(params: ParameterSet, profile: str, grid: Sequence[float], socs: Sequence[float], *,
+                 substep_s: float = 0.1, controller_factory: Callable | None = None, noise: bool = True,
+                 noise_soc: float = 0.5, sample_time_s: float | None = None,
+                 noise_grid: Sequence[float] | None = None) -> CycleTables:
+    """xi and speed of ``profile``'s cycle over ``grid`` x ``socs``, per piece and per road category.
+
+    Parameters
+    ----------
+    params
+        The parameter set the estimate believes (plant and controller).
+    profile
+        A profile name (``"wltc-class-1"``, ``"wltc-class-1:urban"``: the tables are of the whole
+        cycle of the name) or a CSV.
+    grid, socs
+        beta2 values and held SoC points.
+    noise
+        Carry the trip's disturbances: each road's table scaled by the noisy / noise-free ratio of
+        :func:`ecobench.sim.xi_curves.xi_curve` at ``noise_soc`` (held).
+    sample_time_s
+        The controller's step (default: ``[controller] sample_time_s``).
+    noise_grid
+        beta2 values of the noise ratio's curves (default: ``grid``), interpolated onto ``grid``.
+    """
+    name, _ = split_profile(str(profile))
+    cycle, _ = capped_profile(load_profile(name), speed_limit_mps(params))
+    ts = float(sample_time_s or controller_section(params).sample_time_s)
+    pieces = cycle_pieces(cycle, ts)
+    grid = tuple(float(b) for b in grid)
+    socs = tuple(float(s) for s in socs)
+    held = held_soc_params(params)
+    nb, ns, npc = len(grid), len(socs), len(pieces)
+    m = np.zeros((npc, nb, ns))
+    ws = np.zeros((npc, nb, ns))
+    for j, b in enumerate(grid):
+        for i, soc in enumerate(socs):
+            m[:, j, i], ws[:, j, i] = _piece_sums(held, cycle, b, soc, pieces, substep_s, controller_factory)
+    # the grid ends before the first beta2 at which the controller stops following the profile
+    # (as :func:`ecobench.sim.xi_curves.xi_curve` ends it): its passes say nothing of a trip
+    coverage = m[:, :, -1].sum(axis=0) / max(cycle.distance_m, 1e-9)
+    keep = int(np.argmax(coverage < MIN_COVERAGE)) if (coverage < MIN_COVERAGE).any() else nb
+    if keep == 0:
+        raise InputError(f"the controller does not follow the profile '{name}' in open loop even at beta2 = "
+                         f"{grid[0]:g} (covers {coverage[0]:.0%} of its distance); no xi(beta2) table")
+    grid, m, ws, nb = grid[:keep], m[:, :keep], ws[:, :keep], keep
+    ratio = None
+    if noise:
+        kw = dict(initial_soc=noise_soc, substep_s=substep_s, controller_factory=controller_factory)
+
+        def ratio(road_profile: str) -> tuple[np.ndarray, np.ndarray]:
+            # on the curves' own (coarser) grid: the ratio is smooth in beta2, the noisy passes costly
+            coarse = tuple(noise_grid) if noise_grid is not None else grid
+            key = _key(held, cycle, controller_factory, "noise", road_profile, coarse, grid, noise_soc, float(substep_s))
+            if key is not None and key in _PASSES:
+                return _PASSES[key]
+            value = _ratio(road_profile, coarse)
+            if key is not None:
+                _PASSES[key] = value
+            return value
+
+        def _ratio(road_profile: str, coarse: tuple) -> tuple[np.ndarray, np.ndarray]:
+            noisy = xi_curve(held, road_profile, coarse, noise=True, **kw)
+            clean = xi_curve(held, road_profile, coarse, noise=False, **kw)
+            k = min(len(noisy.beta2), len(clean.beta2))
+            # beyond the curves' grid (the controller stops following the profile) the last ratio holds
+            return (np.interp(grid, noisy.beta2[:k], noisy.xi_ws_per_m[:k] / clean.xi_ws_per_m[:k]),
+                    np.interp(grid, noisy.beta2[:k], noisy.speed_mps[:k] / clean.speed_mps[:k]))
+    return CycleTables(name, pieces, ts, grid, socs, m, ws, ratio)
+
+
+def _piece_sums(held: ParameterSet, cycle: Cycle, beta2: float, soc: float, pieces: list[Piece],
+                substep_s: float, factory: Callable | None) -> tuple[np.ndarray, np.ndarray]:
+    """Distance and energy of each piece of one noise-free pass at a held SoC (cached).
+
+    A caller's controller (``factory``) is cached in memory only, and only when it is a class
+    (named by its module and qualified name): a function could make anything.
+    """
+    key = _key(held, cycle, factory, float(beta2), round(float(soc), 9), float(substep_s),
+               tuple((p.start, p.end) for p in pieces))
+    if key is not None and key in _PASSES:
+        return _PASSES[key]
+    path = _disk_path(key) if factory is None else None
+    got = _read(path, len(pieces))
+    if got is not None:
+        _PASSES[key] = got
+        return got
+    run = open_loop_run(held, cycle, beta2, initial_soc=soc, substep_s=substep_s,
+                                controller_factory=factory, record=True)
+    d, e = (np.concatenate([[0.0], x]) for x in run.trace)
+    ends = np.array([p.end for p in pieces])
+    starts = np.array([p.start for p in pieces])
+    out = (d[ends] - d[starts], e[ends] - e[starts])
+    if key is not None:
+        _PASSES[key] = out
+        _write(path, key, out)
+    return out
+
+
+def _key(params: ParameterSet, cycle: Cycle, factory: Callable | None, *rest) -> tuple | None:
+    """Memory-cache key of a pass or a noise ratio (``None``: not cached, a non-class factory)."""
+    if factory is not None and not isinstance(factory, type):
+        return None
+    who = None if factory is None else f"{factory.__module__}.{factory.__qualname__}"
+    trace = hashlib.sha256(np.ascontiguousarray(cycle.speed_mps).tobytes()
+                           + np.ascontiguousarray(cycle.time_s).tobytes()).hexdigest()
+    return (params_hash(params), cycle.name, trace, who, *rest)
+
+
+def _disk_path(key: tuple) -> Path | None:
+    folder = cache_dir()
+    if folder is None:
+        return None
+    own = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
+    digest = hashlib.sha256(repr((key, source_fingerprint(), own)).encode()).hexdigest()[:32]
+    return folder / f"pass-{digest}.json"
+
+
+def _read(path: Path | None, n: int) -> tuple[np.ndarray, np.ndarray] | None:
+    if path is None or not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        m, ws = np.array(data["distance_m"], dtype=float), np.array(data["energy_ws"], dtype=float)
+        return (m, ws) if m.shape == ws.shape == (n,) else None
+    except (OSError, ValueError, KeyError, TypeError):
+        return None   # a damaged cache file is recomputed (and rewritten)
+
+
+def _write(path: Path | None, key: tuple, value: tuple[np.ndarray, np.ndarray]) -> None:
+    if path is None:
+        return
+    from ecobench.data.files import atomic_write_text
+
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(path, json.dumps({"key": repr(key), "distance_m": [float(x) for x in value[0]],
+                                            "energy_ws": [float(x) for x in value[1]]}))
+    except OSError:
+        pass      # a read-only cache folder: the cache is an optimisation, never a failure
+
+
+def clear_cache() -> None:
+    """Forget the passes cached in memory (the disk cache is left alone)."""
+    _PASSES.clear()
+
+
+__all__ = ["CycleTables", "Piece", "cycle_pieces", "cycle_tables", "held_soc_params", "soc_points", "table_grid"]
