@@ -178,6 +178,15 @@ class EnergySupervisor:
         """The SoC the forecast walks from (``None``: it reads its tables at one SoC)."""
         return soc if self.settings.xi_table else None
 
+    def _temps_ahead(self, temps: tuple[float, float] | None) -> tuple[float, float] | None:
+        """The (battery, inverter) temperatures the forecast walks from (``None``: not followed)."""
+        return temps if self.settings.xi_table else None
+
+    @staticmethod
+    def _temps_of(s) -> tuple[float, float]:
+        t = s.temperatures_c
+        return float(t["battery"]), float(t["inverter"])
+
     def observe_window(self, estimate) -> None:
         """A style window's estimate: its profile counts at the next update."""
         self.window_profiles.append(estimate.profile or self.profile)
@@ -214,6 +223,7 @@ class EnergySupervisor:
         t_prev, d_prev, e_prev, soc_prev, loss_prev = self._last_step
         loss = s.energy_by_component_ws["battery"]
         self._last_step = (s.time_s, s.distance_m, s.energy_drawn_ws, s.soc, loss)
+        temps = self._temps_of(s)
         if s.time_s <= 0:
             return
         drawn = s.energy_drawn_ws - e_prev
@@ -228,11 +238,13 @@ class EnergySupervisor:
             self._open_road = road
         # one chunk per beta2 and update: a beta2 met again later in the stretch is another time span
         key = (self.loop.beta2, len(self.loop.history))
-        chunk = self._open_chunks.setdefault(key, [0.0, 0.0, 0.0, t_prev, s.time_s])
+        chunk = self._open_chunks.setdefault(key, [0.0, 0.0, 0.0, t_prev, s.time_s, 0.0, 0.0])
         chunk[0] += step_m
         chunk[1] += drawn_ref
         chunk[2] += step_m * 0.5 * (soc_prev + s.soc)
         chunk[4] = s.time_s
+        chunk[5] += step_m * temps[0]
+        chunk[6] += step_m * temps[1]
 
     def _outer_update(self, s) -> None:
         """At an energy-loop update: road fallback check, profile of the recent windows, calibration,
@@ -244,7 +256,8 @@ class EnergySupervisor:
             xi_period = sum(self.period_road_ws.values()) / (s.distance_m - d0)
             road = self.settings.road_category or self._road_now(s.time_s)
             soc_period = self._soc_ahead(0.5 * (self.last_update_soc + s.soc))
-            xi_open_loop = (sum(self.forecast.energy_ws(self.period_road_m, beta2_used, soc_period).values())
+            temps_period = self._temps_ahead(self._temps_of(s))
+            xi_open_loop = (sum(self.forecast.energy_ws(self.period_road_m, beta2_used, soc_period, temps_period).values())
                             / (s.distance_m - d0))
             if not self.style.road_fallback and self.style.apply_road_fallback(xi_open_loop, xi_period, road):
                 self.window_profiles.append(self.style.profile)
@@ -258,7 +271,7 @@ class EnergySupervisor:
                                       "xi_period_ws_per_m": xi_period, "factor": dict(self.factor)})
         remaining_m = max(self.required_m - s.distance_m, 0.0)
         self.curve = self.forecast.curve_ahead(s.time_s, remaining_m, self.factor, profile=self.profile,
-                                               soc=self._soc_ahead(s.soc))
+                                               soc=self._soc_ahead(s.soc), temps_c=self._temps_ahead(self._temps_of(s)))
         self.loop.set_curve(self.curve)
         self.window_profiles = []
         self.period_road_m, self.period_road_ws = {}, {}
@@ -299,9 +312,10 @@ class EnergySupervisor:
 
     def _close_stretch(self) -> None:
         """The open road stretch is finished: hand it to the calibration."""
-        for (beta2, _), (m, ws, soc_m, t0, t1) in self._open_chunks.items():
+        for (beta2, _), (m, ws, soc_m, t0, t1, tb_m, ti_m) in self._open_chunks.items():
             soc = soc_m / m if m > 0 else self._last_step[3]
-            self.stretches.append((beta2, {self._open_road: m}, {self._open_road: ws}, soc, (t0, t1)))
+            temps = (tb_m / m, ti_m / m) if m > 0 else None
+            self.stretches.append((beta2, {self._open_road: m}, {self._open_road: ws}, soc, (t0, t1), temps))
         self._open_chunks = {}
 
     def _period_energy(self, forecast) -> tuple[Counter, Counter]:
@@ -309,11 +323,12 @@ class EnergySupervisor:
         predict at each stretch's beta2, and energy measured."""
         predicted: Counter = Counter()
         measured: Counter = Counter()
-        for beta2, road_m, road_ws, soc, (t0, t1) in self.stretches:
+        for beta2, road_m, road_ws, soc, (t0, t1), temps in self.stretches:
+            temps = self._temps_ahead(temps)
             if getattr(forecast, "in_phase", False):   # pieces of the driven cycle: over the stretch's cycle time
-                predicted.update({r: forecast.energy_over(t0, t1, beta2, soc) for r in road_m})
+                predicted.update({r: forecast.energy_over(t0, t1, beta2, soc, temps) for r in road_m})
             else:
-                predicted.update(forecast.energy_ws(road_m, beta2, self._soc_ahead(soc)))
+                predicted.update(forecast.energy_ws(road_m, beta2, self._soc_ahead(soc), temps))
             measured.update(road_ws)
         return predicted, measured
 
@@ -334,7 +349,7 @@ class EnergySupervisor:
         predicted, measured = self._period_energy(self.forecast)
         if self.settings.xi_table and CALIBRATION_PRIOR_S > 0:
             seconds: Counter = Counter()
-            for _, road_m, _, _, (t0, t1) in self.stretches:
+            for _, road_m, _, _, (t0, t1), _ in self.stretches:
                 seconds.update(dict.fromkeys(road_m, t1 - t0))
             prior = {r: predicted[r] * CALIBRATION_PRIOR_S / seconds[r] for r in predicted if seconds[r] > 0}
             predicted = Counter({r: predicted[r] + prior.get(r, 0.0) for r in predicted})

@@ -39,7 +39,7 @@ whole cycle at 10 % SoC). A piece key's road category is the text before ``@``.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -90,6 +90,11 @@ class XiSocTable:
     power_w: np.ndarray
     speed_mps: np.ndarray
     profile: str = ""
+    #: optional, shape ``(corners, 4, len(beta2), len(soc))``: at each temperature corner
+    #: (:class:`PackHeat`: the battery's temperatures at the base inverter temperature, then the
+    #: inverter hot at the base battery temperature), the power, speed, battery loss (W) and
+    #: inverter loss (W); ``power_w`` and ``speed_mps`` are then the first corner's
+    heat: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         b = np.asarray(self.beta2, dtype=float).ravel()
@@ -102,6 +107,12 @@ class XiSocTable:
             raise InputError(f"xi SoC table '{self.profile}': power and speed must be finite, speed >= 0")
         for name, value in (("beta2", b), ("soc", soc), ("power_w", p), ("speed_mps", v)):
             object.__setattr__(self, name, value)
+        if self.heat is not None:
+            h = np.asarray(self.heat, dtype=float)
+            if h.ndim != 4 or h.shape[0] < 2 or h.shape[1:] != (4, b.size, soc.size) or not np.isfinite(h).all():
+                raise InputError(f"xi SoC table '{self.profile}': heat must be finite, of shape "
+                                 f"(corners >= 2, 4, {b.size}, {soc.size})")
+            object.__setattr__(self, "heat", h)
 
     @classmethod
     def from_curve(cls, curve: XiCurve) -> XiSocTable:
@@ -114,6 +125,86 @@ class XiSocTable:
         p = np.array([np.interp(soc, self.soc, row) for row in self.power_w])
         v = np.array([np.interp(soc, self.soc, row) for row in self.speed_mps])
         return XiCurve(self.beta2, p / v, profile=self.profile, speed_mps=v)
+
+
+@dataclass(frozen=True)
+class PackHeat:
+    """The battery's and inverter's thermal networks as the walk follows them (thesis §3.3).
+
+    The pack's resistance falls as it warms and the MOSFETs' rises (Table 3.4), so a piece's
+    energy depends on the temperatures the trip has reached there (noise-free HWFET held at 20 %
+    SoC, beta2 = 0: -9.9 % with the cells at 45 C instead of 25 C, +1.2 % with the inverter at
+    100 C). The tables hold each piece at temperature corners (:attr:`XiSocTable.heat`): the
+    battery at ``battery_corners_c`` (its resistance table's knots; near the pack's power limit a
+    piece's energy is not linear in the resistance), read piecewise linearly in temperature, and
+    the inverter hot, mixed linearly in R_ds_on (``weight_inverter``). The walk steps the Foster
+    networks with the pieces' losses. An empty network holds its component at the start
+    temperature.
+    """
+
+    battery_r_k_per_w: tuple[float, ...]
+    battery_tau_s: tuple[float, ...]
+    inverter_r_k_per_w: tuple[float, ...]
+    inverter_tau_s: tuple[float, ...]
+    ambient_c: tuple[float, float]
+    #: the battery temperatures (C, ascending) of the first corners
+    battery_corners_c: tuple[float, ...]
+    #: inverter temperature (C) -> weight of the inverter-hot corner against the first one
+    weight_inverter: Callable[[float], float]
+
+    def start(self, temps_c: tuple[float, float]) -> tuple:
+        """The walk's thermal state at temperatures ``(battery, inverter)`` (stages at steady split)."""
+        def split(r, t, amb):
+            total = sum(r)
+            return tuple((t - amb) * x / total for x in r) if r else ()
+        tb, ti = (float(t) for t in temps_c)
+        return (split(self.battery_r_k_per_w, tb, self.ambient_c[0]), split(self.inverter_r_k_per_w, ti, self.ambient_c[1]),
+                tb, ti)
+
+    def temperatures(self, state: tuple) -> tuple[float, float]:
+        sb, si, tb, ti = state
+        return (self.ambient_c[0] + sum(sb) if sb else tb, self.ambient_c[1] + sum(si) if si else ti)
+
+    def weights(self, state: tuple) -> tuple[int, float, float]:
+        """(battery corner below, share of the one above, inverter weight) at the state's temperatures."""
+        tb, ti = self.temperatures(state)
+        knots = self.battery_corners_c
+        wi = float(self.weight_inverter(ti))
+        if len(knots) == 1 or tb <= knots[0]:
+            return 0, 0.0, wi
+        if tb >= knots[-1]:
+            return len(knots) - 2, 1.0, wi
+        j = bisect_right(knots, tb) - 1
+        return j, (tb - knots[j]) / (knots[j + 1] - knots[j]), wi
+
+    def step(self, state: tuple, battery_loss_w: float, inverter_loss_w: float, dt_s: float) -> tuple:
+        """The state after ``dt_s`` with the losses held (:meth:`ecobench.models.thermal.ThermalNetwork.step`)."""
+        def adv(stages, r, tau, p):
+            out = []
+            for x, rk, tk in zip(stages, r, tau):
+                a = math.exp(-dt_s / tk)
+                out.append(a * x + rk * (1.0 - a) * p)
+            return tuple(out)
+        sb, si, tb, ti = state
+        return (adv(sb, self.battery_r_k_per_w, self.battery_tau_s, battery_loss_w),
+                adv(si, self.inverter_r_k_per_w, self.inverter_tau_s, inverter_loss_w), tb, ti)
+
+
+#: the weights of the first temperature corner alone
+NO_HEAT = (0, 0.0, 0.0)
+
+
+def _mix(x: float, xs: list[float], corners: list[list[float]], w: tuple[int, float, float]) -> float:
+    """A table row at SoC ``x``, mixed between its temperature corners with weights ``w``
+    (:meth:`PackHeat.weights`)."""
+    j, share, wi = w
+    lo = _interp(x, xs, corners[j])
+    if len(corners) == 1 or w == NO_HEAT:
+        return lo
+    value = lo if share == 0.0 else lo + share * (_interp(x, xs, corners[j + 1]) - lo)
+    if wi != 0.0:
+        value += wi * (_interp(x, xs, corners[-1]) - _interp(x, xs, corners[0]))
+    return value
 
 
 def _interp(x: float, xs: list[float], ys: list[float]) -> float:
@@ -145,10 +236,13 @@ class RoadForecast:
     soc_ref
         SoC at which the tables are read when the walk does not follow the SoC (default: the
         middle of the tables' SoC range).
+    heat
+        The thermal networks; with it, tables that have temperature corners and the ``temps_c``
+        given to the walks, the forecast follows the temperatures too (:class:`PackHeat`).
     """
 
     def __init__(self, curves: Mapping[str, XiCurve | XiSocTable], segments: Sequence[tuple[str, float]], *,
-                 charge: PackCharge | None = None, soc_ref: float | None = None) -> None:
+                 charge: PackCharge | None = None, soc_ref: float | None = None, heat: PackHeat | None = None) -> None:
         missing = sorted({key for key, _ in segments} - set(curves))
         if missing:
             raise InputError(f"road forecast: no xi curve for road categor{'ies' if len(missing) > 1 else 'y'} "
@@ -161,6 +255,7 @@ class RoadForecast:
         self.segments = [(str(r), float(d)) for r, d in segments]
         self.period_s = float(sum(d for _, d in self.segments))
         self.charge = charge
+        self.heat = heat if heat is not None and all(t.heat is not None for t in self.tables.values()) else None
         #: set by a caller whose segments are the driven cycle's own pieces, time 0 the trip's start
         self.in_phase = False
         grids = [c.beta2 for c in self.tables.values()]
@@ -171,10 +266,9 @@ class RoadForecast:
             raise InputError("road forecast: the per-road xi curves share no beta2 value")
         socs = np.unique(np.concatenate([t.soc for t in self.tables.values()]))
         self.soc_ref = float(0.5 * (socs[0] + socs[-1]) if soc_ref is None else soc_ref)
-        # per key and beta2 of the shared grid: (SoC knots, power, speed) as lists for the walk
-        self._rows = {k: [(t.soc.tolist(), [float(np.interp(b, t.beta2, t.power_w[:, i])) for i in range(t.soc.size)],
-                           [float(np.interp(b, t.beta2, t.speed_mps[:, i])) for i in range(t.soc.size)])
-                          for b in self.beta2] for k, t in self.tables.items()}
+        # per key and beta2 of the shared grid: (SoC knots, then power, speed, battery loss and
+        # inverter loss, each a list of temperature corners of lists over SoC) for the walk
+        self._rows = {k: [self._row(t, b) for b in self.beta2] for k, t in self.tables.items()}
         self.roads = sorted({road_of(k) for k, _ in self.segments})
         # the road-level curves at soc_ref (distance-weighted over a road's pieces): what the
         # calibration and the profile guard compare with the energy measured per road category
@@ -184,19 +278,41 @@ class RoadForecast:
                         for _ in range(n)]
 
     # -- reading the tables --------------------------------------------------------------------
-    def _at(self, key: str, j: int, soc: float, factor: Mapping[str, float]) -> tuple[float, float]:
-        """(power scaled by its road's factor, speed) of ``key`` at beta2 index ``j`` and ``soc``."""
-        socs, p, v = self._rows[key][j]
-        return _interp(soc, socs, p) * factor.get(road_of(key), 1.0), _interp(soc, socs, v)
+    def _row(self, t: XiSocTable, b: float) -> tuple:
+        def at_b(q):   # (beta2, soc) -> one list over SoC at beta2 b
+            return [float(np.interp(b, t.beta2, q[:, i])) for i in range(t.soc.size)]
+        if self.heat is None:
+            zero = [0.0] * t.soc.size
+            return t.soc.tolist(), [at_b(t.power_w)], [at_b(t.speed_mps)], [zero], [zero]
+        return (t.soc.tolist(), *([at_b(t.heat[c, q]) for c in range(t.heat.shape[0])] for q in range(4)))
 
-    def _road_curve(self, road: str, soc: float) -> XiCurve:
+    def _at(self, key: str, j: int, soc: float, factor: Mapping[str, float],
+            w: tuple[int, float, float] = NO_HEAT) -> tuple[float, float]:
+        """(power scaled by its road's factor, speed) of ``key`` at beta2 index ``j``, ``soc`` and
+        temperature weights ``w``."""
+        socs, p, v, _, _ = self._rows[key][j]
+        return _mix(soc, socs, p, w) * factor.get(road_of(key), 1.0), _mix(soc, socs, v, w)
+
+    def _losses(self, key: str, j: int, soc: float, factor: Mapping[str, float],
+                w: tuple[int, float, float]) -> tuple[float, float]:
+        """(battery, inverter) loss power of ``key``, scaled as its energy is."""
+        socs, _, _, lb, li = self._rows[key][j]
+        f = factor.get(road_of(key), 1.0)
+        return _mix(soc, socs, lb, w) * f, _mix(soc, socs, li, w) * f
+
+    def _weights(self, temps_c: tuple[float, float] | None) -> tuple[int, float, float]:
+        if temps_c is None or self.heat is None:
+            return NO_HEAT
+        return self.heat.weights(self.heat.start(temps_c))
+
+    def _road_curve(self, road: str, soc: float, w: tuple[int, float, float] = NO_HEAT) -> XiCurve:
         m = np.zeros(self.beta2.size)
         ws = np.zeros(self.beta2.size)
         for key, dur in self.segments:
             if road_of(key) != road:
                 continue
             for j in range(self.beta2.size):
-                p, v = self._at(key, j, soc, {})
+                p, v = self._at(key, j, soc, {}, w)
                 m[j] += dur * v
                 ws[j] += dur * p
         if (m <= 0).any():
@@ -208,16 +324,20 @@ class RoadForecast:
 
     # -- the walk ------------------------------------------------------------------------------
     def _walk(self, j: int, start_s: float, soc: float | None, factor: Mapping[str, float], *,
-              distance_m: float = math.inf, energy_ws: float = math.inf) -> tuple[float, float]:
+              distance_m: float = math.inf, energy_ws: float = math.inf,
+              temps_c: tuple[float, float] | None = None) -> tuple[float, float]:
         """Drive beta2 index ``j`` from ``start_s`` until ``distance_m`` is covered or ``energy_ws``
-        is spent; returns (distance, energy)."""
+        is spent, from temperatures ``temps_c`` when given; returns (distance, energy)."""
         follow = soc is not None and self.charge is not None
+        hot = follow and temps_c is not None and self.heat is not None
+        state = self.heat.start(temps_c) if hot else None
+        w = NO_HEAT
         s = soc if follow else self.soc_ref
         chunks = self._chunks if follow else self.segments
         i, into = _locate(chunks, float(start_s) % self.period_s)
         covered = spent = 0.0
         for _ in range(100_000_000):
-            if i == 0 and into == 0.0:   # at a pass's start: whole passes in one go while they fit
+            if i == 0 and into == 0.0 and not hot:   # at a pass's start: whole passes in one go while they fit
                 n, pm, pws = self._passes(j, s, factor, follow, distance_m - covered, energy_ws - spent)
                 if n > 0:
                     covered += n * pm
@@ -225,14 +345,19 @@ class RoadForecast:
                     if follow:
                         s = float(self.charge.soc_after(s, n * pws))
             key, dur = chunks[i]
-            p, v = self._at(key, j, s, factor)
+            if hot:
+                w = self.heat.weights(state)
+            p, v = self._at(key, j, s, factor, w)
             if follow:   # midpoint in SoC over the chunk
-                p, v = self._at(key, j, float(self.charge.soc_after(s, 0.5 * (dur - into) * p)), factor)
+                s_mid = float(self.charge.soc_after(s, 0.5 * (dur - into) * p))
+                p, v = self._at(key, j, s_mid, factor, w)
             dm, de = (dur - into) * v, (dur - into) * p
             f = min(1.0, (distance_m - covered) / dm if dm > 0 else math.inf,
                     (energy_ws - spent) / de if de > 0 else math.inf)
             covered += f * dm
             spent += f * de
+            if hot:   # the chunk's losses heat the networks
+                state = self.heat.step(state, *self._losses(key, j, s_mid, factor, w), f * (dur - into))
             if follow:
                 s = float(self.charge.soc_after(s, f * de))
             if f < 1.0 or covered >= distance_m * (1 - 1e-12) or spent >= energy_ws * (1 - 1e-12):
@@ -266,18 +391,21 @@ class RoadForecast:
         return max(n, 0), pm, pws
 
     def curve_ahead(self, time_s: float, distance_m: float, factor: float | Mapping[str, float] = 1.0,
-                    profile: str = "", soc: float | None = None) -> XiCurve:
+                    profile: str = "", soc: float | None = None, temps_c: tuple[float, float] | None = None) -> XiCurve:
         """xi(beta2) over the next ``distance_m`` metres from ``time_s``, each road's curve scaled by
         ``factor`` (one number, or ``road -> factor``; a road left out keeps its curve); from
-        ``soc`` down when given (and the forecast has the pack's charge)."""
+        ``soc`` down when given (and the forecast has the pack's charge), from the temperatures
+        ``temps_c`` (battery, inverter) when given (and the forecast has :class:`PackHeat`)."""
         scale = self._scale(factor)
         distance = max(float(distance_m), 0.0)
         if distance == 0.0:   # nothing left to drive: the present segment's road
             i, _ = _locate(self.segments, float(time_s) % self.period_s)
             road = road_of(self.segments[i][0])
-            c = self._road_curve(road, soc if soc is not None and self.charge is not None else self.soc_ref)
+            c = self._road_curve(road, soc if soc is not None and self.charge is not None else self.soc_ref,
+                                 self._weights(temps_c))
             return XiCurve(self.beta2, c.xi_ws_per_m * scale.get(road, 1.0), profile=profile, speed_mps=c.speed_mps)
-        energy = np.array([self._walk(j, time_s, soc, scale, distance_m=distance)[1] for j in range(self.beta2.size)])
+        energy = np.array([self._walk(j, time_s, soc, scale, distance_m=distance, temps_c=temps_c)[1]
+                           for j in range(self.beta2.size)])
         mean_speed = np.array([sum(d * self._at(k, j, self.soc_ref, {})[1] for k, d in self.segments) / self.period_s
                                for j in range(self.beta2.size)])
         # the last metres of a trip may lie in a braking piece that gives energy back: nothing is
@@ -285,19 +413,22 @@ class RoadForecast:
         return XiCurve(self.beta2, np.maximum(energy / distance, MIN_XI_WS_PER_M), profile=profile, speed_mps=mean_speed)
 
     def distance_on(self, time_s: float, energy_ws: float, soc: float | None = None,
-                    factor: float | Mapping[str, float] = 1.0) -> np.ndarray:
+                    factor: float | Mapping[str, float] = 1.0, temps_c: tuple[float, float] | None = None) -> np.ndarray:
         """Distance (m) ``energy_ws`` covers from ``time_s`` at each beta2 of :attr:`beta2`, from
         ``soc`` down when given: the estimator's expected autonomy when ``energy_ws`` is the usable
         energy."""
         scale = self._scale(factor)
-        return np.array([self._walk(j, time_s, soc, scale, energy_ws=max(float(energy_ws), 0.0))[0]
+        return np.array([self._walk(j, time_s, soc, scale, energy_ws=max(float(energy_ws), 0.0), temps_c=temps_c)[0]
                          for j in range(self.beta2.size)])
 
-    def energy_over(self, t0_s: float, t1_s: float, beta2: float, soc: float | None = None) -> float:
+    def energy_over(self, t0_s: float, t1_s: float, beta2: float, soc: float | None = None,
+                    temps_c: tuple[float, float] | None = None) -> float:
         """Energy the unscaled tables predict for driving from ``t0_s`` to ``t1_s`` at ``beta2`` (at
-        ``soc`` held, else at ``soc_ref``): a stretch of the road ahead measured in time."""
+        ``soc`` held, else at ``soc_ref``; at ``temps_c`` held when given): a stretch of the road
+        ahead measured in time."""
         s = self.soc_ref if soc is None else float(soc)
-        power = {k: np.interp(beta2, self.beta2, [self._at(k, j, s, {})[0] for j in range(self.beta2.size)])
+        w = self._weights(temps_c)
+        power = {k: np.interp(beta2, self.beta2, [self._at(k, j, s, {}, w)[0] for j in range(self.beta2.size)])
                  for k in {k for k, _ in self.segments}}
         left = max(float(t1_s) - float(t0_s), 0.0)
         passes = np.floor(left / self.period_s)
@@ -316,10 +447,13 @@ class RoadForecast:
         """Index of the segment containing ``t_s`` (within one period) and the time into it."""
         return _locate(self.segments, t_s)
 
-    def energy_ws(self, distance_by_road: Mapping[str, float], beta2: float, soc: float | None = None) -> dict[str, float]:
+    def energy_ws(self, distance_by_road: Mapping[str, float], beta2: float, soc: float | None = None,
+                  temps_c: tuple[float, float] | None = None) -> dict[str, float]:
         """Energy the unscaled road-level curves predict, per road, for the distances driven on each
-        at ``beta2`` (at ``soc`` when given, else at ``soc_ref``)."""
-        curves = self.curves if soc is None else {r: self._road_curve(r, soc) for r in distance_by_road}
+        at ``beta2`` (at ``soc`` when given, else at ``soc_ref``; at ``temps_c`` when given)."""
+        w = self._weights(temps_c)
+        curves = (self.curves if soc is None and w == NO_HEAT
+                  else {r: self._road_curve(r, self.soc_ref if soc is None else soc, w) for r in distance_by_road})
         return {r: d * curves[r].xi_at(beta2) for r, d in distance_by_road.items()}
 
 

@@ -32,9 +32,9 @@ class OpenLoopRun:
     #: plant energy breakdown (traction, motor, inverter, battery) and mechanical energy regenerated
     energy_by_component_ws: dict = field(default_factory=dict)
     regen_wheel_ws: float = 0.0
-    #: with ``record=True``: distance (m) and chemical energy drawn (Ws) at the end of each control
-    #: step (cumulative from the start of the pass)
-    trace: tuple[np.ndarray, np.ndarray] | None = None
+    #: with ``record=True``: distance (m), chemical energy drawn (Ws), battery and inverter losses
+    #: (Ws) at the end of each control step (cumulative from the start of the pass)
+    trace: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     @property
     def mean_speed_mps(self) -> float:
@@ -56,7 +56,7 @@ def open_loop_run(params: ParameterSet, profile: str | Cycle, beta2: float, *, i
 
     Flat road, the cycle's own speed as reference (previewed over the horizon). No noise, or with
     ``noise_seed`` the actuator and speed-sensor disturbances of a trip (docs/method.md §8) from that seed.
-    ``record`` keeps the cumulative distance and energy of every step (:attr:`OpenLoopRun.trace`).
+    ``record`` keeps the cumulative distance, energy and losses of every step (:attr:`OpenLoopRun.trace`).
     """
     cycle, _ = capped_profile(load_profile(profile), speed_limit_mps(params))
     ctrl = make_controller(params, controller_factory)
@@ -69,7 +69,7 @@ def open_loop_run(params: ParameterSet, profile: str | Cycle, beta2: float, *, i
     n = getattr(ctrl, "horizon_steps", 10)
     steps = len(ref)
     sq = 0.0
-    trace_m, trace_ws = [], []
+    trace: list[tuple[float, float, float, float]] = []
     for k in range(steps):
         s = plant.state
         preview = ref[(k + 1 + np.arange(n)) % steps]
@@ -78,15 +78,15 @@ def open_loop_run(params: ParameterSet, profile: str | Cycle, beta2: float, *, i
         s = plant.make_step(step.torque_nm + torque_noise.make_step(s.time_s), ts)
         sq += (s.speed_mps - ref[(k + 1) % steps]) ** 2
         if record:
-            trace_m.append(s.distance_m)
-            trace_ws.append(s.energy_drawn_ws)
+            e = s.energy_by_component_ws
+            trace.append((s.distance_m, s.energy_drawn_ws, e["battery"], e["inverter"]))
         if s.depleted:
             break
     s = plant.state
     xi = s.energy_drawn_ws / s.distance_m if s.distance_m > 0 else float("inf")
     return OpenLoopRun(float(beta2), float(xi), s.distance_m, s.energy_drawn_ws, s.time_s, float(np.sqrt(sq / max(k + 1, 1))),
                        dict(s.energy_by_component_ws), float(plant.regen_wheel_ws),
-                       (np.array(trace_m), np.array(trace_ws)) if record else None)
+                       tuple(np.array(x, dtype=float).reshape(-1) for x in zip(*trace)) if record and trace else None)
 
 
 def reference_period(cycle: Cycle, sample_time_s: float) -> np.ndarray:

@@ -266,8 +266,9 @@ def estimated_distance_km(params: ParameterSet, config: TripConfig, beta2: float
     curves = _Curves(params, config, plant.soc_min, None, setup.notes)
     if config.xi_table:
         # the walk spends the usable energy down the road ahead, the SoC falling with it
-        fc = _Tables(params, config, plant, None, setup.notes, segments, steps, ts).forecast(str(config.cycle), True)
-        xi = np.interp(beta2, fc.beta2, usable / fc.distance_on(0.0, usable, soc=config.initial_soc))
+        source = _Tables(params, config, plant, None, setup.notes, segments, steps, ts)
+        fc = source.forecast(str(config.cycle), True)
+        xi = np.interp(beta2, fc.beta2, usable / fc.distance_on(0.0, usable, soc=config.initial_soc, temps_c=tables_temps(source)))
         return fraction * usable / xi / 1000.0
     forecast = forecast_of(str(config.cycle), segments, config.road_forecast, curves, required=True)
     # the forecast depends on the distance (where the trip ends): fixed point, started from the
@@ -362,6 +363,11 @@ class _Curves:
 
 
 
+def tables_temps(source) -> tuple[float, float] | None:
+    """The starting temperatures the walk follows from (``None`` without thermal networks)."""
+    return source.temps_c if source.heat is not None else None
+
+
 class _Tables:
     """The trip's forecast source with the SoC table: the road forecast of a profile from
     :func:`ecobench.sim.xi_table.cycle_tables` (held-SoC open-loop passes of the nominal model,
@@ -380,6 +386,12 @@ class _Tables:
         self.charge = PackCharge(ocv.soc, ocv.volts, capacity_ah=plant.capacity_ah, soc_min=plant.soc_min)
         self.soc = 0.5 * (config.initial_soc + plant.soc_min)
         self.used: dict[str, dict] = {}
+        # the passes are held at the trip's starting temperatures and two hotter corners, and the
+        # walk follows the battery's and inverter's networks (docs/method.md §8, thesis §3.3)
+        from ecobench.sim.xi_table import pack_heat, start_temperatures
+
+        self.temps_c = start_temperatures(model, config.ambient_c)
+        self.heat = pack_heat(model, self.temps_c, config.ambient_c)
 
     def tables(self, profile: str, grid=None, required: bool = True):
         """The SoC tables of a profile's cycle (``None``, and a note, when they cannot be had)."""
@@ -390,7 +402,8 @@ class _Tables:
                                 soc_points(self.model, self.config.initial_soc), substep_s=self.config.substep_s,
                                 controller_factory=self.factory, noise=self.config.noise,
                                 noise_soc=estimate_soc(self.soc), sample_time_s=self.ts,
-                                noise_grid=None if grid else default_beta2_grid(self.model))
+                                noise_grid=None if grid else default_beta2_grid(self.model),
+                                temps_c=self.temps_c if self.heat is not None else None)
         except InputError as exc:
             if required:
                 raise
@@ -418,7 +431,8 @@ class _Tables:
             # the rider drives the estimated cycle itself: forecast on its pieces, in phase
             shift = int(round(cfg.start_offset_s / self.ts)) % self.steps
             keys = list(np.roll(np.array(tables.step_keys(), dtype=object), -shift))
-            forecast = RoadForecast(tables.tables, road_segments(keys, self.ts), charge=self.charge, soc_ref=self.soc)
+            forecast = RoadForecast(tables.tables, road_segments(keys, self.ts), charge=self.charge, soc_ref=self.soc,
+                                    heat=self.heat)
             for road in tables.cycle_roads:
                 self._note(tables.road_table(road))
             forecast.in_phase = True   # its time 0 is the trip's start: stretches are predicted over their time
@@ -426,7 +440,7 @@ class _Tables:
         curves = {road: tables.road_table(road) for road in road_profiles(profile, self.segments, cfg.road_forecast)}
         for table in curves.values():
             self._note(table)
-        return RoadForecast(curves, self.segments, charge=self.charge, soc_ref=self.soc)
+        return RoadForecast(curves, self.segments, charge=self.charge, soc_ref=self.soc, heat=self.heat)
 
     def __call__(self, profile: str, required: bool = False):
         return self.forecast(profile, required)
@@ -505,7 +519,8 @@ class _TripLoop:
                 fc = tables.forecast(self.profile, grid=(float(cfg.beta2),))
                 if fc is not None:   # the expected autonomy: the usable energy spent down the road ahead
                     usable = self.plant.usable_energy_ws
-                    curve = XiCurve(fc.beta2, usable / fc.distance_on(0.0, usable, soc=cfg.initial_soc),
+                    curve = XiCurve(fc.beta2, usable / fc.distance_on(0.0, usable, soc=cfg.initial_soc,
+                                                                      temps_c=tables_temps(tables)),
                                     profile=self.profile)
             elif cfg.estimate_autonomy:
                 curve = self.curves(self.profile, grid=(float(cfg.beta2),), required=False)

@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ecobench.control.road_forecast import XiSocTable, road_of
+from ecobench.control.road_forecast import PackHeat, XiSocTable, road_of
 from ecobench.cache import source_fingerprint
 from ecobench.data.cycles import Cycle, capped_profile, load_profile, split_profile
 from ecobench.errors import InputError
@@ -60,7 +60,13 @@ MAX_OCV_STEP_V = 2.0
 #: them (noise-free HWFET at 60 % SoC, beta2 = 4); on these nine, within 1 % (docs/method.md)
 GRID_FRACTIONS = (0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.7, 1.0)
 
-_PASSES: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+#: battery temperatures (K above the start) of the table's corners, and the inverter-hot corner's
+#: step: the Forest-Litio pack's resistance factor falls from 1.0 at 25 C to 0.84 at 35 C and 0.77
+#: at 45 C and holds, the MOSFETs' R_ds_on rises to 100 C (Table 3.4)
+BATTERY_CORNERS_K = (0.0, 10.0, 20.0)
+HOT_INVERTER_K = 75.0
+
+_PASSES: dict[tuple, tuple] = {}
 
 
 def table_grid(params: ParameterSet) -> tuple[float, ...]:
@@ -78,6 +84,64 @@ def held_soc_params(params: ParameterSet) -> ParameterSet:
     """``params`` with a pack so large that a pass does not move its SoC."""
     battery = params.battery.model_copy(update={"capacity_ah": params.battery.capacity_ah * HOLD_CAPACITY_FACTOR})
     return params.model_copy(update={"battery": battery})
+
+
+def held_temperature_params(params: ParameterSet, temps_c: tuple[float, float]) -> ParameterSet:
+    """``params`` without thermal networks, the battery and inverter held at ``temps_c``."""
+    tb, ti = (float(t) for t in temps_c)
+    return params.model_copy(update={"thermal": {}, "battery": params.battery.model_copy(update={"temperature_c": tb}),
+                                     "inverter": params.inverter.model_copy(update={"temperature_c": ti})})
+
+
+def heat_corners(temps_c: tuple[float, float]) -> tuple[tuple[float, float], ...]:
+    """The (battery, inverter) temperature corners of a table started at ``temps_c``: the battery's
+    :data:`BATTERY_CORNERS_K` above the start, then the inverter hot.
+
+    >>> heat_corners((25.0, 25.0))
+    ((25.0, 25.0), (35.0, 25.0), (45.0, 25.0), (25.0, 100.0))
+    """
+    tb, ti = (float(t) for t in temps_c)
+    return (*((tb + k, ti) for k in BATTERY_CORNERS_K), (tb, ti + HOT_INVERTER_K))
+
+
+def start_temperatures(params: ParameterSet, ambient_c: float | None = None) -> tuple[float, float]:
+    """The (battery, inverter) temperatures a trip's plant starts at (:class:`ecobench.sim.plant.Plant`):
+    a thermal network's initial temperature, else the section's ``temperature_c`` (or ``ambient_c``)."""
+    from ecobench.models.thermal import ThermalNetwork
+
+    out = []
+    for name, section in (("battery", params.battery), ("inverter", params.inverter)):
+        if params.thermal and name in params.thermal:
+            out.append(ThermalNetwork.from_section(params.thermal[name], ambient_c=ambient_c).temperature_c)
+        else:
+            out.append(float(section.temperature_c if ambient_c is None else ambient_c))
+    return float(out[0]), float(out[1])
+
+
+def pack_heat(params: ParameterSet, temps_c: tuple[float, float], ambient_c: float | None = None) -> PackHeat | None:
+    """The walk's :class:`ecobench.control.road_forecast.PackHeat` for tables made at
+    :func:`heat_corners` of ``temps_c`` (``None`` when the parameter set has no thermal network)."""
+    from ecobench.models import lookup
+    from ecobench.models.thermal import ThermalNetwork
+
+    if not params.thermal or not ({"battery", "inverter"} & set(params.thermal)):
+        return None
+    nets = {name: ThermalNetwork.from_section(params.thermal[name], ambient_c=ambient_c) if name in params.thermal else None
+            for name in ("battery", "inverter")}
+    corners = heat_corners(temps_c)
+    base, hot_i = corners[0], corners[-1]
+
+    def weight(f, t0, t1):
+        f0, f1 = float(f(t0)), float(f(t1))
+        return (lambda t: (float(f(t)) - f0) / (f1 - f0)) if abs(f1 - f0) > 1e-12 else (lambda t: 0.0)
+
+    def net(name):
+        n = nets[name]
+        return ((), ()) if n is None else (tuple(float(x) for x in n.r), tuple(float(x) for x in n.tau))
+
+    amb = tuple(nets[k].ambient_c if nets[k] is not None else float(temps_c[i]) for i, k in enumerate(("battery", "inverter")))
+    return PackHeat(*net("battery"), *net("inverter"), amb,
+                    tuple(c[0] for c in corners[:-1]), weight(lambda t: lookup.rds_on_ohm(params.inverter, t), base[1], hot_i[1]))
 
 
 def soc_points(params: ParameterSet, soc_high: float) -> tuple[float, ...]:
@@ -145,10 +209,12 @@ class CycleTables:
     """
 
     def __init__(self, cycle: str, pieces: list[Piece], sample_time_s: float, grid: tuple, socs: tuple,
-                 distance_m: np.ndarray, energy_ws: np.ndarray, noise_ratio: Callable | None) -> None:
+                 distance_m: np.ndarray, energy_ws: np.ndarray, noise_ratio: Callable | None,
+                 heat: np.ndarray | None = None) -> None:
         self.cycle, self.pieces, self.sample_time_s = cycle, pieces, float(sample_time_s)
         self.grid, self.socs = tuple(grid), tuple(socs)
         self._m, self._ws = distance_m, energy_ws          # (piece, beta2, soc)
+        self._heat = heat    # (corner, distance / energy / battery loss / inverter loss, piece, beta2, soc) or None
         self._dur = np.array([(p.end - p.start) * self.sample_time_s for p in pieces])
         self._noise_ratio = noise_ratio
         self._ratios: dict[str, tuple[np.ndarray, np.ndarray]] = {}
@@ -178,8 +244,13 @@ class CycleTables:
         r_xi, r_v = self._ratio(group)
         total_s = self._dur[idx].sum()
         # xi scaled by the noise ratio and speed by its own: the power goes as their product
-        return XiSocTable(self.grid, self.socs, self._ws[idx].sum(axis=0) / total_s * (r_xi * r_v)[:, None],
-                          self._m[idx].sum(axis=0) / total_s * r_v[:, None], profile=profile)
+        rp, rv = (r_xi * r_v)[:, None], r_v[:, None]
+        heat = None
+        if self._heat is not None:
+            h = self._heat[:, :, idx].sum(axis=2) / total_s            # (corner, quantity, beta2, soc)
+            heat = np.stack([h[:, 1] * rp, h[:, 0] * rv, h[:, 2] * rp, h[:, 3] * rp], axis=1)
+        return XiSocTable(self.grid, self.socs, self._ws[idx].sum(axis=0) / total_s * rp,
+                          self._m[idx].sum(axis=0) / total_s * rv, profile=profile, heat=heat)
 
     def road_table(self, road: str) -> XiSocTable:
         """The table of a road category (``"all"``: the whole cycle); a road the cycle lacks takes
@@ -203,7 +274,8 @@ class CycleTables:
 def cycle_tables(params: ParameterSet, profile: str, grid: Sequence[float], socs: Sequence[float], *,
                  substep_s: float = 0.1, controller_factory: Callable | None = None, noise: bool = True,
                  noise_soc: float = 0.5, sample_time_s: float | None = None,
-                 noise_grid: Sequence[float] | None = None) -> CycleTables:
+                 noise_grid: Sequence[float] | None = None,
+                 temps_c: tuple[float, float] | None = None) -> CycleTables:
     """xi and speed of ``profile``'s cycle over ``grid`` x ``socs``, per piece and per road category.
 
     Parameters
@@ -222,6 +294,11 @@ def cycle_tables(params: ParameterSet, profile: str, grid: Sequence[float], socs
         The controller's step (default: ``[controller] sample_time_s``).
     noise_grid
         beta2 values of the noise ratio's curves (default: ``grid``), interpolated onto ``grid``.
+    temps_c
+        The trip's starting (battery, inverter) temperatures: the passes are then held at the
+        :func:`heat_corners` of them too (the thermal networks removed), and the tables carry the
+        corners and the losses (:attr:`ecobench.control.road_forecast.XiSocTable.heat`). ``None``:
+        the passes keep the parameter set's thermal networks.
     """
     name, _ = split_profile(str(profile))
     cycle, _ = capped_profile(load_profile(name), speed_limit_mps(params))
@@ -229,13 +306,16 @@ def cycle_tables(params: ParameterSet, profile: str, grid: Sequence[float], socs
     pieces = cycle_pieces(cycle, ts)
     grid = tuple(float(b) for b in grid)
     socs = tuple(float(s) for s in socs)
-    held = held_soc_params(params)
+    corners = heat_corners(temps_c) if temps_c is not None else (None,)
+    helds = [held_soc_params(params if c is None else held_temperature_params(params, c)) for c in corners]
+    held = helds[0]
     nb, ns, npc = len(grid), len(socs), len(pieces)
-    m = np.zeros((npc, nb, ns))
-    ws = np.zeros((npc, nb, ns))
-    for j, b in enumerate(grid):
-        for i, soc in enumerate(socs):
-            m[:, j, i], ws[:, j, i] = _piece_sums(held, cycle, b, soc, pieces, substep_s, controller_factory)
+    sums = np.zeros((len(corners), 4, npc, nb, ns))
+    for c, h in enumerate(helds):
+        for j, b in enumerate(grid):
+            for i, soc in enumerate(socs):
+                sums[c, :, :, j, i] = _piece_sums(h, cycle, b, soc, pieces, substep_s, controller_factory)
+    m, ws = sums[0, 0], sums[0, 1]
     # the grid ends before the first beta2 at which the controller stops following the profile
     # (as :func:`ecobench.sim.xi_curves.xi_curve` ends it): its passes say nothing of a trip
     coverage = m[:, :, -1].sum(axis=0) / max(cycle.distance_m, 1e-9)
@@ -244,6 +324,7 @@ def cycle_tables(params: ParameterSet, profile: str, grid: Sequence[float], socs
         raise InputError(f"the controller does not follow the profile '{name}' in open loop even at beta2 = "
                          f"{grid[0]:g} (covers {coverage[0]:.0%} of its distance); no xi(beta2) table")
     grid, m, ws, nb = grid[:keep], m[:, :keep], ws[:, :keep], keep
+    heat = sums[..., :keep, :] if temps_c is not None else None
     ratio = None
     if noise:
         kw = dict(initial_soc=noise_soc, substep_s=substep_s, controller_factory=controller_factory)
@@ -266,12 +347,13 @@ def cycle_tables(params: ParameterSet, profile: str, grid: Sequence[float], socs
             # beyond the curves' grid (the controller stops following the profile) the last ratio holds
             return (np.interp(grid, noisy.beta2[:k], noisy.xi_ws_per_m[:k] / clean.xi_ws_per_m[:k]),
                     np.interp(grid, noisy.beta2[:k], noisy.speed_mps[:k] / clean.speed_mps[:k]))
-    return CycleTables(name, pieces, ts, grid, socs, m, ws, ratio)
+    return CycleTables(name, pieces, ts, grid, socs, m, ws, ratio, heat)
 
 
 def _piece_sums(held: ParameterSet, cycle: Cycle, beta2: float, soc: float, pieces: list[Piece],
-                substep_s: float, factory: Callable | None) -> tuple[np.ndarray, np.ndarray]:
-    """Distance and energy of each piece of one noise-free pass at a held SoC (cached).
+                substep_s: float, factory: Callable | None) -> tuple[np.ndarray, ...]:
+    """Distance, energy, battery and inverter losses of each piece of one noise-free pass at a held
+    SoC (cached).
 
     A caller's controller (``factory``) is cached in memory only, and only when it is a class
     (named by its module and qualified name): a function could make anything.
@@ -287,10 +369,11 @@ def _piece_sums(held: ParameterSet, cycle: Cycle, beta2: float, soc: float, piec
         return got
     run = open_loop_run(held, cycle, beta2, initial_soc=soc, substep_s=substep_s,
                                 controller_factory=factory, record=True)
-    d, e = (np.concatenate([[0.0], x]) for x in run.trace)
     ends = np.array([p.end for p in pieces])
     starts = np.array([p.start for p in pieces])
-    out = (d[ends] - d[starts], e[ends] - e[starts])
+    # a pass cut short (the controller stopped) holds its last values to the end of the cycle
+    cum = [np.concatenate([[0.0], x, np.full(max(0, ends[-1] - len(x)), x[-1] if len(x) else 0.0)]) for x in run.trace]
+    out = tuple(c[ends] - c[starts] for c in cum)
     if key is not None:
         _PASSES[key] = out
         _write(path, key, out)
@@ -316,26 +399,29 @@ def _disk_path(key: tuple) -> Path | None:
     return folder / f"pass-{digest}.json"
 
 
-def _read(path: Path | None, n: int) -> tuple[np.ndarray, np.ndarray] | None:
+#: the stored quantities of a pass, per piece
+_FIELDS = ("distance_m", "energy_ws", "battery_loss_ws", "inverter_loss_ws")
+
+
+def _read(path: Path | None, n: int) -> tuple[np.ndarray, ...] | None:
     if path is None or not path.is_file():
         return None
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
-        m, ws = np.array(data["distance_m"], dtype=float), np.array(data["energy_ws"], dtype=float)
-        return (m, ws) if m.shape == ws.shape == (n,) else None
+        out = tuple(np.array(data[f], dtype=float) for f in _FIELDS)
+        return out if all(x.shape == (n,) for x in out) else None
     except (OSError, ValueError, KeyError, TypeError):
         return None   # a damaged cache file is recomputed (and rewritten)
 
 
-def _write(path: Path | None, key: tuple, value: tuple[np.ndarray, np.ndarray]) -> None:
+def _write(path: Path | None, key: tuple, value: tuple[np.ndarray, ...]) -> None:
     if path is None:
         return
     from ecobench.data.files import atomic_write_text
 
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(path, json.dumps({"key": repr(key), "distance_m": [float(x) for x in value[0]],
-                                            "energy_ws": [float(x) for x in value[1]]}))
+        atomic_write_text(path, json.dumps({"key": repr(key), **{f: [float(x) for x in v] for f, v in zip(_FIELDS, value)}}))
     except OSError:
         pass      # a read-only cache folder: the cache is an optimisation, never a failure
 
@@ -345,4 +431,5 @@ def clear_cache() -> None:
     _PASSES.clear()
 
 
-__all__ = ["CycleTables", "Piece", "cycle_pieces", "cycle_tables", "held_soc_params", "soc_points", "table_grid"]
+__all__ = ["CycleTables", "Piece", "cycle_pieces", "cycle_tables", "heat_corners", "held_soc_params",
+           "held_temperature_params", "pack_heat", "soc_points", "start_temperatures", "table_grid"]

@@ -71,3 +71,144 @@ def test_a_grid_without_beta2_min_is_anchored_there_too(pset, hop):
     full = xi_curves.xi_curve(p, hop, (0.0, 2.0), controller_factory=SpeedController)
     single = xi_curves.xi_curve(p, hop, (2.0,), controller_factory=SpeedController)
     assert single.xi_ws_per_m[0] == pytest.approx(full.xi_ws_per_m[1], rel=1e-12)
+
+
+# -- the SoC table (ecobench/sim/xi_table.py) ------------------------------------------------------
+
+from ecobench.sim import xi_table  # noqa: E402
+from ecobench.sim.open_loop import reference_period  # noqa: E402
+
+
+def test_a_held_soc_pass_does_not_move_the_soc(pset):
+    from ecobench.sim.plant import Plant
+
+    plant = Plant(xi_table.held_soc_params(pset), initial_soc=0.05)
+    for _ in range(300):
+        plant.make_step(150.0, 1.0)
+    assert plant.state.soc == pytest.approx(0.05, abs=1e-6) and plant.state.energy_drawn_ws > 1e5
+    assert plant.limited_s > 0     # the pack's power limit of a 5 % SoC is still there
+
+
+def test_a_held_temperature_pass_does_not_heat(pset):
+    from ecobench.sim.plant import Plant
+
+    plant = Plant(xi_table.held_soc_params(xi_table.held_temperature_params(pset, (31.0, 57.0))), initial_soc=0.3)
+    for _ in range(300):
+        plant.make_step(200.0, 1.0)
+    assert plant.state.temperatures_c == {"battery": 31.0, "inverter": 57.0}
+    heated = Plant(pset, initial_soc=0.3)
+    for _ in range(300):
+        heated.make_step(200.0, 1.0)
+    assert heated.state.temperatures_c["battery"] > 26.0     # the preset's networks do heat
+
+
+def test_pieces_partition_the_cycle_by_road():
+    from ecobench.data.cycles import load_cycle
+
+    cycle = load_cycle("wltc-class-1")
+    pieces = xi_table.cycle_pieces(cycle, 1.0)
+    assert pieces[0].start == 0 and pieces[-1].end == len(reference_period(cycle, 1.0))
+    assert all(a.end == b.start for a, b in zip(pieces, pieces[1:]))
+    assert max(p.end - p.start for p in pieces) <= xi_table.PIECE_S
+    roads = cycle.road_at(np.array([p.start for p in pieces], dtype=float))
+    assert [p.road for p in pieces] == list(roads)
+    assert [p.road for p in pieces if p.start in (0, 589, 1022)] == ["urban", "rural", "urban"]
+
+
+def test_piece_sums_add_up_to_the_pass(pset, hop):
+    grid, socs = (0.0, 2.0), (0.05, 0.3)
+    tables = xi_table.cycle_tables(pset, hop, grid, socs, controller_factory=SpeedController, noise=False)
+    whole = tables.road_table("urban")
+    held = xi_table.held_soc_params(pset)
+    for j, b in enumerate(grid):
+        for i, soc in enumerate(socs):
+            run = open_loop_run(held, hop, b, initial_soc=soc, controller_factory=SpeedController)
+            assert whole.power_w[j, i] * 200.0 == pytest.approx(run.energy_ws, rel=1e-12)
+            assert whole.speed_mps[j, i] * 200.0 == pytest.approx(run.distance_m, rel=1e-12)
+            assert sum(t.power_w[j, i] for t in tables.tables.values()) * 50.0 == pytest.approx(run.energy_ws, rel=1e-12)
+    # a low SoC costs more per metre (the pack's losses go as 1 / OCV^2)
+    assert whole.power_w[0, 0] > whole.power_w[0, 1]
+
+
+def test_soc_points_reach_the_trip_start(pset):
+    assert xi_table.soc_points(pset, 1.0)[-1] == 1.0
+    assert xi_table.soc_points(pset, 0.085) == (0.01, 0.0167, 0.0333, 0.05, 0.075, 0.1)
+    assert xi_table.soc_points(pset, 0.5) == (0.01, 0.0167, 0.0333, 0.05, 0.075, 0.1, 0.2, 0.3, 0.4, 0.5)
+    assert xi_table.soc_points(pset, 0.01) == (0.01,)
+
+
+def test_the_energy_account_goes_only_with_the_one_curve_estimate():
+    from ecobench.errors import InputError
+    from ecobench.sim.trip import TripConfig, check_config
+
+    with pytest.raises(InputError, match="energy_account goes with xi_table=False"):
+        check_config(TripConfig(energy_account=True))
+    check_config(TripConfig(energy_account=True, xi_table=False))
+
+
+# -- the temperatures: corners of the table and the walk's networks ---------------------------------
+
+@pytest.fixture
+def cruise(tmp_path):
+    """A 300 s cycle: up to 25 m/s in 50 s, cruise, stop (a highway stretch that heats the pack)."""
+    t = np.arange(0.0, 301.0)
+    v = np.clip(np.minimum(t, 300.0 - t) * 0.5, 0.0, 25.0)
+    path = tmp_path / "cruise.csv"
+    pd.DataFrame({"time_s": t, "speed_mps": v}).to_csv(path, index=False)
+    return str(path)
+
+
+def test_pack_heat_steps_as_the_thermal_network(pset):
+    """Known truth: the walk's Foster stepping is the plant's network (ecobench/models/thermal.py)."""
+    from ecobench.models.thermal import ThermalNetwork
+
+    heat = xi_table.pack_heat(pset, (25.0, 25.0))
+    state = heat.start((25.0, 25.0))
+    nets = [ThermalNetwork.from_section(pset.thermal[name]) for name in ("battery", "inverter")]
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        pb, pi, dt = rng.uniform(0, 3000), rng.uniform(0, 200), rng.uniform(1, 120)
+        state = heat.step(state, pb, pi, dt)
+        expected = (nets[0].step(pb, dt), nets[1].step(pi, dt))
+        assert heat.temperatures(state) == pytest.approx(expected, rel=1e-12)
+    assert heat.weights(heat.start((25.0, 25.0))) == (0, 0.0, 0.0)
+    assert heat.weights(heat.start((40.0, 100.0))) == pytest.approx((1, 0.5, 1.0))
+    assert heat.weights(heat.start((60.0, 120.0))) == pytest.approx((1, 1.0, 1.0))
+
+
+def test_the_corners_mix_to_the_pass_held_between_them(pset, cruise):
+    """Known truth: a pass held at (35 C, 60 C), against the table's corners mixed linearly in the
+    resistance there."""
+    from ecobench.control.road_forecast import RoadForecast, road_segments
+
+    temps = (25.0, 25.0)
+    tables = xi_table.cycle_tables(pset, cruise, (0.0,), (0.2,), controller_factory=SpeedController, noise=False,
+                                   temps_c=temps)
+    fc = RoadForecast({"urban": tables.road_table("urban")}, road_segments(["urban"] * 300, 1.0),
+                      heat=xi_table.pack_heat(pset, temps))
+    between = xi_table.held_soc_params(xi_table.held_temperature_params(pset, (35.0, 60.0)))
+    run = open_loop_run(between, cruise, 0.0, initial_soc=0.2, controller_factory=SpeedController)
+    assert fc.energy_over(0.0, 300.0, 0.0, soc=0.2, temps_c=(35.0, 60.0)) == pytest.approx(run.energy_ws, rel=0.003)
+    # per metre: near the pack's power limit the warmer pack also drives further
+    mixed = fc.energy_ws({"urban": run.distance_m}, 0.0, soc=0.2, temps_c=(35.0, 60.0))["urban"]
+    base = fc.energy_ws({"urban": run.distance_m}, 0.0, soc=0.2)["urban"]
+    assert mixed == pytest.approx(run.energy_ws, rel=0.003)
+    assert abs(base / run.energy_ws - 1) > 0.03         # the temperatures do matter here
+
+
+def test_estimate_follows_the_temperatures_to_the_noise_free_closed_loop(pset, cruise):
+    """Known truth: the expected autonomy at a fixed beta2 is the distance the noise-free closed loop
+    covers before the energy runs out, with the pack warming on the way (the test's speed follower
+    standing in for the NMPC)."""
+    from dataclasses import replace
+
+    from ecobench.sim.trip import TripConfig, run_trip
+
+    config = TripConfig(cycle=cruise, initial_soc=0.3, noise=False, beta2_grid=(0.0,), beta2=0.0,
+                        run_to_empty=True, distance_km=100.0)
+    trip = run_trip(pset, config, controller_factory=SpeedController)
+    s = trip.summary()
+    assert s["temperatures_c"]["battery_max"] > 35.0
+    assert s["expected_autonomy_km"] == pytest.approx(s["obtained_km"], rel=0.005)
+    cold = run_trip(pset, replace(config, distance_km=1.0, max_time_s=2.0), controller_factory=SpeedController)
+    assert cold.summary()["expected_autonomy_km"] == s["expected_autonomy_km"]
