@@ -379,6 +379,7 @@ class TrialsResult:
             "completed": completed,
             "completion_probability": completed / n if n else None,
             "completion_wilson95": [lo, hi],
+            **_outcome_shares(t),
             "reached_distance_share": float(t["reached"].mean()) if n else None,
             "energy_left_share": float(t["energy_left"].mean()) if n else None,
             "road_fallback_share": float(t["road_fallback"].mean()) if n else None,
@@ -402,10 +403,14 @@ class TrialsResult:
         return "\n".join([
             f"{s['trials']} trials (seed {self.seed}): completed {s['completed']}"
             + (f" = {100 * p:.1f}% (Wilson 95% {100 * lo:.1f}-{100 * hi:.1f}%)" if p is not None else ""),
+            *([f"short {s['short']} = {100 * s['short_share']:.1f}% (Wilson 95% {100 * s['short_wilson95'][0]:.1f}-"
+               f"{100 * s['short_wilson95'][1]:.1f}%), surplus {s['surplus']} = {100 * s['surplus_share']:.1f}%"]
+              if s["trials"] else []),
             f"thesis: {100 * THESIS_COMPLETION['style_estimated_correctly']:.0f}% (style estimated correctly), "
             f"{100 * THESIS_COMPLETION['style_estimate_wrong_no_fallback']:.1f}% (wrong, no fallback)",
             "distance error %: " + ", ".join(f"{k} {v:.2f}" for k, v in d.items() if v is not None),
-            *(f"  driven {name}: {g['completed']}/{g['trials']} completed" for name, g in s["by_driven_cycle"].items()),
+            *(f"  driven {name}: {g['completed']}/{g['trials']} completed, {g['short']} short, {g['surplus']} surplus"
+              for name, g in s["by_driven_cycle"].items()),
         ])
 
     def plot(self, path: str | Path) -> Path:
@@ -421,8 +426,25 @@ def _by_group(t: pd.DataFrame, column: str) -> dict:
     for key, group in t.groupby(column, sort=True):
         k, m = int(group["completed"].sum()), len(group)
         out[str(key)] = {"trials": m, "completed": k, "completion_probability": k / m,
-                         "completion_wilson95": list(wilson_interval(k, m))}
+                         "completion_wilson95": list(wilson_interval(k, m)), **_outcome_shares(group)}
     return out
+
+
+def _outcome_shares(t: pd.DataFrame) -> dict:
+    """Trials short (energy ran out before the required distance, beyond the tolerance) and with
+    a surplus, counted and as shares, the short share with its Wilson 95% interval: the thesis's
+    claim is completion *on the side of energy left* (§4.5.3), so the short share is the figure
+    that matters beside completion."""
+    n = len(t)
+    if n:
+        # from the error's sign, as the trip calls it (a failed trial, NaN error, is neither)
+        missed = ~t["completed"].astype(bool).to_numpy()
+        err = t["distance_error_pct"].to_numpy(dtype=float)
+        short, surplus = int((missed & (err < 0)).sum()), int((missed & (err > 0)).sum())
+    else:
+        short = surplus = 0
+    return {"short": short, "short_share": short / n if n else None, "short_wilson95": list(wilson_interval(short, n)),
+            "surplus": surplus, "surplus_share": surplus / n if n else None}
 
 
 def _distribution(x: np.ndarray) -> dict:

@@ -363,6 +363,15 @@ def test_summary_statistics_and_json(params):
     json.dumps(jsonable(s), allow_nan=False)
     assert "Wilson" in res.report()
     assert any("[efficiency]" in n for n in s["notes"])
+    # the short share is a first-class figure beside completion (the thesis's side of energy left)
+    short = int(((~t["completed"]) & (err < 0)).sum())
+    assert 0 < short < 60 and s["short"] == short and s["short_share"] == pytest.approx(short / 60)
+    assert s["short_wilson95"] == list(wilson_interval(short, 60))
+    assert s["surplus"] == int(((~t["completed"]) & (err > 0)).sum())
+    assert f"short {short} = {100 * short / 60:.1f}% (Wilson 95%" in res.report()
+    for name, g in s["by_driven_cycle"].items():
+        rows = t[t["driven_cycle"] == name]
+        assert g["short"] == int(((~rows["completed"]) & (rows["distance_error_pct"] < 0)).sum())
 
 
 def test_trip_row_from_summary_shape():
