@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -60,10 +61,14 @@ MAX_OCV_STEP_V = 2.0
 #: them (noise-free HWFET at 60 % SoC, beta2 = 4); on these nine, within 1 % (docs/method.md)
 GRID_FRACTIONS = (0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.7, 1.0)
 
-#: battery temperatures (K above the start) of the table's corners, and the inverter-hot corner's
-#: step: the Forest-Litio pack's resistance factor falls from 1.0 at 25 C to 0.84 at 35 C and 0.77
-#: at 45 C and holds, the MOSFETs' R_ds_on rises to 100 C (Table 3.4)
-BATTERY_CORNERS_K = (0.0, 10.0, 20.0)
+#: the table's temperature corners: the battery at every CORNER_STEP_K knot (5 + 10 k C) from the
+#: one at or below the trip's start to the first at least BATTERY_RISE_K above it, the inverter at
+#: the knot at or below its start and HOT_INVERTER_K above that. The Forest-Litio pack's resistance
+#: factor falls from 1.0 at 25 C to 0.84 at 35 C and 0.77 at 45 C, the MOSFETs' R_ds_on rises to
+#: 100 C (Table 3.4). Knots shared by every start temperature let trials at other ambient
+#: temperatures reuse the passes.
+CORNER_STEP_K = 10.0
+BATTERY_RISE_K = 20.0
 HOT_INVERTER_K = 75.0
 
 _PASSES: dict[tuple, tuple] = {}
@@ -93,15 +98,24 @@ def held_temperature_params(params: ParameterSet, temps_c: tuple[float, float]) 
                                      "inverter": params.inverter.model_copy(update={"temperature_c": ti})})
 
 
+def _knot_below(t_c: float) -> float:
+    return CORNER_STEP_K * math.floor((t_c - 5.0) / CORNER_STEP_K + 1e-9) + 5.0
+
+
 def heat_corners(temps_c: tuple[float, float]) -> tuple[tuple[float, float], ...]:
-    """The (battery, inverter) temperature corners of a table started at ``temps_c``: the battery's
-    :data:`BATTERY_CORNERS_K` above the start, then the inverter hot.
+    """The (battery, inverter) temperature corners of a table for a trip starting at ``temps_c``: the
+    battery's knots (the inverter at its base knot), then the inverter hot (the battery at its
+    lowest knot).
 
     >>> heat_corners((25.0, 25.0))
     ((25.0, 25.0), (35.0, 25.0), (45.0, 25.0), (25.0, 100.0))
+    >>> heat_corners((21.3, 21.3))
+    ((15.0, 15.0), (25.0, 15.0), (35.0, 15.0), (45.0, 15.0), (15.0, 90.0))
     """
     tb, ti = (float(t) for t in temps_c)
-    return (*((tb + k, ti) for k in BATTERY_CORNERS_K), (tb, ti + HOT_INVERTER_K))
+    lo, ti0 = _knot_below(tb), _knot_below(ti)
+    n = int(math.ceil((tb + BATTERY_RISE_K - lo) / CORNER_STEP_K - 1e-9))
+    return (*((lo + CORNER_STEP_K * k, ti0) for k in range(n + 1)), (lo, ti0 + HOT_INVERTER_K))
 
 
 def start_temperatures(params: ParameterSet, ambient_c: float | None = None) -> tuple[float, float]:
