@@ -212,3 +212,21 @@ def test_estimate_follows_the_temperatures_to_the_noise_free_closed_loop(pset, c
     assert s["expected_autonomy_km"] == pytest.approx(s["obtained_km"], rel=0.005)
     cold = run_trip(pset, replace(config, distance_km=1.0, max_time_s=2.0), controller_factory=SpeedController)
     assert cold.summary()["expected_autonomy_km"] == s["expected_autonomy_km"]
+
+
+@pytest.mark.slow
+def test_estimate_is_the_noise_free_closed_loop_distance_with_the_nmpc(pset):
+    """Known truth with the NMPC: HWFET from 30 % SoC, the trip of the issue that was 20 % short
+    with one curve made at one SoC; the estimate at beta2 0 and 5 against the noise-free closed
+    loop at that beta2 run until the energy runs out, within 1 % (the whole grid:
+    benchmarks/bench_estimate.py)."""
+    from dataclasses import replace
+
+    from ecobench.sim.trip import TripConfig, estimated_distance_km, run_trip
+
+    config = TripConfig(cycle="hwfet", initial_soc=0.3, noise=False, beta2_grid=(0.0, 5.0))
+    for beta2 in (0.0, 5.0):
+        estimate = estimated_distance_km(pset, config, beta2)
+        trip = run_trip(pset, replace(config, beta2=beta2, run_to_empty=True, distance_km=2 * estimate,
+                                      estimate_autonomy=False)).summary()
+        assert estimate == pytest.approx(trip["obtained_km"], rel=0.01), (beta2, estimate, trip["obtained_km"])
