@@ -10,7 +10,7 @@ per SoC and beta2 region, every trip's signed distance error and how many end wi
 Usage::
 
     python benchmarks/bench_energy_loop.py                       # the Table 4.10 grid, seed sets 0-5
-    python benchmarks/bench_energy_loop.py --soc 0.2 --beta2 2,0 --seed-sets 0:12 --no-energy-account
+    python benchmarks/bench_energy_loop.py --soc 0.2 --beta2 2,0 --seed-sets 0:12 --one-curve
     python benchmarks/bench_energy_loop.py --soc 0.3 --beta2 0,2,5 --params bench.params.toml \
         --cycle datasets/bench/wltc-class-1-bench.csv
 """
@@ -23,16 +23,17 @@ from concurrent.futures import ProcessPoolExecutor
 from functools import partial
 
 
-def _cell(args: tuple, params_path: str | None, cycle: str, account: bool) -> tuple:
+def _cell(args: tuple, params_path: str | None, cycle: str, one_curve: bool) -> tuple:
     from ecobench.params import load_params
     from ecobench.params.presets import load_preset
     from ecobench.sim.trip import TripConfig, estimated_distance_km, run_trip
 
     soc, beta2, fraction, seed = args
     pset = load_params(params_path) if params_path else load_preset("forest-litio")
-    required = estimated_distance_km(pset, TripConfig(cycle=cycle, initial_soc=soc), beta2, fraction)
-    s = run_trip(pset, TripConfig(cycle=cycle, initial_soc=soc, distance_km=required, seed=seed,
-                                  energy_account=account)).summary()
+    # --one-curve: one xi(beta2) curve per road with the energy account (the estimate before the SoC table)
+    old = {"xi_table": False, "energy_account": True} if one_curve else {}
+    required = estimated_distance_km(pset, TripConfig(cycle=cycle, initial_soc=soc, **old), beta2, fraction)
+    s = run_trip(pset, TripConfig(cycle=cycle, initial_soc=soc, distance_km=required, seed=seed, **old)).summary()
     return soc, beta2, seed, required, s["distance_error_pct"]
 
 
@@ -46,7 +47,8 @@ def main() -> None:
                     help="share of the estimate the beta2_max region asks for (the thesis's 0.9)")
     ap.add_argument("--seed-sets", default="0:6", help="START:STOP (stop excluded): seed 1000 k + 10 i + j")
     ap.add_argument("--seeds", help="START:STOP: instead, the same plain seeds in every cell (sessions 2-3)")
-    ap.add_argument("--no-energy-account", action="store_true", help="the loop counts chemical Ws (A/B)")
+    ap.add_argument("--one-curve", action="store_true",
+                    help="one xi(beta2) curve per road with the energy account instead of the SoC table (A/B)")
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
     socs = [float(x) for x in args.soc.split(",")]
@@ -67,11 +69,12 @@ def main() -> None:
     cells = [(socs[i], regions[j], args.max_fraction if regions[j] == top else 1.0, seed) for i, j, seed in seeded]
     # the curves once in this process (cached on disk), so the workers do not compute them twice
     for soc in socs:
-        estimated_distance_km(pset, TripConfig(cycle=args.cycle, initial_soc=soc), 0.0)
+        estimated_distance_km(pset, TripConfig(cycle=args.cycle, initial_soc=soc,
+                                               **({"xi_table": False, "energy_account": True} if args.one_curve else {})), 0.0)
     start = time.perf_counter()
     with ProcessPoolExecutor(args.workers) as pool:
         results = list(pool.map(partial(_cell, params_path=args.params, cycle=args.cycle,
-                                        account=not args.no_energy_account), cells))
+                                        one_curve=args.one_curve), cells))
     print(f"{len(cells)} trips in {time.perf_counter() - start:.0f} s ({args.workers} workers)")
     total_within = total = 0
     for soc in socs:

@@ -1,0 +1,136 @@
+"""The estimator's expected autonomy against the noise-free closed loop, every bundled cycle.
+
+For each cycle, initial SoC and beta2: the estimator's expected autonomy at that beta2
+(``estimated_distance_km``, the distance the thesis's trial protocol requires, Tables 4.10 and
+5.6) and the distance the noise-free closed loop obtains at that fixed beta2, driven until the
+usable energy runs out (``run_trip(..., TripConfig(beta2=B, noise=False, run_to_empty=True))``).
+The two should agree: the estimate is what the energy loop plans with. Prints one row per cell
+with the error ``estimate / obtained - 1`` of the SoC table (the trip's estimate) and of one
+xi(beta2) curve per road made at the middle of the trip's SoC range (``xi_table=False``, the
+estimate before it), and per cycle the worst cell; ``--csv`` keeps the rows as they are done. Cycles above the vehicle's top speed are driven capped there (``TripConfig.strict_reference``
+off).
+
+Usage::
+
+    python benchmarks/bench_estimate.py                                  # every cycle, SoC 0.1/0.3/0.6/1.0, beta2 0/2/max
+    python benchmarks/bench_estimate.py --cycles hwfet,nedc --soc 0.3 --beta2 0 --workers 1
+    python benchmarks/bench_estimate.py --obtained-from old.csv --csv new.csv   # the closed loops of an earlier run
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import time
+from concurrent.futures import ProcessPoolExecutor
+from functools import partial
+
+
+def _cell(cell: tuple, params_path: str | None, obtained: dict) -> dict:
+    from ecobench.params import load_params
+    from ecobench.params.presets import load_preset
+    from ecobench.sim.trip import TripConfig, estimated_distance_km, run_trip
+
+    cycle, soc, beta2 = cell
+    pset = load_params(params_path) if params_path else load_preset("forest-litio")
+    start = time.perf_counter()
+    # the table at this beta2 only: the walk of each beta2 is its own, so the estimate is the one
+    # the trip's full grid gives at a grid point (0, 2 and beta2_max are on it)
+    config = TripConfig(cycle=cycle, initial_soc=soc, noise=False, beta2_grid=(float(beta2),))
+    estimate = estimated_distance_km(pset, config, beta2)
+    # the estimate of one xi(beta2) curve per road made at the middle of the trip's SoC range, with the
+    # loop's energy account (xi_table=False: the estimate before the SoC table)
+    curve = estimated_distance_km(pset, TripConfig(cycle=cycle, initial_soc=soc, noise=False, xi_table=False,
+                                                   energy_account=True), beta2)
+    row = {"cycle": cycle, "soc": soc, "beta2": beta2, "estimate_km": estimate, "curve_estimate_km": curve}
+    known = obtained.get((cycle, soc, beta2))
+    if known is None:
+        s = run_trip(pset, TripConfig(cycle=cycle, initial_soc=soc, noise=False, beta2=beta2, run_to_empty=True,
+                                      distance_km=10 * estimate + 10, estimate_autonomy=False)).summary()
+        limited = next((n for n in s["notes"] if "power/current limit" in n), "")
+        known = {"obtained_km": s["obtained_km"], "xi_ws_per_m": s["xi_ws_per_m"],
+                 "battery_loss_pct": s["energy"]["battery_loss_pct"],
+                 "limited_s": float(limited.split(" for ")[1].split(" s")[0]) if limited else 0.0,
+                 "travel_s": s["travel_time_s"]}
+    row |= {k: float(v) for k, v in known.items() if k in OBTAINED}
+    row["error_pct"] = 100.0 * (estimate / row["obtained_km"] - 1.0)
+    row["curve_error_pct"] = 100.0 * (curve / row["obtained_km"] - 1.0)
+    row["wall_s"] = time.perf_counter() - start
+    return row
+
+
+#: what the closed loop measured (reusable with --obtained-from)
+OBTAINED = ("obtained_km", "xi_ws_per_m", "battery_loss_pct", "limited_s", "travel_s")
+HEADER = (f"{'cycle':16s} {'SoC':>4s} {'beta2':>5s} {'obtained':>9s} {'table':>9s} {'error':>7s} {'curve':>9s} "
+          f"{'error':>7s} {'xi':>6s} {'batt%':>5s} {'limit s':>7s}")
+
+
+def _line(r: dict) -> str:
+    return (f"{r['cycle']:16s} {r['soc']:4.2f} {r['beta2']:5.2f} {r['obtained_km']:9.2f} {r['estimate_km']:9.2f} "
+            f"{r['error_pct']:+6.2f}% {r['curve_estimate_km']:9.2f} {r['curve_error_pct']:+6.2f}% "
+            f"{r['xi_ws_per_m']:6.1f} {r['battery_loss_pct']:5.1f} {r['limited_s']:7.0f}")
+
+
+def main() -> None:
+    from concurrent.futures import as_completed
+
+    from ecobench.data.cycles import cycle_names
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--params", help="parameter set (default: the forest-litio preset)")
+    ap.add_argument("--cycles", help="comma list (default: every bundled cycle)")
+    ap.add_argument("--soc", default="0.1,0.3,0.6,1.0", help="comma list of initial SoC")
+    ap.add_argument("--beta2", default="0,2,max", help="comma list of beta2 ('max' = beta2_max)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--csv", help="write the rows to this CSV file, each as it is done")
+    ap.add_argument("--obtained-from", help="CSV of an earlier run: its closed-loop distances are reused")
+    args = ap.parse_args()
+    from ecobench.params import load_params
+    from ecobench.params.presets import load_preset
+    from ecobench.params.schema import controller_section
+
+    pset = load_params(args.params) if args.params else load_preset("forest-litio")
+    top = controller_section(pset).beta2_max
+    cycles = args.cycles.split(",") if args.cycles else cycle_names()
+    socs = [float(x) for x in args.soc.split(",")]
+    betas = [top if b.strip() == "max" else float(b) for b in args.beta2.split(",")]
+    obtained = {}
+    if args.obtained_from:
+        with open(args.obtained_from, newline="", encoding="utf-8") as f:
+            for r in csv.DictReader(f):
+                obtained[(r["cycle"], float(r["soc"]), float(r["beta2"]))] = {k: float(r[k]) for k in OBTAINED}
+    # the short trips first: a run stopped early still has whole SoC rows
+    cells = sorted(((c, s, b) for c in cycles for s in socs for b in betas), key=lambda c: (c[1], c[2], c[0]))
+    start = time.perf_counter()
+    rows = []
+    print(HEADER, flush=True)
+    out = open(args.csv, "w", newline="", encoding="utf-8") if args.csv else None
+    writer = None
+    with ProcessPoolExecutor(args.workers) as pool:
+        futures = [pool.submit(_cell, c, args.params, {k: v for k, v in obtained.items() if k == c}) for c in cells]
+        for fut in as_completed(futures):
+            r = fut.result()
+            rows.append(r)
+            print(_line(r), flush=True)
+            if out is not None:
+                if writer is None:
+                    writer = csv.DictWriter(out, fieldnames=list(r))
+                    writer.writeheader()
+                writer.writerow(r)
+                out.flush()
+    if out is not None:
+        out.close()
+    print(f"{len(rows)} cells in {time.perf_counter() - start:.0f} s ({args.workers} workers)")
+    rows.sort(key=lambda r: (r["cycle"], r["soc"], r["beta2"]))
+    print(HEADER)
+    for r in rows:
+        print(_line(r))
+    for key, label in (("error_pct", "SoC table"), ("curve_error_pct", "one curve per road")):
+        within = sum(abs(r[key]) <= 1.0 for r in rows)
+        print(f"{label}: within 1 %: {within}/{len(rows)}; worst per cycle: "
+              + ", ".join(f"{c} {max((r[key] for r in rows if r['cycle'] == c), key=abs):+.1f}%"
+                          for c in cycles if any(r["cycle"] == c for r in rows)))
+
+
+if __name__ == "__main__":
+    main()
