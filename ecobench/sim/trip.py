@@ -664,7 +664,7 @@ def _summarise(run: _TripLoop, trace: pd.DataFrame, solve_times, failures, fallb
         "xi_curves": run.curves_used,
         "xi_curve_calibration": list(run.outer.calibrations),
         "energy_account": ({"soc_ref": run.outer.account.soc_ref, "battery_loss_share": run.outer.account.loss_share}
-                           if run.outer.account is not None else None),
+                           if run.outer.account is not None and cfg.energy_account else None),
         # failures: solves that did not converge (the NMPC then applies its feasible plan, or falls
         # back to the shifted previous plan, counted in fallbacks)
         "nmpc": {"steps": len(solve_times), "failures": int(failures), "fallbacks": int(fallbacks),
