@@ -47,7 +47,7 @@ from ecobench.params.schema import ParameterSet
 REQUIRED = {"vehicle": (), "battery": ("ocv_table",), "efficiency": (), "inverter": ()}
 
 
-@dataclass
+@dataclass(slots=True)
 class PlantState:
     """The plant after a step (SI units; energies in Ws)."""
 
@@ -190,7 +190,8 @@ class Plant:
     def _refresh_temperature_params(self) -> None:
         """Re-read the Table 3.4 lookups when a temperature moved by more than 0.01 C."""
         temps = (self._t_batt.value_c, self._t_inv.value_c)
-        if self._temps_used is not None and max(abs(a - b) for a, b in zip(temps, self._temps_used)) < 0.01:
+        used = self._temps_used
+        if used is not None and abs(temps[0] - used[0]) < 0.01 and abs(temps[1] - used[1]) < 0.01:
             return
         self._temps_used = temps
         b = self.battery
@@ -232,7 +233,16 @@ class Plant:
         self._rpm_per_mps = 1.0 / (vh.wheel_radius_m * RAD_S_PER_RPM)
         self._eff = (eff.b0_pct, eff.b1_per_rpm2, eff.b2_per_nm2, eff.speed_center_rpm, eff.torque_center_nm, eff.floor_pct)
         self._ocv = (list(self.battery.ocv_table.soc), list(self.battery.ocv_table.volts))
+        self._ocv_cum: list[float] | None = None      # integral of the OCV table at its knots
+        self._ocv_min_integral: float | None = None
+        self._remaining_memo = (math.nan, 0.0)        # (soc, remaining_energy_ws) of the last call
         self._grade_cache = (None, 0.0, 1.0)
+        inv = self.inv
+        # pt.inverter_loss_w's switching terms (the same expressions) and diode constants
+        self._inverter_constants = (
+            inv.devices * (inv.switching_energy_on_j + inv.switching_energy_off_j) * inv.switching_frequency_hz / 3.0,
+            inv.devices * inv.switching_energy_on_j * inv.switching_frequency_hz / 3.0,
+            inv.diode_voltage_v, inv.diode_resistance_ohm)
 
     def _road_force(self, v: float, grade: float) -> float:
         """Aero + rolling + grade force (N): :func:`ecobench.models.vehicle.road_load_force_n` in floats."""
@@ -296,6 +306,12 @@ class Plant:
         """Hold ``torque_cmd_nm`` (clipped to the limits) for ``dt_s`` seconds; return the new state.
 
         After the pack has reached ``soc_min`` (``state.depleted``) further steps change nothing.
+
+        The substep loop is :meth:`_chain` written out with the constants in local names (the
+        closed loop runs it ten times per control step; the calls and attribute reads cost more
+        than the arithmetic): the same operations in the same order, so the same bits
+        (``tests/unit/test_plant.py`` compares it with :meth:`_chain` step by step). A substep at
+        the pack's limit goes through :meth:`_limited_chain`.
         """
         s = self.state
         if s.depleted:
@@ -306,40 +322,122 @@ class Plant:
         e = self._e
         q_ws_per_soc = 3600.0 * self.capacity_ah
         torque_sum = inv_sum = bat_sum = chem_sum = 0.0
+        e_traction, e_motor, e_inverter, e_battery = e["traction"], e["motor"], e["inverter"], e["battery"]
+        regen_wheel, regen_battery = self.regen_wheel_ws, self.regen_battery_ws
         grade = s.grade_pct
         depleted, dep_d, dep_t = False, None, None
         done = 0
+        cmd = float(torque_cmd_nm)
+        # the substep's constants
+        rw, mass, rw_h = self._rw, self._mass, self._rw * h
+        k_aero, v_wind, weight = self._k_aero, self._v_wind, self._weight
+        mu0, mu1 = self._mu
+        v_max, t_min, t_max, lines = self.speed_max_mps, self.torque_min_nm, self.torque_max_nm, self._lines
+        rpm_per_mps = self._rpm_per_mps
+        b0, b1, b2, nc, tc, floor = self._eff
+        sw_forward, sw_reverse, diode_v, diode_r = self._inverter_constants
+        rds, r0, r1, decay, u1, u_term = self._rds, self._r0, self._r1, self._decay, self._u1, self._u_term
+        current_max, soc_min = self.current_max_a, self.soc_min
+        ocv_x, ocv_y = self._ocv
+        ocv_first, ocv_last = ocv_x[0], ocv_x[-1]
+        route = self.route is not None
+        devices, sqrt, bisect = pt.CONDUCTING_DEVICES, math.sqrt, bisect_right
+        if not route:
+            grade = self.grade_pct
+        g_cached, sin_t, cos_t = self._grade_cache
         for _ in range(n_sub):
-            grade = self._grade(d)
-            torque = min(max(float(torque_cmd_nm), self.torque_min_nm), self.torque_max_at(v))
-            out = self._chain(torque, v, grade, soc)
-            if out[-1]:
-                out = self._limited_chain(torque, v, grade, soc)
+            if route:
+                grade = self._grade(d)
+            if grade != g_cached:
+                sin_t, cos_t = grade_sin_cos(grade)
+                g_cached = grade
+            if lines is None:
+                limit = t_max
+            else:
+                upper = max(m * v + b for m, b in lines)
+                limit = min(t_max, max(0.0, upper))
+            torque = t_min if t_min > cmd else cmd     # min(max(cmd, t_min), limit), the same bits
+            torque = limit if limit < torque else torque
+            # --- _chain(torque, v, grade, soc)
+            v_rel = v + v_wind
+            force = k_aero * v_rel * abs(v_rel) + (mu0 + mu1 * v * v) * weight * cos_t + weight * sin_t
+            applied = torque
+            if v >= v_max and applied > 0.0:  # no traction beyond the top speed
+                applied = min(applied, max(force, 0.0) * rw)
+            v_new = v + (applied / rw - force) / mass * h
+            if v_new < 0.0:
+                v_new = 0.0
+            elif v_new > v_max and v_new > v:
+                v_new = max(v_max, v)
+            dd = 0.5 * (v + v_new) * h
+            p_mech = applied * dd / rw_h
+            if p_mech == 0.0:
+                p_motor = 0.0
+            else:
+                dn = dd / h * rpm_per_mps - nc
+                dt = (applied if applied >= 0.0 else -applied) - tc
+                eta = b0 - b1 * dn * dn - b2 * dt * dt
+                eta = (floor if eta < floor else (b0 if eta > b0 else eta)) * 0.01
+                p_motor = p_mech / eta if p_mech > 0.0 else p_mech * eta
+            i_bridge = p_motor / u_term if p_motor != 0.0 else 0.0
+            if i_bridge == 0.0:
+                p_inv = 0.0
+            elif i_bridge > 0.0:
+                p_inv = devices * rds * i_bridge * i_bridge + sw_forward
+            else:
+                i_rev = -i_bridge
+                p_inv = devices * (diode_v * i_rev + diode_r * i_rev * i_rev) + sw_reverse
+            p_term = p_motor + p_inv
+            if soc <= ocv_first:
+                ocv = float(ocv_y[0])
+            elif soc >= ocv_last:
+                ocv = float(ocv_y[-1])
+            else:
+                j = bisect(ocv_x, soc)
+                x0 = ocv_x[j - 1]
+                ocv = ocv_y[j - 1] + (ocv_y[j] - ocv_y[j - 1]) * (soc - x0) / (ocv_x[j] - x0)
+            open_v = ocv - u1
+            limited = False
+            if r0 <= 0.0:
+                i = p_term / open_v
+            else:
+                disc = open_v * open_v - 4.0 * r0 * p_term
+                if disc < 0.0:
+                    i, limited = open_v / (2.0 * r0), True
+                else:
+                    i = 2.0 * p_term / (open_v + sqrt(disc))
+            if limited or abs(i) > current_max:
+                self._u1, self._u_term = u1, u_term
+                applied, v_new, dd, p_mech, p_motor, p_inv, p_term, ocv, i, _ = self._limited_chain(torque, v, grade, soc)
                 self.limited_s += h
-            torque, v_new, dd, p_mech, p_motor, p_inv, p_term, ocv, i, _ = out
-            bat_loss = self._r0 * i * i + self._u1 * i
+            # --- book the substep
+            bat_loss = r0 * i * i + u1 * i
             soc_new = soc - i * h / q_ws_per_soc
-            if soc_new <= self.soc_min < soc:  # usable energy runs out inside this substep
-                frac = (soc - self.soc_min) / (soc - soc_new)
+            if soc_new <= soc_min < soc:  # usable energy runs out inside this substep
+                frac = (soc - soc_min) / (soc - soc_new)
                 depleted, dep_d, dep_t = True, d + frac * dd, t + frac * h
-            e["traction"] += p_mech * h
-            e["motor"] += (p_motor - p_mech) * h
-            e["inverter"] += p_inv * h
-            e["battery"] += bat_loss * h
+            e_traction += p_mech * h
+            e_motor += (p_motor - p_mech) * h
+            e_inverter += p_inv * h
+            e_battery += bat_loss * h
             chem_sum += ocv * i * h
             if p_mech < 0.0:
-                self.regen_wheel_ws -= p_mech * h
+                regen_wheel -= p_mech * h
             if i < 0.0:
-                self.regen_battery_ws -= ocv * i * h
-            self._u1 = pt.rc_update_v(self._u1, i, self._r1, self._decay)
-            self._u_term = ocv - self._u1 - self._r0 * i
-            torque_sum += torque
+                regen_battery -= ocv * i * h
+            u1 = u1 * decay + r1 * i * (1.0 - decay)
+            u_term = ocv - u1 - r0 * i
+            torque_sum += applied
             inv_sum += p_inv * h
             bat_sum += bat_loss * h
             done += 1
             t, d, v, soc = s.time_s + done * h, d + dd, v_new, soc_new
             if depleted:
                 break
+        self._u1, self._u_term = u1, u_term
+        self._grade_cache = (g_cached, sin_t, cos_t)
+        e["traction"], e["motor"], e["inverter"], e["battery"] = e_traction, e_motor, e_inverter, e_battery
+        self.regen_wheel_ws, self.regen_battery_ws = regen_wheel, regen_battery
         span = done * h
         self._t_batt.step(bat_sum / span, span)
         self._t_inv.step(inv_sum / span, span)
@@ -357,12 +455,18 @@ class Plant:
         soc = self.state.soc
         if soc <= self.soc_min:
             return 0.0
-        return (self._ocv_integral(soc) - self._ocv_integral(self.soc_min)) * 3600.0 * self.capacity_ah
+        memo = self._remaining_memo
+        if memo[0] != soc:
+            if self._ocv_min_integral is None:
+                self._ocv_min_integral = self._ocv_integral(self.soc_min)
+            memo = self._remaining_memo = (soc, (self._ocv_integral(soc) - self._ocv_min_integral) * 3600.0
+                                           * self.capacity_ah)
+        return memo[1]
 
     def _ocv_integral(self, soc: float) -> float:
         """integral_0^soc OCV ds (V), exact for the piecewise-linear table (ends held)."""
         xs, ys = self._ocv
-        if not hasattr(self, "_ocv_cum"):
+        if self._ocv_cum is None:
             cum = [xs[0] * ys[0]]
             for j in range(1, len(xs)):
                 cum.append(cum[-1] + 0.5 * (ys[j] + ys[j - 1]) * (xs[j] - xs[j - 1]))

@@ -292,3 +292,89 @@ def test_constant_efficiency_plant_names_missing_keys(pset):
     data["inverter"]["constant_efficiency"] = None
     with pytest.raises(InputError, match=r"\[inverter\]\.constant_efficiency"):
         ConstantEfficiencyPlant(ParameterSet.model_validate(data), initial_soc=0.5)
+
+
+def _reference_step(plant: Plant, torque_cmd_nm: float, dt_s: float):
+    """The control step as the substep methods define it (``Plant._chain`` per substep, the pack
+    limit through ``_limited_chain``): what ``make_step``'s written-out loop must reproduce."""
+    from ecobench.models import powertrain as pt
+    from ecobench.sim.plant import PlantState
+
+    s = plant.state
+    if s.depleted:
+        return s
+    h = plant.substep_s
+    t, d, v, soc = s.time_s, s.distance_m, s.speed_mps, s.soc
+    e = plant._e
+    q = 3600.0 * plant.capacity_ah
+    torque_sum = inv_sum = bat_sum = chem_sum = 0.0
+    grade, depleted, dep_d, dep_t, done = s.grade_pct, False, None, None, 0
+    for _ in range(max(1, int(round(dt_s / h)))):
+        grade = plant._grade(d)
+        torque = min(max(float(torque_cmd_nm), plant.torque_min_nm), plant.torque_max_at(v))
+        out = plant._chain(torque, v, grade, soc)
+        if out[-1]:
+            out = plant._limited_chain(torque, v, grade, soc)
+            plant.limited_s += h
+        torque, v_new, dd, p_mech, p_motor, p_inv, p_term, ocv, i, _ = out
+        bat_loss = plant._r0 * i * i + plant._u1 * i
+        soc_new = soc - i * h / q
+        if soc_new <= plant.soc_min < soc:
+            frac = (soc - plant.soc_min) / (soc - soc_new)
+            depleted, dep_d, dep_t = True, d + frac * dd, t + frac * h
+        e["traction"] += p_mech * h
+        e["motor"] += (p_motor - p_mech) * h
+        e["inverter"] += p_inv * h
+        e["battery"] += bat_loss * h
+        chem_sum += ocv * i * h
+        if p_mech < 0.0:
+            plant.regen_wheel_ws -= p_mech * h
+        if i < 0.0:
+            plant.regen_battery_ws -= ocv * i * h
+        plant._u1 = pt.rc_update_v(plant._u1, i, plant._r1, plant._decay)
+        plant._u_term = ocv - plant._u1 - plant._r0 * i
+        torque_sum += torque
+        inv_sum += p_inv * h
+        bat_sum += bat_loss * h
+        done += 1
+        t, d, v, soc = s.time_s + done * h, d + dd, v_new, soc_new
+        if depleted:
+            break
+    span = done * h
+    plant._t_batt.step(bat_sum / span, span)
+    plant._t_inv.step(inv_sum / span, span)
+    plant._refresh_temperature_params()
+    plant.state = PlantState(t, d, v, soc, s.energy_drawn_ws + chem_sum, dict(e), plant._temps(), chem_sum / span,
+                             torque_sum / done, grade, depleted, dep_d, dep_t)
+    return plant.state
+
+
+@pytest.mark.parametrize("case", ["flat", "route", "thermal", "pack_limit", "torque_limit", "depletion", "substeps"])
+def test_make_step_is_the_substep_chain_bit_for_bit(pset, case):
+    """``make_step`` writes the substep loop out for speed; it must give exactly the bits of the
+    substep methods, over torques that reach the pack's limit, the torque envelope, top speed,
+    standstill, regeneration, a route's grade changes, thermal networks and depletion."""
+    route = Route("hills", np.array([0.0, 300.0, 700.0, 1200.0]), np.array([0.0, 7.0, -9.0, 2.0]))
+    kwargs = {"flat": dict(params=pset, initial_soc=0.5), "route": dict(params=pset, initial_soc=0.5, route=route),
+              "thermal": dict(params=with_thermal(pset), initial_soc=0.8, ambient_c=5.0),
+              "pack_limit": dict(params=pset, initial_soc=0.05),
+              "torque_limit": dict(params=load_preset("test-bench"), initial_soc=0.7),
+              "depletion": dict(params=pset, initial_soc=0.0015),
+              "substeps": dict(params=pset, initial_soc=0.5, substep_s=0.03)}[case]
+    params = kwargs.pop("params")
+    fast, reference = Plant(params, **kwargs), Plant(params, **kwargs)
+    rng = np.random.default_rng(7)
+    vh = params.vehicle
+    for k in range(400):
+        # full throttle, braking, coasting and random torques, with a few odd step lengths
+        torque = [vh.torque_max_nm * 1.5, vh.torque_min_nm * 1.2, 0.0, float(rng.uniform(-150.0, 280.0))][(k // 25) % 4]
+        dt = 1.0 if k % 37 else 0.7
+        a, b = fast.make_step(torque, dt), _reference_step(reference, torque, dt)
+        assert a == b, (case, k)
+        assert (fast._u1, fast._u_term, fast.limited_s, fast.regen_wheel_ws, fast.regen_battery_ws) == \
+               (reference._u1, reference._u_term, reference.limited_s, reference.regen_wheel_ws, reference.regen_battery_ws)
+        assert fast.remaining_energy_ws() == reference.remaining_energy_ws()
+    if case == "pack_limit":
+        assert fast.limited_s > 0
+    if case == "depletion":
+        assert fast.state.depleted
