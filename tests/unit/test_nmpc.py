@@ -1,7 +1,9 @@
-"""NMPC controller (docs/method.md §8, eq. 4.24): tracking, bounds, warm start, fallback, beta2 and energy."""
+"""NMPC controller (thesis §4.4-4.5, eq. 4.24): tracking, bounds, warm start, fallback, beta2 and energy,
+the C step against its numpy twin."""
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
 
 import numpy as np
@@ -17,7 +19,8 @@ N = 10
 
 
 def make(params, **options) -> NmpcController:
-    """Controllers on the CasADi virtual machine (no C compile in the unit tests, same results)."""
+    """Controllers in numpy on the CasADi virtual machine (no C compile for every configuration of
+    the unit tests; the C step is tested against this twin below)."""
     options.setdefault("compiled", False)
     return NmpcController(params, **options)
 
@@ -82,7 +85,7 @@ def test_speed_stays_in_bounds_when_stopping(forest):
 
 def test_warm_start_needs_fewer_iterations(forest):
     ctrl = make(forest)
-    state, ref = np.array([0.0, 8.0, 0.0]), np.full(N, 8.0)
+    state, ref = np.array([0.0, 5.0, 0.0]), np.linspace(6.0, 10.0, N)
     first = ctrl.make_step(state, ref, beta2=1.0)
     second = ctrl.make_step(state, ref, beta2=1.0)
     assert first.success and second.success
@@ -136,7 +139,8 @@ def test_raising_beta2_never_raises_energy(forest):
 
 
 def test_reference_form_uses_more_energy_as_beta2_rises(forest):
-    """The plain thesis form (the reference problem of benchmarks/bench_nmpc.py) is the one that does not have that property."""
+    """The plain thesis form (the reference problem of benchmarks/bench_nmpc.py) is the one that does not
+    have that property."""
     from ecobench.data.cycles import load_cycle
 
     cycle = load_cycle("wltc-class-1")
@@ -195,7 +199,7 @@ def test_energy_budget_limits_the_plan(forest):
     assert free.predicted_energy_ws[-1] > 1000.0
 
 
-def test_reference_form_matches_issue_problem(forest):
+def test_reference_form_is_the_reference_problem(forest):
     ctrl = make(forest, form="reference")
     model = ctrl.model
     assert ctrl.energy_scale_ws == 3600.0 and ctrl.effort_weight == 1e-3 and ctrl.beta1 == 1.0
@@ -240,15 +244,95 @@ def test_bad_input(forest):
         make(empty)
 
 
+TWIN_CASES = {
+    "shipped": ("forest-litio", {}),
+    "reference": ("forest-litio", {"form": "reference"}),
+    "torque limit, control horizon": ("test-bench", {"control_horizon_steps": 4}),
+}
+
+
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="no C compiler on this machine")
-def test_compiled_derivatives_give_the_same_plan(forest):
-    compiled = NmpcController(forest, compiled=True)
-    assert compiled.compiled
-    plain = make(forest)
-    state, ref = np.array([0.0, 5.0, 0.0]), np.linspace(6.0, 10.0, N)
-    a, b = compiled.make_step(state, ref, 1.0), plain.make_step(state, ref, 1.0)
-    np.testing.assert_allclose(a.plan_torque_nm, b.plan_torque_nm, atol=1e-9)
-    assert a.iterations == b.iterations
+@pytest.mark.parametrize("case", list(TWIN_CASES))
+def test_the_c_step_is_its_numpy_twin(case):
+    """Over a closed loop that starts at rest and runs every beta2 region (nonconvex reduced
+    Hessians, retries, the torque envelope), the compiled step gives the numpy step's plans, statuses
+    and iteration counts, fed the same measured states."""
+    from ecobench.data.cycles import load_cycle
+
+    name, options = TWIN_CASES[case]
+    params = load_preset(name)
+    compiled, twin = NmpcController(params, compiled=True, **options), make(params, **options)
+    assert compiled.compiled and not twin.compiled
+    cycle = load_cycle("wltc-class-1")
+    scale = 0.5 if name == "test-bench" else 1.0
+    ref = scale * np.asarray(cycle.speed_at(np.arange(0.0, 140.0) + cycle.time_s[0]), dtype=float)
+    step_fn = compiled.model.step_function(1.0)
+    x = np.zeros(3)
+    for k in range(120):
+        beta2 = (0.0, 1.0, 2.0, 5.0)[(k // 30) % 4]
+        a, b = compiled.make_step(x, ref[k + 1:k + 1 + N], beta2), twin.make_step(x, ref[k + 1:k + 1 + N], beta2)
+        np.testing.assert_allclose(a.plan_torque_nm, b.plan_torque_nm, atol=1e-5, rtol=0)
+        np.testing.assert_allclose(a.predicted_speed_mps, b.predicted_speed_mps, atol=1e-6, rtol=0)
+        assert (a.status, a.iterations, a.success, a.fallback) == (b.status, b.iterations, b.success, b.fallback)
+        x = np.asarray(step_fn(x, a.torque_nm, 0.0)).reshape(-1)
+        x[1] = max(x[1], 0.0)
+    assert compiled.stats["iterations_mean"] > 1.5
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="no C compiler on this machine")
+def test_compiled_eigen_decomposition(forest):
+    """The C solver's eigen-decomposition (the reduced Hessian's convexification) against numpy."""
+    import ctypes
+
+    lib = NmpcController(forest, compiled=True)._library
+    ptr = ctypes.POINTER(ctypes.c_double)
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 3, 10, 17):
+        for _ in range(20):
+            a = rng.normal(size=(n, n))
+            a = np.asfortranarray(a + a.T)
+            a[:, -1] = a[-1, :] = 0.0       # a zero row: a zero eigenvalue
+            vec, val, scratch = np.zeros((n, n), order="F"), np.zeros(n), np.zeros(n)
+            lib.ecb_symmetric_eigen(n, *(x.ctypes.data_as(ptr) for x in (a, vec, val, scratch)))
+            np.testing.assert_allclose((vec * val) @ vec.T, a, atol=1e-12)
+            np.testing.assert_allclose(np.sort(val), np.linalg.eigvalsh(a), atol=1e-12)
+
+
+def test_a_failed_first_attempt_is_retried_from_the_feed_forward_plan(forest):
+    ctrl = make(forest)
+    ctrl.make_step(np.array([0.0, 6.0, 0.0]), np.full(N, 6.0), beta2=0.0)
+    ctrl._buf.rec.inject = 1    # the warm-started attempt reports a solver error
+    step = ctrl.make_step(np.array([0.0, 6.0, 0.0]), np.full(N, 7.0), beta2=0.0)
+    assert step.success and not step.fallback and ctrl._buf.rec.attempts == 2
+    assert step.predicted_speed_mps[-1] == pytest.approx(7.0, abs=0.01)
+
+
+def test_rows_that_cannot_bind_leave_the_qp_unchanged(forest):
+    """The solver leaves out of each QP the rows no step within the torque bounds can reach; the
+    steps are those of the full QP (here with an energy budget that binds)."""
+    state, ref = np.array([0.0, 3.0, 500.0]), np.concatenate([np.linspace(4.0, 12.0, 6), np.full(4, 12.0)])
+    dropped, kept = make(forest, energy_budget_ws=1500.0), make(forest, energy_budget_ws=1500.0)
+    # controllers of one configuration share their functions: the full-QP one gets its own
+    dropped._functions, kept._functions = (dataclasses.replace(c._functions) for c in (dropped, kept))
+    kept._functions.keep_all_rows = True
+    for beta2 in (0.0, 2.0, 2.0, 5.0):
+        a, b = dropped.make_step(state, ref, beta2), kept.make_step(state, ref, beta2)
+        np.testing.assert_allclose(a.plan_torque_nm, b.plan_torque_nm, atol=1e-7)
+        assert a.iterations == b.iterations
+    assert a.predicted_energy_ws.max() > 0.99 * 1000.0     # the budget binds
+    assert dropped._functions.rows_left_out > 0 and kept._functions.rows_left_out == 0
+
+
+def test_the_condensing_refuses_a_problem_without_the_shooting_structure():
+    import casadi as ca
+
+    from ecobench.control.nmpc import _check_defect_structure
+
+    w = ca.SX.sym("w", 4)
+    good = ca.vertcat(w[2] - w[0], w[3] - w[2] - w[1])
+    _check_defect_structure(ca.jacobian(good, w), 2)
+    with pytest.raises(RuntimeError, match="multiple-shooting structure"):
+        _check_defect_structure(ca.jacobian(ca.vertcat(w[2] - w[0] - w[3], w[3] - w[2] - w[1]), w), 2)
 
 
 def test_torque_rate_penalty_is_available_and_off_by_default(forest):
@@ -285,16 +369,9 @@ def test_grade_enters_the_shipped_form_only(forest):
 
 
 def test_solver_error_falls_back_instead_of_raising(forest):
-    class Broken:
-        def __call__(self, *args):
-            raise RuntimeError("Error in Function::call\nEvaluation failed")
-
-        def stats(self):
-            return {}
-
     ctrl = make(forest)
     ok = ctrl.make_step(np.array([0.0, 6.0, 0.0]), np.full(N, 6.0), beta2=0.0)
-    ctrl._solver = Broken()
+    ctrl._buf.rec.inject = 3    # both attempts report a solver error
     step = ctrl.make_step(np.array([0.0, 6.0, 0.0]), np.full(N, 6.0), beta2=0.0)
     assert step.fallback and not step.success and "solver error" in step.status
     np.testing.assert_allclose(step.plan_torque_nm[:-1], ok.plan_torque_nm[1:])
@@ -309,4 +386,30 @@ def test_bad_step_input(forest):
         ctrl.make_step(np.zeros(3), np.zeros(N - 3), beta2=0.0)
     with pytest.raises(InputError, match="beta2"):
         ctrl.make_step(np.zeros(3), np.zeros(N), beta2=-1.0)
+    with pytest.raises(InputError, match="finite"):
+        ctrl.make_step(np.zeros(3), np.r_[np.zeros(N - 1), np.nan], beta2=0.0)
+    with pytest.raises(InputError, match="finite"):
+        ctrl.make_step(np.zeros(3), np.zeros(N), beta2=0.0, grade_pct=np.r_[np.inf, np.zeros(N - 1)])
     assert ctrl.stats["steps"] == 0
+    # nothing of the refused calls stayed behind
+    step = ctrl.make_step(np.zeros(3), np.zeros(N), beta2=0.0)
+    assert step.success and np.max(np.abs(step.plan_torque_nm)) < 1.0
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="no C compiler on this machine")
+def test_bad_step_input_compiled(forest):
+    ctrl = NmpcController(forest, compiled=True)
+    with pytest.raises(InputError, match="finite"):
+        ctrl.make_step(np.zeros(3), np.r_[np.zeros(N - 1), np.nan], beta2=0.0)
+    assert ctrl.stats["steps"] == 0
+
+
+def test_solver_sources_are_in_the_xi_cache_key():
+    """The xi-curve cache key hashes nmpc.py; nmpc.py carries the hash of the solver's sources."""
+    import hashlib
+    from pathlib import Path
+
+    from ecobench.control import nmpc, nmpc_sqp
+
+    digest = hashlib.sha256(Path(nmpc_sqp.__file__).read_bytes() + nmpc_sqp.C_SOURCE.read_bytes()).hexdigest()
+    assert nmpc.SOLVER_SOURCES_SHA256 == digest, f"set SOLVER_SOURCES_SHA256 in ecobench/control/nmpc.py to {digest}"
