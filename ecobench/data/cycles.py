@@ -169,18 +169,30 @@ def _unknown(kind: str, name: str, known: list[str]) -> InputError:
     return InputError(f"unknown {kind} '{name}'; {hint}known {kind}s: {', '.join(known)} (or give a CSV file)")
 
 
+#: bundled cycles already parsed, by name: their files ship with the package, and one closed-loop
+#: trial loads its cycles five times (~5 ms each); the arrays are read-only, so the one object
+#: can be handed out again
+_BUNDLED: dict[str, Cycle] = {}
+
+
 def load_cycle(name_or_path: str | os.PathLike) -> Cycle:
     """A bundled cycle by name (``ecobench datasets list``) or a CSV file with time and speed.
 
     A CSV needs ``time_s`` and one of ``speed_mps``, ``speed_kmh``, ``speed_mph``; an optional
     ``road`` column (urban/rural per row) defines its parts, otherwise it is taken as urban.
+    A bundled cycle is parsed once per process (its arrays are read-only).
     """
     text = str(name_or_path)
+    if text in _BUNDLED:
+        return _BUNDLED[text]
     entry = registry()["cycles"].get(text)
     if entry is not None:
         cycle = _cycle_from_csv(dataset_path(entry["file"]), text)
         parts = tuple(CyclePart(p["name"], p["road"], p["start_s"], p["end_s"]) for p in entry["parts"])
-        return Cycle(text, cycle.time_s, cycle.speed_mps, parts, entry["description"], entry["source"])
+        for values in (cycle.time_s, cycle.speed_mps):
+            values.flags.writeable = False
+        _BUNDLED[text] = Cycle(text, cycle.time_s, cycle.speed_mps, parts, entry["description"], entry["source"])
+        return _BUNDLED[text]
     if text.lower().endswith(".csv") or Path(text).exists():
         return _cycle_from_csv(Path(text), Path(text).stem)
     raise _unknown("cycle", text, cycle_names())
