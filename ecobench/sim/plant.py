@@ -135,7 +135,7 @@ class Plant:
     """
 
     def __init__(self, params: ParameterSet, *, initial_soc: float, route=None, grade_pct: float = 0.0,
-                 substep_s: float = 0.1, ambient_c: float | None = None) -> None:
+                 substep_s: float = 0.1, ambient_c: float | None = None, compiled: bool | None = None) -> None:
         check_plant_params(params)
         if not 0.0 < initial_soc <= 1.0:
             raise InputError(f"initial SoC {initial_soc:g}: must be in (0, 1]")
@@ -163,6 +163,8 @@ class Plant:
         self.state = PlantState(0.0, 0.0, 0.0, float(initial_soc), 0.0, dict(self._e), self._temps(), 0.0, 0.0,
                                 self._grade(0.0))
         self._temps_used: tuple[float, float] | None = None
+        self._fast = None                # the compiled substep loop (plant_compiled), set up at the first step
+        self._fast_wanted = (route is None) if compiled is None else (bool(compiled) and route is None)
         self._refresh_temperature_params()
 
     # -- set-up ------------------------------------------------------------------------------
@@ -203,6 +205,8 @@ class Plant:
         self._rds = lookup.rds_on_ohm(self.inv, temps[1])
         if b.capacity_follows_temperature:
             self.capacity_ah = b.capacity_ah * lookup.battery_capacity_factor(b, temps[0])
+        if self._fast is not None:
+            self._fast_constants()
 
     def _temps(self) -> dict:
         return {"battery": self._t_batt.value_c, "inverter": self._t_inv.value_c}
@@ -301,6 +305,70 @@ class Plant:
                 lo, best = mid, out
         return best
 
+    # -- the compiled substep loop -------------------------------------------------------------
+    def _fast_setup(self, n_sub: int) -> None:
+        """Bind the compiled loop (:mod:`ecobench.sim.plant_compiled`) for ``n_sub`` substeps, or
+        give it up for this plant (no compiler: the Python loop)."""
+        from ecobench.sim import plant_compiled
+
+        self._fast_wanted = False
+        if not plant_compiled.wanted():
+            return
+        n_lines = len(self._lines or ())
+        lib = plant_compiled.library(n_sub, len(self._ocv[0]), n_lines)
+        if lib is None:
+            return
+        fast = plant_compiled.CompiledSubsteps(lib, n_sub, len(self._ocv[0]), n_lines)
+        if n_lines:
+            fast.lines[:] = [x for line in self._lines for x in line]
+        fast.ocv_x[:], fast.ocv_y[:] = self._ocv
+        self._fast, self._fast_n_sub = fast, n_sub
+        self._fast_constants()
+
+    def _fast_constants(self) -> None:
+        """The compiled loop's constants: the same numbers the Python loop reads."""
+        from ecobench.sim import plant_compiled
+
+        h = self.substep_s
+        sin_t, cos_t = grade_sin_cos(self.grade_pct)
+        b0, b1, b2, nc, tc, floor = self._eff
+        sw_forward, sw_reverse, diode_v, diode_r = self._inverter_constants
+        values = {"h": h, "h_den": h, "rw": self._rw, "mass": self._mass, "rw_h": self._rw * h, "k_aero": self._k_aero,
+                  "v_wind": self._v_wind, "weight": self._weight, "mu0": self._mu[0], "mu1": self._mu[1],
+                  "v_max": self.speed_max_mps, "t_min": self.torque_min_nm, "t_max": self.torque_max_nm,
+                  "rpm_per_mps": self._rpm_per_mps, "b0": b0, "b1": b1, "b2": b2, "nc": nc, "tc": tc, "floor": floor,
+                  "sw_forward": sw_forward, "sw_reverse": sw_reverse, "diode_v": diode_v, "diode_r": diode_r,
+                  "devices": pt.CONDUCTING_DEVICES, "rds": self._rds, "r0": self._r0, "r1": self._r1,
+                  "decay": self._decay, "current_max": self.current_max_a, "soc_min": self.soc_min,
+                  "q_ws_per_soc": 3600.0 * self.capacity_ah, "sin_t": sin_t, "cos_t": cos_t, "time0": 0.0}
+        self._fast.constants[:] = [values[name] for name in plant_compiled.CONSTANTS]
+        self._fast_time0 = plant_compiled.CONSTANTS.index("time0")
+
+    def _fast_step(self, s: PlantState, torque_cmd_nm: float) -> PlantState | None:
+        """The control step through the compiled loop; None when a substep reached the pack's
+        limit or the usable energy ran out (the Python loop then takes the step)."""
+        fast, e = self._fast, self._e
+        fast.inputs[:13] = (s.time_s, s.distance_m, s.speed_mps, s.soc, self._u1, self._u_term, e["traction"],
+                            e["motor"], e["inverter"], e["battery"], self.regen_wheel_ws, self.regen_battery_ws,
+                            float(torque_cmd_nm))
+        fast.constants[self._fast_time0] = s.time_s
+        fast.run()
+        (t, d, v, soc, u1, u_term, e_traction, e_motor, e_inverter, e_battery, regen_wheel, regen_battery,
+         torque_sum, inv_sum, bat_sum, chem_sum, limited, depleted) = fast.out.tolist()
+        if limited or depleted:
+            return None
+        self._u1, self._u_term = u1, u_term
+        e["traction"], e["motor"], e["inverter"], e["battery"] = e_traction, e_motor, e_inverter, e_battery
+        self.regen_wheel_ws, self.regen_battery_ws = regen_wheel, regen_battery
+        done = self._fast_n_sub
+        span = done * self.substep_s
+        self._t_batt.step(bat_sum / span, span)
+        self._t_inv.step(inv_sum / span, span)
+        self._refresh_temperature_params()
+        self.state = PlantState(t, d, v, soc, s.energy_drawn_ws + chem_sum, dict(e), self._temps(),
+                                chem_sum / span, torque_sum / done, self.grade_pct, False, None, None)
+        return self.state
+
     # -- the step ----------------------------------------------------------------------------
     def make_step(self, torque_cmd_nm: float, dt_s: float) -> PlantState:
         """Hold ``torque_cmd_nm`` (clipped to the limits) for ``dt_s`` seconds; return the new state.
@@ -318,6 +386,12 @@ class Plant:
             return s
         h = self.substep_s
         n_sub = max(1, int(round(dt_s / h)))
+        if self._fast_wanted:
+            self._fast_setup(n_sub)
+        if self._fast is not None and n_sub == self._fast_n_sub:
+            fast = self._fast_step(s, torque_cmd_nm)
+            if fast is not None:
+                return fast
         t, d, v, soc = s.time_s, s.distance_m, s.speed_mps, s.soc
         e = self._e
         q_ws_per_soc = 3600.0 * self.capacity_ah

@@ -1,6 +1,9 @@
-"""Trip plant (docs/method.md §1-§2): energy balance, regeneration, limits, substeps, temperatures, bad input."""
+"""Trip plant (thesis §2.4, §3.2): energy balance, regeneration, limits, substeps, temperatures, bad input,
+the written-out and compiled substep loops against the substep methods."""
 
 from __future__ import annotations
+
+import shutil
 
 import numpy as np
 import pytest
@@ -349,25 +352,34 @@ def _reference_step(plant: Plant, torque_cmd_nm: float, dt_s: float):
     return plant.state
 
 
-@pytest.mark.parametrize("case", ["flat", "route", "thermal", "pack_limit", "torque_limit", "depletion", "substeps"])
-def test_make_step_is_the_substep_chain_bit_for_bit(pset, case):
-    """``make_step`` writes the substep loop out for speed; it must give exactly the bits of the
-    substep methods, over torques that reach the pack's limit, the torque envelope, top speed,
-    standstill, regeneration, a route's grade changes, thermal networks and depletion."""
+@pytest.mark.parametrize("compiled", [False, pytest.param(True, marks=pytest.mark.skipif(
+    shutil.which("gcc") is None, reason="no C compiler on this machine"))], ids=["python loop", "compiled loop"])
+@pytest.mark.parametrize("case", ["flat", "grade", "route", "thermal", "pack_limit", "torque_limit", "depletion",
+                                  "substeps"])
+def test_make_step_is_the_substep_chain_bit_for_bit(pset, case, compiled):
+    """``make_step`` runs the substep loop written out in Python, or compiled
+    (``ecobench.sim.plant_compiled``); either must give exactly the bits of the substep methods,
+    over torques that reach the pack's limit, the torque envelope, top speed, standstill,
+    regeneration, a grade, a route's grade changes, thermal networks and depletion."""
     route = Route("hills", np.array([0.0, 300.0, 700.0, 1200.0]), np.array([0.0, 7.0, -9.0, 2.0]))
-    kwargs = {"flat": dict(params=pset, initial_soc=0.5), "route": dict(params=pset, initial_soc=0.5, route=route),
+    kwargs = {"flat": dict(params=pset, initial_soc=0.5), "grade": dict(params=pset, initial_soc=0.5, grade_pct=-4.5),
+              "route": dict(params=pset, initial_soc=0.5, route=route),
               "thermal": dict(params=with_thermal(pset), initial_soc=0.8, ambient_c=5.0),
               "pack_limit": dict(params=pset, initial_soc=0.05),
               "torque_limit": dict(params=load_preset("test-bench"), initial_soc=0.7),
               "depletion": dict(params=pset, initial_soc=0.0015),
               "substeps": dict(params=pset, initial_soc=0.5, substep_s=0.03)}[case]
     params = kwargs.pop("params")
-    fast, reference = Plant(params, **kwargs), Plant(params, **kwargs)
+    fast, reference = Plant(params, compiled=compiled, **kwargs), Plant(params, compiled=False, **kwargs)
     rng = np.random.default_rng(7)
     vh = params.vehicle
-    for k in range(400):
-        # full throttle, braking, coasting and random torques, with a few odd step lengths
-        torque = [vh.torque_max_nm * 1.5, vh.torque_min_nm * 1.2, 0.0, float(rng.uniform(-150.0, 280.0))][(k // 25) % 4]
+    targets = load_cycle("wltc-class-1").speed_at(np.arange(1.0, 1501.0))
+    for k in range(1500):
+        # mostly following WLTC class 1 with a noisy throttle (rounding differences show at part
+        # load), and full throttle, braking, coasting and random torques, a few odd step lengths
+        follow_nm = float(wheel_torque_for_nm(fast.state.speed_mps, targets[k] - fast.state.speed_mps, 0.0, vh))
+        torque = [follow_nm + float(rng.uniform(-40.0, 40.0)), vh.torque_max_nm * 1.5, vh.torque_min_nm * 1.2, 0.0,
+                  float(rng.uniform(-150.0, 280.0))][max((k // 25) % 10 - 5, 0)]
         dt = 1.0 if k % 37 else 0.7
         a, b = fast.make_step(torque, dt), _reference_step(reference, torque, dt)
         assert a == b, (case, k)
@@ -378,3 +390,5 @@ def test_make_step_is_the_substep_chain_bit_for_bit(pset, case):
         assert fast.limited_s > 0
     if case == "depletion":
         assert fast.state.depleted
+    # the compiled loop serves every plant without a route (its rare steps at a limit go the Python way)
+    assert (fast._fast is not None) == (compiled and case != "route")
