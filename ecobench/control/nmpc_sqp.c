@@ -347,7 +347,7 @@ static void symmetric_eigen(int n, const double* A, double* V, double* d, double
         ++iter;
         g = d[l];
         p = (d[l + 1] - g) / (2.0 * e[l]);
-        r = hypot(p, 1.0);
+        r = sqrt(p * p + 1.0);
         if (p < 0) r = -r;
         d[l] = e[l] / (p + r);
         d[l + 1] = e[l] * (p + r);
@@ -368,7 +368,7 @@ static void symmetric_eigen(int n, const double* A, double* V, double* d, double
           s2 = s;
           g = c * e[i];
           h = c * p;
-          r = hypot(p, e[i]);
+          r = sqrt(p * p + e[i] * e[i]);
           e[i + 1] = s * r;
           s = e[i] / r;
           c = p / r;
@@ -452,14 +452,19 @@ static int condensed_qp(const ecb_step_t* s, work_t* k) {
   for (j = 0; j < nw; ++j) {
     for (idx = jc[j]; idx < jc[j + 1]; ++idx) JD(jr[idx], j) = Jz[idx];
   }
-  /* linearised defects J_cv dv + J_cT dT + c = 0: dv = S dT + s0, S lower triangular */
+  /* linearised defects J_cv dv + J_cT dT + c = 0: dv = S dT + s0, S lower triangular; dv_r =
+   * (-J(r, T_r) dT_r - J(r, v_{r-1}) dv_{r-1} - c_r) / J(r, v_r) */
+  for (r = 0; r < n; ++r) {
+    k->rowbuf[r] = 1.0 / JD(r, n + r);
+    k->ev[r] = r > 0 ? -JD(r, n + r - 1) * k->rowbuf[r] : 0.0;
+  }
   for (i = 0; i < n; ++i) {
     for (r = 0; r < i; ++r) S[r + i * n] = 0.0;
-    S[i + i * n] = -JD(i, i) / JD(i, n + i);
-    for (r = i + 1; r < n; ++r) S[r + i * n] = -JD(r, n + r - 1) * S[r - 1 + i * n] / JD(r, n + r);
+    S[i + i * n] = -JD(i, i) * k->rowbuf[i];
+    for (r = i + 1; r < n; ++r) S[r + i * n] = k->ev[r] * S[r - 1 + i * n];
   }
-  s0[0] = -g[0] / JD(0, n);
-  for (r = 1; r < n; ++r) s0[r] = (-g[r] - JD(r, n + r - 1) * s0[r - 1]) / JD(r, n + r);
+  s0[0] = -g[0] * k->rowbuf[0];
+  for (r = 1; r < n; ++r) s0[r] = -g[r] * k->rowbuf[r] + k->ev[r] * s0[r - 1];
   /* H Z with Z = [I; S] (nw x n), from the sparse H */
   memset(HZ, 0, sizeof(double) * nw * n);
   for (j = 0; j < n; ++j) {
