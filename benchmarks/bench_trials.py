@@ -8,22 +8,22 @@ Prints, for 1 and 2 local workers:
    WLTC class 1 with the energy loop, initial SoC ``--soc``): measured trials/s, the per-trial
    wall and CPU time, the steady throughput once every worker has finished its first trial (the
    first one loads CasADi, the compiled NMPC and the xi(beta2) curves), the speed-up 1 -> 2
-   workers and the extrapolated time of 1,000 trials (target < 10 min on 2 cores).
+   workers and the extrapolated time of 1,000 trials (target < 2 min on 2 cores).
 
 The machine is shared: each line gives the load average before it, and the trials' own CPU time
 (``cpu_s``), which does not depend on the other jobs, is printed beside the wall times.
 
 At ``--soc 0.11`` (the default) the 20 km trip has energy to spare: the energy loop stays at
 beta2 = 0 and the trip stops once the distance is passed (outcome ``surplus``). ``--soc 0.085``
-makes the 20 km close to the autonomy: the loop works at beta2 ~ 2, where the NMPC needs
-5-60 SQP iterations per step, about 2.5x the CPU per trip.
+makes the 20 km close to the autonomy: the loop works at beta2 ~ 1-2, where the NMPC needs more
+SQP iterations per step (3.6 on average against ~2 at beta2 = 0).
 
 Usage::
 
     python benchmarks/bench_trials.py                 # both parts
     python benchmarks/bench_trials.py --engine-trials 0 --real-trials 24
     python benchmarks/bench_trials.py --engine-trials 0 --real-trials 12 --soc 0.085
-    python benchmarks/bench_trials.py --full 1000     # really run 1,000 trips on 2 workers
+    python benchmarks/bench_trials.py --full 1000 --soc 0.085     # really run 1,000 trips on 2 workers
 """
 
 from __future__ import annotations
@@ -143,7 +143,7 @@ def main() -> None:
                   f"{r2['steady_trials_per_s'] / r1['steady_trials_per_s']:.2f}x steady (start-up excluded)")
             extrapolated = r2["first_done_s"] + 1000 / r2["steady_trials_per_s"]
             print(f"extrapolated 1,000 trials on 2 workers: {extrapolated / 60:.1f} min "
-                  f"(start-up {r2['first_done_s']:.0f} s + 1000 / {r2['steady_trials_per_s']:.3f} trials/s); target < 10 min")
+                  f"(start-up {r2['first_done_s']:.0f} s + 1000 / {r2['steady_trials_per_s']:.3f} trials/s); target < 2 min")
         if args.full:
             before = load()
             t0 = time.perf_counter()

@@ -1,7 +1,8 @@
 """Benchmark of the closed-loop trip: plant substeps and a whole 100 km trip.
 
 Prints
-* the plant alone: microseconds per 1 s control step (ten 0.1 s substeps, full loss chain),
+* the plant alone: microseconds per 1 s control step (ten 0.1 s substeps, full loss chain), with
+  the compiled substep loop (the default where a C compiler is found) and with the Python loop,
 * a 100 km closed-loop trip (Forest-Litio, WLTC class 1 repeated, seeded noise, energy loop on):
   wall time with the xi(beta2) curves computed (cold, no cache) and read from the cache (warm),
   simulated time, real-time factor, NMPC solve-time median / p99 / max, failures.
@@ -19,14 +20,14 @@ import time
 import numpy as np
 
 
-def bench_plant(steps: int = 5000) -> float:
+def bench_plant(steps: int = 5000, compiled: bool | None = None) -> float:
     from ecobench.data.cycles import load_cycle
     from ecobench.models.vehicle import wheel_torque_for_nm
     from ecobench.params.presets import load_preset
     from ecobench.sim.plant import Plant
 
     pset = load_preset("forest-litio")
-    plant = Plant(pset, initial_soc=0.9)
+    plant = Plant(pset, initial_soc=0.9, compiled=compiled)
     ref = load_cycle("wltc-class-1").speed_at(np.arange(1.0, steps + 1.0))
     torques = []
     t0 = time.perf_counter()
@@ -63,7 +64,8 @@ def main() -> None:
     parser.add_argument("--distance-km", type=float, default=100.0)
     args = parser.parse_args()
     os.environ["ECOBENCH_CACHE_DIR"] = tempfile.mkdtemp(prefix="ecobench-bench-")  # cold start on disk too
-    print(f"plant: {bench_plant():.1f} us per 1 s control step (10 substeps, full loss chain)")
+    print(f"plant: {bench_plant():.1f} us per 1 s control step (10 substeps, full loss chain; compiled loop), "
+          f"{bench_plant(compiled=False):.1f} us with the Python loop")
     r = bench_trip(args.soc, args.distance_km)
     n = r["nmpc"]
     print(f"trip: {r['km']:.2f} km obtained for {args.distance_km:g} km required ({r['error']:+.2f} %, {r['outcome']}), "
