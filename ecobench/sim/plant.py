@@ -164,6 +164,7 @@ class Plant:
                                 self._grade(0.0))
         self._temps_used: tuple[float, float] | None = None
         self._fast = None                # the compiled substep loop (plant_compiled), set up at the first step
+        self._fast_state = None          # the state its last step produced (its inputs are then current)
         self._fast_wanted = (route is None) if compiled is None else (bool(compiled) and route is None)
         self._refresh_temperature_params()
 
@@ -348,15 +349,19 @@ class Plant:
         """The control step through the compiled loop; None when a substep reached the pack's
         limit or the usable energy ran out (the Python loop then takes the step)."""
         fast, e = self._fast, self._e
-        fast.inputs[:13] = (s.time_s, s.distance_m, s.speed_mps, s.soc, self._u1, self._u_term, e["traction"],
-                            e["motor"], e["inverter"], e["battery"], self.regen_wheel_ws, self.regen_battery_ws,
-                            float(torque_cmd_nm))
+        if s is self._fast_state:   # the state the compiled loop left: its outputs are already the inputs
+            fast.inputs[12] = torque_cmd_nm
+        else:
+            fast.inputs[:13] = (s.time_s, s.distance_m, s.speed_mps, s.soc, self._u1, self._u_term, e["traction"],
+                                e["motor"], e["inverter"], e["battery"], self.regen_wheel_ws, self.regen_battery_ws,
+                                float(torque_cmd_nm))
         fast.constants[self._fast_time0] = s.time_s
         fast.run()
         (t, d, v, soc, u1, u_term, e_traction, e_motor, e_inverter, e_battery, regen_wheel, regen_battery,
          torque_sum, inv_sum, bat_sum, chem_sum, limited, depleted) = fast.out.tolist()
         if limited or depleted:
             return None
+        fast.inputs[:12] = fast.out[:12]
         self._u1, self._u_term = u1, u_term
         e["traction"], e["motor"], e["inverter"], e["battery"] = e_traction, e_motor, e_inverter, e_battery
         self.regen_wheel_ws, self.regen_battery_ws = regen_wheel, regen_battery
@@ -365,8 +370,8 @@ class Plant:
         self._t_batt.step(bat_sum / span, span)
         self._t_inv.step(inv_sum / span, span)
         self._refresh_temperature_params()
-        self.state = PlantState(t, d, v, soc, s.energy_drawn_ws + chem_sum, dict(e), self._temps(),
-                                chem_sum / span, torque_sum / done, self.grade_pct, False, None, None)
+        self.state = self._fast_state = PlantState(t, d, v, soc, s.energy_drawn_ws + chem_sum, dict(e), self._temps(),
+                                                   chem_sum / span, torque_sum / done, self.grade_pct, False, None, None)
         return self.state
 
     # -- the step ----------------------------------------------------------------------------
