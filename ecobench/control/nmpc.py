@@ -112,8 +112,9 @@ EFFICIENCY_TERMS = ("losses", "plain")
 SOLVER_SOURCES_SHA256 = "a80eabebc597cf6a4046c94cfd357f72ede9117e083dd38611b695fbf8b0a0a6"
 SOLVER_CACHE_SIZE = 32
 #: -fno-semantic-interposition lets the generated code's small helpers (casadi_sq, fmax, ...) be
-#: called directly and inlined instead of through the PLT
-GENERATED_FLAGS = ("-O1", "-finline-small-functions", "-fPIC", "-fno-semantic-interposition")
+#: called directly and inlined instead of through the PLT; -O2 on the generated derivatives: 4 %
+#: faster steps than -O1, ~10 s of compiling once per configuration
+GENERATED_FLAGS = ("-O2", "-fPIC", "-fno-semantic-interposition")
 SOLVER_FLAGS = ("-O2", "-fPIC", "-fno-semantic-interposition")
 #: on a Linux machine the code is compiled for its own CPU (8 % faster steps), with no fused
 #: multiply-adds (the same arithmetic as the portable build); the CPU's feature list is part of the
@@ -602,9 +603,8 @@ def _compile(functions: dict[str, ca.Function]):
     library, or None when there is no compiler, no DAQP in the CasADi installation, or compiling
     fails.
 
-    The generated code is compiled at ``-O1`` (its straight-line expressions gain nothing from more,
-    and take twice as long at ``-O2``), the solver at ``-O2``, both for the machine's CPU where its
-    features can be read (:data:`NATIVE_FLAGS`). The sources are hashed with the
+    Both parts are compiled at ``-O2`` (:data:`GENERATED_FLAGS`, :data:`SOLVER_FLAGS`), for the
+    machine's CPU where its features can be read (:data:`NATIVE_FLAGS`). The sources are hashed with the
     compiler and flags; the shared library is built once per hash (written to a temporary name,
     then renamed: concurrent builders never see half a file).
     """
