@@ -99,7 +99,7 @@ import numpy as np
 
 from ecobench import interrupts
 from ecobench.control.nmpc_sqp import (C_SOURCE, CONVERGED, FALLBACK, STATUS, SUBOPTIMAL, PythonFunctions, SqpOptions,
-                                      StepBuffers, load_library, step_python)
+                                      StepBuffers, load_library, predict, step_python)
 from ecobench.control.prediction_model import PredictionModel
 from ecobench.errors import InputError
 from ecobench.models.efficiency import RAD_S_PER_RPM
@@ -109,7 +109,7 @@ EFFICIENCY_TERMS = ("losses", "plain")
 #: SHA-256 of nmpc_sqp.py and nmpc_sqp.c (in that order): the solver decides the open-loop xi
 #: curves, whose cache key hashes this module's source (ecobench.sim.studies.code_fingerprint), so
 #: a change of the solver must change this file too (a test checks the value)
-SOLVER_SOURCES_SHA256 = "a80eabebc597cf6a4046c94cfd357f72ede9117e083dd38611b695fbf8b0a0a6"
+SOLVER_SOURCES_SHA256 = "9cbcaa14294509eb2ca7c9d4e7bffafe107b533d1be29d6f6ef791571f118aa4"
 SOLVER_CACHE_SIZE = 32
 #: -fno-semantic-interposition lets the generated code's small helpers (casadi_sq, fmax, ...) be
 #: called directly and inlined instead of through the PLT; -O2 on the generated derivatives: 4 %
@@ -140,15 +140,17 @@ class NmpcStep:
 
     ``plan_torque_nm`` ``(N,)``, ``predicted_speed_mps`` ``(N+1,)`` (from the measured state) and
     ``predicted_energy_ws`` ``(N+1,)`` (energy drawn from the measured state on) are views of one
-    array the step copied for this decision (the closed loop reads the first move only).
+    array the step copied for this decision; the predictions are simulated on first access (the
+    closed loop reads the first move only).
     """
 
-    __slots__ = ("torque_nm", "_out", "_n", "solve_time_s", "success", "fallback", "status", "iterations")
+    __slots__ = ("torque_nm", "_out", "_n", "_traj", "_predicted", "solve_time_s", "success", "fallback", "status",
+                 "iterations")
 
-    def __init__(self, torque_nm: float, out: np.ndarray, n: int, solve_time_s: float, success: bool, fallback: bool,
-                 status: str, iterations: int = 0) -> None:
+    def __init__(self, torque_nm: float, out: np.ndarray, n: int, traj, predicted: bool, solve_time_s: float,
+                 success: bool, fallback: bool, status: str, iterations: int = 0) -> None:
         self.torque_nm = torque_nm
-        self._out, self._n = out, n
+        self._out, self._n, self._traj, self._predicted = out, n, traj, predicted
         self.solve_time_s, self.success, self.fallback = solve_time_s, success, fallback
         self.status, self.iterations = status, iterations
 
@@ -158,11 +160,18 @@ class NmpcStep:
 
     @property
     def predicted_speed_mps(self) -> np.ndarray:
+        self._predict()
         return self._out[self._n:2 * self._n + 1]
 
     @property
     def predicted_energy_ws(self) -> np.ndarray:
-        return self._out[2 * self._n + 1:]
+        self._predict()
+        return self._out[2 * self._n + 1:3 * self._n + 2]
+
+    def _predict(self) -> None:
+        if not self._predicted:
+            predict(self._traj, self._out, self._n)
+            self._predicted = True
 
     def __repr__(self) -> str:
         return (f"NmpcStep(torque_nm={self.torque_nm!r}, success={self.success}, fallback={self.fallback}, "
@@ -539,8 +548,8 @@ class NmpcController:
                 hist.fallbacks += 1
                 status = f"{status} (shifted previous plan applied)"
         out = buf.out.copy()
-        return NmpcStep(float(out[0]), out, self.horizon_steps, elapsed, outcome == CONVERGED, outcome == FALLBACK,
-                        status, iters)
+        return NmpcStep(float(out[0]), out, self.horizon_steps, self._functions.traj, bool(rec.predicted), elapsed,
+                        outcome == CONVERGED, outcome == FALLBACK, status, iters)
 
     @property
     def stats(self) -> dict:

@@ -6,7 +6,8 @@
  *   ecb_fg(w, p) -> (f, g)                               cost and constraints (line search)
  *   ecb_derivs(w, p, lam_g) -> (f, grad f, g, J, H)      J and H dense, column-major; H is the
  *                                                        Hessian of f + lam_g' g
- *   ecb_traj(T, p) -> (v[N+1], e[N+1])                   prediction of a torque plan
+ *   ecb_traj(T, p) -> (v[N+1], e[N+1])                   prediction of a torque plan (here for a
+ *                                                        fallback's plan; else when asked for)
  *   ecb_ff(p) -> w                                       tracking feed-forward plan
  *
  * w = [T_0..T_{N-1} (scaled by T_max), v_1..v_N]; the first N rows of g are the dynamics
@@ -62,6 +63,8 @@ typedef struct {
   /* outputs */
   double *torque, *speeds, *energies, *x_out;   /* energies: drawn over the plan (from e0) */
   int outcome, status, iterations, attempts;
+  int predicted;   /* speeds and energies filled (a fallback's plan needs them; else the caller
+                    * predicts the plan when it is asked for) */
   double f;
   /* tests: attempt number k (1-based) reports a solver error when bit k-1 is set */
   int inject;
@@ -883,11 +886,12 @@ int ecb_step(ecb_step_t* s) {
     memset(s->lam_g, 0, sizeof(double) * ng);
   }
   memcpy(s->x_out, k.ax[pick], sizeof(double) * nw);
-  eval_traj(s, &k, s->torque, s->speeds, s->energies);
-  for (i = 0; i <= n; ++i) s->energies[i] -= s->p[1];   /* drawn from the measured state on */
+  s->predicted = !usable;
   if (usable) {
     memcpy(s->plan, k.ax[pick], sizeof(double) * nw);
   } else {
+    eval_traj(s, &k, s->torque, s->speeds, s->energies);
+    for (i = 0; i <= n; ++i) s->energies[i] -= s->p[1];   /* drawn from the measured state on */
     for (i = 0; i < n; ++i) {
       s->plan[i] = s->torque[i];
       s->plan[n + i] = s->speeds[1 + i];

@@ -102,7 +102,7 @@ class CStep(ctypes.Structure):
         ("plan", _P), ("lam_x", _P), ("lam_g", _P), ("has_plan", ctypes.c_int),
         ("torque", _P), ("speeds", _P), ("energies", _P), ("x_out", _P),
         ("outcome", ctypes.c_int), ("status", ctypes.c_int), ("iterations", ctypes.c_int),
-        ("attempts", ctypes.c_int), ("f", ctypes.c_double),
+        ("attempts", ctypes.c_int), ("predicted", ctypes.c_int), ("f", ctypes.c_double),
         ("inject", ctypes.c_int),
         ("dwork", _P), ("iwork", _PI),
     ]
@@ -144,16 +144,17 @@ class StepBuffers:
         self.shift_g = np.ascontiguousarray(shift_g, dtype=np.intc)
         self.j_col, self.j_row = (np.ascontiguousarray(x, dtype=np.intc) for x in (jac_sparsity.colind(), jac_sparsity.row()))
         self.h_col, self.h_row = (np.ascontiguousarray(x, dtype=np.intc) for x in (hess_sparsity.colind(), hess_sparsity.row()))
-        self.p = np.zeros(n_p)
         self.plan = np.zeros(nw)
         self.lam_x = np.zeros(nw)
         self.lam_g = np.zeros(ng)
-        # the step's outputs in one array (one copy hands them out): plan torques, predicted speeds
-        # and energies drawn (N + 1 each, from the measured state)
-        self.out = np.zeros(3 * n + 2)
+        # the step's outputs and parameters in one array (one copy hands them out): plan torques,
+        # predicted speeds and energies drawn (N + 1 each, from the measured state; filled for a
+        # fallback, else predicted when asked for), the parameter vector p
+        self.out = np.zeros(3 * n + 2 + n_p)
         self.torque = self.out[:n]
         self.speeds = self.out[n:2 * n + 1]
-        self.energies = self.out[2 * n + 1:]
+        self.energies = self.out[2 * n + 1:3 * n + 2]
+        self.p = self.out[3 * n + 2:]
         self.x_out = np.zeros(nw)
         self.dwork = np.zeros(1)
         self.iwork = np.zeros(1, dtype=np.intc)
@@ -408,17 +409,25 @@ def step_python(buf: StepBuffers, fns: PythonFunctions) -> int:
         buf.lam_x[:] = 0.0
         buf.lam_g[:] = 0.0
     buf.x_out[:] = a["x"]
-    v, e = fns.traj(buf.torque, p)
-    buf.speeds[:] = np.asarray(v, dtype=float).reshape(-1)
-    buf.energies[:] = np.asarray(e, dtype=float).reshape(-1) - p[1]
+    rec.predicted = int(not usable)
     if usable:
         buf.plan[:] = a["x"]
     else:
+        predict(fns.traj, buf.out, n)
         buf.plan[:n] = buf.torque
         buf.plan[n:] = buf.speeds[1:]
     rec.has_plan = 1
     rec.last_torque = float(buf.torque[0])
     return 0
+
+
+def predict(traj: ca.Function, out: np.ndarray, n: int) -> None:
+    """Fill the speeds and energies of a step's output array (``StepBuffers.out`` layout) with the
+    prediction of its torque plan from its parameters."""
+    p = out[3 * n + 2:]
+    v, e = traj(out[:n], p)
+    out[n:2 * n + 1] = np.asarray(v, dtype=float).reshape(-1)
+    out[2 * n + 1:3 * n + 2] = np.asarray(e, dtype=float).reshape(-1) - p[1]
 
 
 def _attempt(buf: StepBuffers, fns, slot, x0, lx0, lg0, lbx, ubx, lbg, ubg) -> dict:
