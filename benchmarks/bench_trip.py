@@ -21,21 +21,26 @@ import numpy as np
 
 
 def bench_plant(steps: int = 5000, compiled: bool | None = None) -> float:
+    """Microseconds of CPU per ``Plant.make_step`` over WLTC class 1 (the torques to follow it are
+    computed beforehand; one step before the clock starts binds the compiled loop)."""
     from ecobench.data.cycles import load_cycle
     from ecobench.models.vehicle import wheel_torque_for_nm
     from ecobench.params.presets import load_preset
     from ecobench.sim.plant import Plant
 
     pset = load_preset("forest-litio")
-    plant = Plant(pset, initial_soc=0.9, compiled=compiled)
     ref = load_cycle("wltc-class-1").speed_at(np.arange(1.0, steps + 1.0))
-    torques = []
-    t0 = time.perf_counter()
+    follower, torques = Plant(pset, initial_soc=0.9, compiled=False), []
     for target in ref:
-        v = plant.state.speed_mps
-        torque = float(wheel_torque_for_nm(v, target - v, 0.0, pset.vehicle))
-        torques.append(plant.make_step(torque, 1.0).torque_nm)
-    return (time.perf_counter() - t0) / steps * 1e6
+        v = follower.state.speed_mps
+        torques.append(float(wheel_torque_for_nm(v, target - v, 0.0, pset.vehicle)))
+        follower.make_step(torques[-1], 1.0)
+    plant = Plant(pset, initial_soc=0.9, compiled=compiled)
+    plant.make_step(torques[0], 1.0)
+    t0 = time.process_time()
+    for torque in torques[1:]:
+        plant.make_step(torque, 1.0)
+    return (time.process_time() - t0) / (steps - 1) * 1e6
 
 
 def bench_trip(soc: float, distance_km: float) -> dict:
