@@ -61,8 +61,10 @@ constraints, their derivatives, the prediction and the feed-forward plan are C c
 CasADi, compiled with the solver and the whole controller step (``nmpc_sqp.c``: bounds, warm
 start, SQP, retry, choice, fallback, prediction) into one library per configuration
 (``compiled=``); a step is one ``ctypes`` call on a record of numpy arrays bound once. Without a
-C compiler the same step runs in numpy on the CasADi virtual machine (same plans to 1e-7 Nm over
-closed loops, ~20x slower).
+C compiler the same step runs in numpy on the CasADi virtual machine: the same plans (a WLTC class 1
+closed loop gives the same energy and tracking to four digits) at ~2 ms per step, 70x the compiled
+step (CasADi's sqpmethod on its virtual machine took ~0.3 ms: a machine without a compiler is
+slower than before).
 
 The solve is warm-started from the shifted previous solution and its multipliers: the cost has
 several local optima (pulse-and-glide against steady torque) and the start decides which one you
