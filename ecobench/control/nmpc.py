@@ -111,7 +111,7 @@ EFFICIENCY_TERMS = ("losses", "plain")
 #: SHA-256 of nmpc_sqp.py and nmpc_sqp.c (in that order): the solver decides the open-loop xi
 #: curves, whose cache key hashes this module's source (ecobench.sim.studies.code_fingerprint), so
 #: a change of the solver must change this file too (a test checks the value)
-SOLVER_SOURCES_SHA256 = "9cbcaa14294509eb2ca7c9d4e7bffafe107b533d1be29d6f6ef791571f118aa4"
+SOLVER_SOURCES_SHA256 = "5fa40c686d20857552afe5213329290c1f3b221d867116da8f70d4500854648d"
 SOLVER_CACHE_SIZE = 32
 #: -fno-semantic-interposition lets the generated code's small helpers (casadi_sq, fmax, ...) be
 #: called directly and inlined instead of through the PLT; -O2 on the generated derivatives: 4 %

@@ -26,12 +26,13 @@ the error left after a Newton step is of the order of its square, so the derivat
 are not evaluated (``Search_Direction_Becomes_Too_Small``, also on a step below ``min_step``); or
 at ``max_iter``.
 
-Measured on 3,248 recorded steps of a tight 20 km trip (beta2 1-2.2) against CasADi ``sqpmethod``
-on the same NLP, which reflects the eigenvalues of the full multiple-shooting Hessian block by
-block and so also changes the curvature along the dynamics: 3.7 iterations on average instead of
-7.1, 15 at the 99th percentile instead of 47, no step at the iteration limit instead of 13; over
-77k closed-loop steps the first move is within 0.012 Nm of the fully converged solution's at the
-99th percentile (``benchmarks/RESULTS.md``, "Own SQP").
+Measured on 3,248 recorded steps of a tight 20 km trip (beta2 1-2.2), each solved from its recorded
+warm start, against CasADi ``sqpmethod`` on the same NLP, which reflects the eigenvalues of the full
+multiple-shooting Hessian block by block and so also changes the curvature along the dynamics: 3.7
+iterations on average instead of 7.1, 15 at the 99th percentile instead of 47, no step at the
+iteration limit instead of 13. Over 30k replayed closed-loop steps the first move is within
+0.012 Nm of the fully converged solution's (tolerances 1e-9) at the 99th percentile
+(``benchmarks/RESULTS.md``, "Own SQP").
 
 :func:`step_python` and the C ``ecb_step`` (``nmpc_sqp.c``) are the same controller step (bounds,
 warm start, one retry from the feed-forward plan, choice between the attempts, fallback,
