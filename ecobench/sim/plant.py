@@ -27,7 +27,8 @@ capacity_follows_temperature``: then it scales the charge one unit of SoC stands
 (``dSoC = -i dt / (3600 Q f(T))``), a cold pack that warms getting back the charge the cold hid
 (docs/method.md §5), and ``remaining_energy_ws`` is at the present temperature.
 
-The hot path is scalar Python (``math``), no numpy allocation per substep.
+The substep loop runs as compiled C (:mod:`ecobench.sim.plant_compiled`) where a C compiler is
+found, else as scalar Python (``math``, no numpy allocation per substep); both give the same bits.
 """
 
 from __future__ import annotations
@@ -124,6 +125,10 @@ class Plant:
         Integration step inside a control step.
     ambient_c
         Ambient temperature; overrides the sections' ``temperature_c`` and the networks' ambient.
+    compiled
+        Run the substep loop compiled (:mod:`ecobench.sim.plant_compiled`; the same results, ~4x
+        faster). ``None`` (default): when a C compiler is found, ``ECOBENCH_NMPC_COMPILE`` is not
+        ``0`` and there is no route (a route's grade is looked up per substep in Python).
 
     Example
     -------
