@@ -170,7 +170,10 @@ class Plant:
         self._temps_used: tuple[float, float] | None = None
         self._fast = None                # the compiled substep loop (plant_compiled), set up at the first step
         self._fast_state = None          # the state its last step produced (its inputs are then current)
-        self._fast_wanted = (route is None) if compiled is None else (bool(compiled) and route is None)
+        # a subclass with its own loss chain (the constant-efficiency plant) steps through its methods
+        self._written_out = all(getattr(type(self), name) is getattr(Plant, name)
+                                for name in ("_chain", "_limited_chain", "_refresh_temperature_params"))
+        self._fast_wanted = self._written_out and route is None and (compiled is None or bool(compiled))
         self._refresh_temperature_params()
 
     # -- set-up ------------------------------------------------------------------------------
@@ -245,7 +248,7 @@ class Plant:
         self._ocv = (list(self.battery.ocv_table.soc), list(self.battery.ocv_table.volts))
         self._ocv_cum: list[float] | None = None      # integral of the OCV table at its knots
         self._ocv_min_integral: float | None = None
-        self._remaining_memo = (math.nan, 0.0)        # (soc, remaining_energy_ws) of the last call
+        self._remaining_memo = (math.nan, 0.0, math.nan)   # (soc, remaining_energy_ws, capacity_ah) of the last call
         self._grade_cache = (None, 0.0, 1.0)
         inv = self.inv
         # pt.inverter_loss_w's switching terms (the same expressions) and diode constants
@@ -389,7 +392,9 @@ class Plant:
         closed loop runs it ten times per control step; the calls and attribute reads cost more
         than the arithmetic): the same operations in the same order, so the same bits
         (``tests/unit/test_plant.py`` compares it with :meth:`_chain` step by step). A substep at
-        the pack's limit goes through :meth:`_limited_chain`.
+        the pack's limit goes through :meth:`_limited_chain`. A subclass that replaces the substep
+        methods (:class:`ecobench.sim.constant_efficiency.ConstantEfficiencyPlant`) steps through
+        them (:meth:`_step_by_methods`), never through the written-out or compiled loop.
         """
         s = self.state
         if s.depleted:
@@ -402,6 +407,8 @@ class Plant:
             fast = self._fast_step(s, torque_cmd_nm)
             if fast is not None:
                 return fast
+        if not self._written_out:
+            return self._step_by_methods(torque_cmd_nm, n_sub)
         t, d, v, soc = s.time_s, s.distance_m, s.speed_mps, s.soc
         e = self._e
         q_ws_per_soc = 3600.0 * self.capacity_ah
@@ -530,6 +537,57 @@ class Plant:
                                 chem_sum / span, torque_sum / done, grade, depleted, dep_d, dep_t)
         return self.state
 
+    def _step_by_methods(self, torque_cmd_nm: float, n_sub: int) -> PlantState:
+        """The control step through :meth:`_chain` and :meth:`_limited_chain` per substep: the
+        definition the written-out loop reproduces, and the loop of a subclass that replaces them."""
+        s = self.state
+        h = self.substep_s
+        t, d, v, soc = s.time_s, s.distance_m, s.speed_mps, s.soc
+        e = self._e
+        q_ws_per_soc = 3600.0 * self.capacity_ah
+        torque_sum = inv_sum = bat_sum = chem_sum = 0.0
+        grade = s.grade_pct
+        depleted, dep_d, dep_t = False, None, None
+        done = 0
+        for _ in range(n_sub):
+            grade = self._grade(d)
+            torque = min(max(float(torque_cmd_nm), self.torque_min_nm), self.torque_max_at(v))
+            out = self._chain(torque, v, grade, soc)
+            if out[-1]:
+                out = self._limited_chain(torque, v, grade, soc)
+                self.limited_s += h
+            torque, v_new, dd, p_mech, p_motor, p_inv, p_term, ocv, i, _ = out
+            bat_loss = self._r0 * i * i + self._u1 * i
+            soc_new = soc - i * h / q_ws_per_soc
+            if soc_new <= self.soc_min < soc:  # usable energy runs out inside this substep
+                frac = (soc - self.soc_min) / (soc - soc_new)
+                depleted, dep_d, dep_t = True, d + frac * dd, t + frac * h
+            e["traction"] += p_mech * h
+            e["motor"] += (p_motor - p_mech) * h
+            e["inverter"] += p_inv * h
+            e["battery"] += bat_loss * h
+            chem_sum += ocv * i * h
+            if p_mech < 0.0:
+                self.regen_wheel_ws -= p_mech * h
+            if i < 0.0:
+                self.regen_battery_ws -= ocv * i * h
+            self._u1 = pt.rc_update_v(self._u1, i, self._r1, self._decay)
+            self._u_term = ocv - self._u1 - self._r0 * i
+            torque_sum += torque
+            inv_sum += p_inv * h
+            bat_sum += bat_loss * h
+            done += 1
+            t, d, v, soc = s.time_s + done * h, d + dd, v_new, soc_new
+            if depleted:
+                break
+        span = done * h
+        self._t_batt.step(bat_sum / span, span)
+        self._t_inv.step(inv_sum / span, span)
+        self._refresh_temperature_params()
+        self.state = PlantState(t, d, v, soc, s.energy_drawn_ws + chem_sum, dict(e), self._temps(), chem_sum / span,
+                                torque_sum / done, grade, depleted, dep_d, dep_t)
+        return self.state
+
     def remaining_energy_ws(self) -> float:
         """Usable chemical energy left (Ws): from the present SoC down to ``soc_min``.
 
@@ -540,11 +598,11 @@ class Plant:
         if soc <= self.soc_min:
             return 0.0
         memo = self._remaining_memo
-        if memo[0] != soc:
+        if memo[0] != soc or memo[2] != self.capacity_ah:   # the capacity moves when it follows the temperature
             if self._ocv_min_integral is None:
                 self._ocv_min_integral = self._ocv_integral(self.soc_min)
             memo = self._remaining_memo = (soc, (self._ocv_integral(soc) - self._ocv_min_integral) * 3600.0
-                                           * self.capacity_ah)
+                                           * self.capacity_ah, self.capacity_ah)
         return memo[1]
 
     def _ocv_integral(self, soc: float) -> float:

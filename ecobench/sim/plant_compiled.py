@@ -126,8 +126,9 @@ def substeps(n_sub: int, n_knots: int, n_lines: int) -> ca.Function:
 
 
 def _cache_dir() -> Path:
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "ecobench" / "plant"
+    from ecobench.cache import cache_root
+
+    return cache_root() / "plant"
 
 
 def wanted() -> bool:

@@ -355,12 +355,16 @@ def _reference_step(plant: Plant, torque_cmd_nm: float, dt_s: float):
 @pytest.mark.parametrize("compiled", [False, pytest.param(True, marks=pytest.mark.skipif(
     shutil.which("gcc") is None, reason="no C compiler on this machine"))], ids=["python loop", "compiled loop"])
 @pytest.mark.parametrize("case", ["flat", "grade", "route", "thermal", "pack_limit", "torque_limit", "depletion",
-                                  "substeps"])
+                                  "substeps", "capacity_follows", "constant_efficiency"])
 def test_make_step_is_the_substep_chain_bit_for_bit(pset, case, compiled):
     """``make_step`` runs the substep loop written out in Python, or compiled
     (``ecobench.sim.plant_compiled``); either must give exactly the bits of the substep methods,
     over torques that reach the pack's limit, the torque envelope, top speed, standstill,
-    regeneration, a grade, a route's grade changes, thermal networks and depletion."""
+    regeneration, a grade, a route's grade changes, thermal networks, a capacity that follows the
+    pack's temperature (docs/method.md §5) and depletion. The constant-efficiency plant (Table 3.5,
+    its own loss chain) takes neither: it steps through its methods."""
+    from ecobench.sim.constant_efficiency import ConstantEfficiencyPlant
+
     route = Route("hills", np.array([0.0, 300.0, 700.0, 1200.0]), np.array([0.0, 7.0, -9.0, 2.0]))
     kwargs = {"flat": dict(params=pset, initial_soc=0.5), "grade": dict(params=pset, initial_soc=0.5, grade_pct=-4.5),
               "route": dict(params=pset, initial_soc=0.5, route=route),
@@ -368,9 +372,13 @@ def test_make_step_is_the_substep_chain_bit_for_bit(pset, case, compiled):
               "pack_limit": dict(params=pset, initial_soc=0.05),
               "torque_limit": dict(params=load_preset("test-bench"), initial_soc=0.7),
               "depletion": dict(params=pset, initial_soc=0.0015),
-              "substeps": dict(params=pset, initial_soc=0.5, substep_s=0.03)}[case]
+              "substeps": dict(params=pset, initial_soc=0.5, substep_s=0.03),
+              "capacity_follows": dict(params=following(with_thermal(pset)), initial_soc=0.6, ambient_c=0.0),
+              "constant_efficiency": dict(params=without_thermal(pset), initial_soc=0.5, ambient_c=0.0)}[case]
     params = kwargs.pop("params")
-    fast, reference = Plant(params, compiled=compiled, **kwargs), Plant(params, compiled=False, **kwargs)
+    kind = ConstantEfficiencyPlant if case == "constant_efficiency" else Plant
+    fast, reference = kind(params, compiled=compiled, **kwargs), kind(params, compiled=False, **kwargs)
+    capacity_start = fast.capacity_ah
     rng = np.random.default_rng(7)
     vh = params.vehicle
     targets = load_cycle("wltc-class-1").speed_at(np.arange(1.0, 1501.0))
@@ -390,5 +398,25 @@ def test_make_step_is_the_substep_chain_bit_for_bit(pset, case, compiled):
         assert fast.limited_s > 0
     if case == "depletion":
         assert fast.state.depleted
-    # the compiled loop serves every plant without a route (its rare steps at a limit go the Python way)
-    assert (fast._fast is not None) == (compiled and case != "route")
+    if case == "capacity_follows":
+        assert fast.capacity_ah != capacity_start   # the pack warmed and its capacity moved
+    # the compiled loop serves every full plant without a route (its rare steps at a limit go the
+    # Python way)
+    assert (fast._fast is not None) == (compiled and case not in ("route", "constant_efficiency"))
+
+
+def test_remaining_energy_follows_the_capacity_at_a_standstill(pset):
+    """At rest the SoC holds while the warmed pack cools: with the capacity following the
+    temperature the energy left must shrink with it (not a value remembered for the SoC)."""
+    plant = Plant(following(pset), initial_soc=0.9, ambient_c=0.0)
+    for _ in range(600):
+        plant.make_step(150.0 if plant.state.speed_mps < 15 else 40.0, 1.0)
+    while plant.state.speed_mps > 0.0:
+        plant.make_step(plant.torque_min_nm, 1.0)
+    soc, warm, capacity = plant.state.soc, plant.remaining_energy_ws(), plant.capacity_ah
+    for _ in range(600):
+        plant.make_step(0.0, 1.0)
+    assert plant.state.soc == soc and plant.capacity_ah < capacity
+    fresh = (plant._ocv_integral(soc) - plant._ocv_integral(plant.soc_min)) * 3600.0 * plant.capacity_ah
+    assert plant.remaining_energy_ws() == pytest.approx(fresh, rel=1e-12)
+    assert plant.remaining_energy_ws() < warm
