@@ -41,6 +41,13 @@ typedef struct {
   /* options */
   int max_iter, max_ls;
   double tol_pr, tol_du, min_step, margin, ls_beta, ls_c1, feas_tol, newton_tol;
+  /* Hessian modification: 0 the reduced Hessian's eigenvalues reflected when it is not positive
+   * definite; 1 the full Hessian's diagonal blocks reflected at every iteration (CasADi
+   * sqpmethod's eigen-reflect); 2 the blocks reflected when the reduced Hessian is not positive
+   * definite. Blocks: n_blocks dense diagonal blocks of H, block b's b_s^2 entries (column-major)
+   * at positions block_pos[block_ptr[b]..block_ptr[b+1]) of H's nonzeros. */
+  int convexify, n_blocks;
+  const int *block_ptr, *block_pos;
   /* constant data (physical units) */
   const double *scale, *lbx0, *ubx0, *lbg0, *ubg0;
   const int *shift_w, *shift_g;
@@ -108,6 +115,7 @@ typedef struct {
   double *fk[2], *gf[2], *g[2], *J[2], *H[2];
   double *z, *zc, *gc, *d, *lam_x, *lam_g, *qlam_x, *qlam_g, *lbx, *ubx, *lbg, *ubg;
   double *S, *s0, *HZ, *Hr, *gr, *V, *ev, *tmp, *A, *bl, *bu, *qx, *qlam, *Jd, *rowbuf;
+  double *bA, *bV, *bev, *be;   /* a Hessian block and its eigen-decomposition (convexify 1, 2) */
   int *sense, *keep;
   /* CCS patterns of J and H (derivs outputs 3 and 4): column starts and row indices */
   const int *j_col, *j_row, *h_col, *h_row;
@@ -155,6 +163,8 @@ static void layout(int n, int ng, long j_nnz, long h_nnz, double* dbase, int* ib
   k->ev = dtake(&dp, n); k->tmp = dtake(&dp, nw); k->A = dtake(&dp, (long) (m - n) * n);
   k->bl = dtake(&dp, m); k->bu = dtake(&dp, m); k->qx = dtake(&dp, n); k->qlam = dtake(&dp, m);
   k->Jd = dtake(&dp, (long) ng * nw); k->rowbuf = dtake(&dp, n);
+  k->bA = dtake(&dp, (long) nw * nw); k->bV = dtake(&dp, (long) nw * nw); k->bev = dtake(&dp, nw);
+  k->be = dtake(&dp, nw);
   for (i = 0; i < ECB_N_SLOTS; ++i) {
     k->ax[i] = dtake(&dp, nw); k->alx[i] = dtake(&dp, nw);
     k->ag[i] = dtake(&dp, ng); k->alg[i] = dtake(&dp, ng);
@@ -437,6 +447,33 @@ static void eval_ff(const ecb_step_t* s, work_t* k, double* w) {
   ecb_ff(arg, res, k->gen_iw, k->gen_w, 0);
 }
 
+/* The diagonal blocks of the Hessian in slot 0 with their eigenvalues reflected (|lambda|, at
+ * least margin), in place: CasADi sqpmethod's eigen-reflect. Returns whether one was changed. */
+static int reflect_blocks(const ecb_step_t* s, work_t* k) {
+  double* Hz = k->H[0];
+  int b, i, j, l, changed = 0;
+  for (b = 0; b < s->n_blocks; ++b) {
+    const int* pos = s->block_pos + s->block_ptr[b];
+    int count = s->block_ptr[b + 1] - s->block_ptr[b], bs = 1;
+    while (bs * bs < count) ++bs;
+    for (i = 0; i < count; ++i) k->bA[i] = Hz[pos[i]];
+    symmetric_eigen(bs, k->bA, k->bV, k->bev, k->be);
+    for (i = 0; i < bs; ++i) {
+      double e = fabs(k->bev[i]);
+      if (k->bev[i] < s->margin) changed = 1;
+      k->bev[i] = e > s->margin ? e : s->margin;
+    }
+    for (j = 0; j < bs; ++j) {
+      for (i = 0; i < bs; ++i) {
+        double acc = 0.0;
+        for (l = 0; l < bs; ++l) acc += k->bV[i + l * bs] * k->bev[l] * k->bV[j + l * bs];
+        Hz[pos[i + j * bs]] = acc;
+      }
+    }
+  }
+  return changed;
+}
+
 /* ---------------------------------------------------------------------------------------------
  * The condensed QP of one SQP iteration at the derivatives in slot 0: step d (nw) and the QP
  * multipliers (qlam_x, qlam_g). Returns 0 when the QP could not be solved.
@@ -448,8 +485,9 @@ static int condensed_qp(const ecb_step_t* s, work_t* k) {
   const double *Jz = k->J[0], *Hz = k->H[0], *gf = k->gf[0], *g = k->g[0];
   const int *jc = k->j_col, *jr = k->j_row, *hc = k->h_col, *hr = k->h_row;
   double *S = k->S, *s0 = k->s0, *HZ = k->HZ, *Hr = k->Hr, *gr = k->gr, *A = k->A, *Jd = k->Jd;
-  int i, j, l, r, m_kept, idx;
+  int i, j, l, r, m_kept, idx, pass, not_pd, blocks_changed = 0;
 #define JD(row, col) Jd[(row) + (long) (col) * ng]
+  if (s->convexify == 1) blocks_changed = reflect_blocks(s, k);
   /* J dense (zeros where the pattern has none) */
   memset(Jd, 0, sizeof(double) * ng * nw);
   for (j = 0; j < nw; ++j) {
@@ -468,6 +506,8 @@ static int condensed_qp(const ecb_step_t* s, work_t* k) {
   }
   s0[0] = -g[0] * k->rowbuf[0];
   for (r = 1; r < n; ++r) s0[r] = -g[r] * k->rowbuf[r] + k->ev[r] * s0[r - 1];
+  pass = 0;
+condense:
   /* H Z with Z = [I; S] (nw x n), from the sparse H */
   memset(HZ, 0, sizeof(double) * nw * n);
   for (j = 0; j < n; ++j) {
@@ -506,8 +546,14 @@ static int condensed_qp(const ecb_step_t* s, work_t* k) {
   }
   /* convexify: a reduced Hessian that is not positive definite gets its eigenvalues reflected
    * (|lambda|, at least margin) */
-  k->convexified = !positive_definite(n, Hr, k->V, s->margin);
-  if (k->convexified) {
+  not_pd = !positive_definite(n, Hr, k->V, s->margin);
+  if (not_pd && s->convexify == 2 && pass == 0) {   /* the blocks reflected, condensed again */
+    blocks_changed = reflect_blocks(s, k);
+    pass = 1;
+    goto condense;
+  }
+  k->convexified = not_pd || blocks_changed;   /* not the exact Newton QP */
+  if (not_pd) {
     symmetric_eigen(n, Hr, k->V, k->ev, k->HZ);   /* HZ is no longer needed: scratch */
     for (i = 0; i < n; ++i) {
       double e = fabs(k->ev[i]);

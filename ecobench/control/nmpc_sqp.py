@@ -12,8 +12,12 @@ defects ``v_{k+1} - F(v_k, T_k)``. Each SQP iteration:
    torque bounds as simple bounds and the speed bounds and the other rows (energy, torque limit,
    held torques) as general rows; a row that no step within the torque bounds can make bind is
    left out (the same QP solution, fewer rows);
-3. convexifies the *reduced* Hessian only when it is not positive definite (Cholesky test; then
-   its eigenvalues reflected, ``|lambda|`` and at least ``margin``) and solves the QP with DAQP;
+3. keeps the exact Hessian while the reduced Hessian is positive definite (Cholesky test); when
+   it is not, reflects the eigenvalues (``|lambda|``, at least ``margin``) of the Lagrangian
+   Hessian's diagonal blocks (T_k with v_k: CasADi ``sqpmethod``'s eigen-reflect) and condenses
+   again (``convexify="blocks-when-needed"``; ``"blocks"`` does so at every iteration, like
+   ``sqpmethod``; ``"reduced"`` reflects the reduced Hessian's eigenvalues instead), then solves
+   the QP with DAQP;
 4. recovers the defects' multipliers from the speeds' stationarity (a triangular solve);
 5. takes an l1-merit Armijo line search (backtracking by ``ls_beta`` up to ``max_ls`` trials, the
    last one taken if none decreases enough); the full-step candidate is evaluated with its
@@ -26,13 +30,14 @@ the error left after a Newton step is of the order of its square, so the derivat
 are not evaluated (``Search_Direction_Becomes_Too_Small``, also on a step below ``min_step``); or
 at ``max_iter``.
 
-Measured on 3,248 recorded steps of a tight 20 km trip (beta2 1-2.2), each solved from its recorded
-warm start, against CasADi ``sqpmethod`` on the same NLP, which reflects the eigenvalues of the full
-multiple-shooting Hessian block by block and so also changes the curvature along the dynamics: 3.7
-iterations on average instead of 7.1, 15 at the 99th percentile instead of 47, no step at the
-iteration limit instead of 13. Over 30k replayed closed-loop steps the first move is within
-0.012 Nm of the fully converged solution's (tolerances 1e-9) at the 99th percentile
-(``benchmarks/RESULTS.md``, "Own SQP").
+Measured with the reduced Hessian reflected (``"reduced"``) on 3,248 recorded steps of a tight
+20 km trip (beta2 1-2.2), each solved from its recorded warm start, against CasADi ``sqpmethod`` on
+the same NLP: 3.7 iterations on average instead of 7.1, 15 at the 99th percentile instead of 47, no
+step at the iteration limit instead of 13; the first move within 0.012 Nm of the fully converged
+solution's (tolerances 1e-9) at the 99th percentile. That mode's closed loops land in other local
+optima often enough to move the tracking error by 0.6-0.7 % against ``sqpmethod``'s; the shipped
+``"blocks-when-needed"`` keeps them within 0.5 % at 4.2-4.5 iterations (``benchmarks/RESULTS.md``,
+"NMPC speed").
 
 :func:`step_python` and the C ``ecb_step`` (``nmpc_sqp.c``) are the same controller step (bounds,
 warm start, one retry from the feed-forward plan, choice between the attempts, fallback,
@@ -56,6 +61,11 @@ STATUS = ("Solve_Succeeded", "Search_Direction_Becomes_Too_Small", "Maximum_Iter
           "Invalid_Number_Detected", "QP_Failed", "solver error: injected failure")
 SOLVED, SMALL_STEP, MAX_ITER, EVAL_ERROR, QP_FAILED, INJECTED = range(6)
 CONVERGED, SUBOPTIMAL, FALLBACK = range(3)
+#: Hessian modifications (the C ``convexify`` codes in this order): the reduced Hessian's
+#: eigenvalues reflected when it is not positive definite; the full Hessian's diagonal blocks
+#: reflected at every iteration (CasADi ``sqpmethod``'s eigen-reflect); the blocks reflected when
+#: the reduced Hessian is not positive definite
+CONVEXIFY = ("reduced", "blocks", "blocks-when-needed")
 #: the QP solver's infinity (DAQP_INF)
 QP_INF = 1e30
 #: p = [v0, e0, T_prev, beta2, budget, v_ref[N], grade[N]]
@@ -76,6 +86,11 @@ class SqpOptions:
     ls_c1: float = 1e-4
     feas_tol: float = 1e-5
     newton_tol: float = 1e-3
+    convexify: str = "blocks-when-needed"
+
+    def __post_init__(self) -> None:
+        if self.convexify not in CONVEXIFY:
+            raise ValueError(f"convexify '{self.convexify}': expected one of {', '.join(CONVEXIFY)}")
 
 
 _P = ctypes.POINTER(ctypes.c_double)
@@ -92,6 +107,7 @@ class CStep(ctypes.Structure):
         ("tol_pr", ctypes.c_double), ("tol_du", ctypes.c_double), ("min_step", ctypes.c_double),
         ("margin", ctypes.c_double), ("ls_beta", ctypes.c_double), ("ls_c1", ctypes.c_double),
         ("feas_tol", ctypes.c_double), ("newton_tol", ctypes.c_double),
+        ("convexify", ctypes.c_int), ("n_blocks", ctypes.c_int), ("block_ptr", _PI), ("block_pos", _PI),
         ("scale", _P), ("lbx0", _P), ("ubx0", _P), ("lbg0", _P), ("ubg0", _P),
         ("shift_w", _PI), ("shift_g", _PI),
         ("j_nnz", ctypes.c_int), ("h_nnz", ctypes.c_int),
@@ -145,6 +161,9 @@ class StepBuffers:
         self.shift_g = np.ascontiguousarray(shift_g, dtype=np.intc)
         self.j_col, self.j_row = (np.ascontiguousarray(x, dtype=np.intc) for x in (jac_sparsity.colind(), jac_sparsity.row()))
         self.h_col, self.h_row = (np.ascontiguousarray(x, dtype=np.intc) for x in (hess_sparsity.colind(), hess_sparsity.row()))
+        self.blocks = hessian_blocks(hess_sparsity)
+        self.block_ptr = np.ascontiguousarray(np.cumsum([0] + [len(b) ** 2 for b in self.blocks]), dtype=np.intc)
+        self.block_pos = np.ascontiguousarray(_block_positions(hess_sparsity, self.blocks), dtype=np.intc)
         self.plan = np.zeros(nw)
         self.lam_x = np.zeros(nw)
         self.lam_g = np.zeros(ng)
@@ -166,6 +185,7 @@ class StepBuffers:
         rec.energy_scale, rec.limit_max = float(energy_scale), float(limit_max)
         rec.n_lines = len(limit_lines or [])
         rec.max_iter, rec.max_ls = options.max_iter, options.max_ls
+        rec.convexify, rec.n_blocks = CONVEXIFY.index(options.convexify), len(self.blocks)
         for name in ("tol_pr", "tol_du", "min_step", "margin", "ls_beta", "ls_c1", "feas_tol", "newton_tol"):
             setattr(rec, name, float(getattr(options, name)))
         self.rec = rec
@@ -184,8 +204,65 @@ class StepBuffers:
         rec = self.rec
         for name in self.ARRAYS + ("dwork",):
             setattr(rec, name, getattr(self, name).ctypes.data_as(_P))
-        for name in ("shift_w", "shift_g", "j_col", "j_row", "h_col", "h_row", "iwork"):
+        for name in ("shift_w", "shift_g", "j_col", "j_row", "h_col", "h_row", "iwork", "block_ptr", "block_pos"):
             setattr(rec, name, getattr(self, name).ctypes.data_as(_PI))
+
+
+def hessian_blocks(sparsity: ca.Sparsity) -> list[list[int]]:
+    """The diagonal blocks of a symmetric sparsity (connected components of its pattern), each
+    made dense (a modified block may fill the entries the pattern leaves out).
+
+    >>> hessian_blocks(ca.Sparsity.triplet(3, 3, [0, 1, 0, 2], [0, 0, 1, 2]))
+    [[0, 1], [2]]
+    """
+    n = sparsity.size1()
+    parent = list(range(n))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for r, c in zip(sparsity.row(), sparsity.get_col()):
+        parent[root(r)] = root(c)
+    groups: dict[int, list[int]] = {}
+    for i in range(n):
+        groups.setdefault(root(i), []).append(i)
+    return sorted(groups.values())
+
+
+def dense_blocks(sparsity: ca.Sparsity) -> ca.Sparsity:
+    """The sparsity with each of its :func:`hessian_blocks` dense."""
+    rows, cols = [], []
+    for block in hessian_blocks(sparsity):
+        for c in block:
+            rows += block
+            cols += [c] * len(block)
+    return ca.Sparsity.triplet(sparsity.size1(), sparsity.size2(), rows, cols)
+
+
+def _block_positions(sparsity: ca.Sparsity, blocks) -> list[int]:
+    """Positions in the nonzeros of each block's entries, column-major; the pattern must hold
+    every entry of its blocks (:func:`dense_blocks`)."""
+    colind, row = sparsity.colind(), sparsity.row()
+    where = {(row[i], c): i for c in range(sparsity.size2()) for i in range(colind[c], colind[c + 1])}
+    try:
+        return [where[(r, c)] for block in blocks for c in block for r in block]
+    except KeyError:
+        raise ValueError("the Hessian's pattern does not hold its diagonal blocks densely") from None
+
+
+def reflect_blocks(hess: np.ndarray, blocks, margin: float) -> bool:
+    """The diagonal blocks of the dense ``hess`` with their eigenvalues reflected (``|lambda|``,
+    at least ``margin``), in place; whether one was changed."""
+    changed = False
+    for block in blocks:
+        ix = np.ix_(block, block)
+        ev, vec = np.linalg.eigh(hess[ix])
+        changed = changed or bool(np.any(ev < margin))
+        hess[ix] = (vec * np.maximum(np.abs(ev), margin)) @ vec.T
+    return changed
 
 
 def load_library(path: str | Path):
@@ -247,21 +324,31 @@ def _sum_viol(x, lb, ub) -> float:
     return float(np.sum(np.maximum(lb - x, 0.0)) + np.sum(np.maximum(x - ub, 0.0)))
 
 
-def _condensed_qp(fns, n, z, lbx, ubx, lbg, ubg, vals, margin):
-    """Step ``d`` and QP multipliers ``(lam_x, lam_g)`` of one iteration, or None (QP failed)."""
+def _positive_definite(hr, margin: float) -> bool:
+    try:
+        lower = np.linalg.cholesky(hr)
+    except np.linalg.LinAlgError:
+        return False
+    return bool(np.all(np.diag(lower) ** 2 > margin))
+
+
+def _condensed_qp(fns, n, z, lbx, ubx, lbg, ubg, vals, margin, convexify="reduced", blocks=()):
+    """Step ``d``, QP multipliers ``(lam_x, lam_g)`` and whether the Hessian was modified, or
+    None (QP failed). ``convexify`` as :data:`CONVEXIFY` (the blocks are changed in ``vals``)."""
     f, gf, g, jac, hess = vals
     jcv, jct = jac[:n, n:], jac[:n, :n]
     s_mat = np.linalg.solve(jcv, -jct)       # lower triangular in exact arithmetic
     s0 = np.linalg.solve(jcv, -g[:n])
     z_mat = np.vstack([np.eye(n), s_mat])
-    hr = z_mat.T @ hess @ z_mat
-    hr = 0.5 * (hr + hr.T)
-    gr = z_mat.T @ (gf + hess[:, n:] @ s0)
-    try:
-        lower = np.linalg.cholesky(hr)
-        pd = bool(np.all(np.diag(lower) ** 2 > margin))
-    except np.linalg.LinAlgError:
-        pd = False
+    blocks_changed = reflect_blocks(hess, blocks, margin) if convexify == "blocks" else False
+    while True:
+        hr = z_mat.T @ hess @ z_mat
+        hr = 0.5 * (hr + hr.T)
+        gr = z_mat.T @ (gf + hess[:, n:] @ s0)
+        pd = _positive_definite(hr, margin)
+        if pd or convexify != "blocks-when-needed" or blocks_changed:
+            break
+        blocks_changed = reflect_blocks(hess, blocks, margin) or True
     if not pd:
         ev, vec = np.linalg.eigh(hr)
         hr = (vec * np.maximum(np.abs(ev), margin)) @ vec.T
@@ -292,10 +379,10 @@ def _condensed_qp(fns, n, z, lbx, ubx, lbg, ubg, vals, margin):
     mu_v, mu_o = mu_a[:n], mu_a[n:]
     r_v = (hess @ d + gf)[n:] + jo[:, n:].T @ mu_o + mu_v
     lam_c = np.linalg.solve(jcv.T, -r_v)
-    return d, np.concatenate([mu_t, mu_v]), np.concatenate([lam_c, mu_o]), not pd
+    return d, np.concatenate([mu_t, mu_v]), np.concatenate([lam_c, mu_o]), not pd or blocks_changed
 
 
-def sqp_python(fns: PythonFunctions, n: int, p, z, lam_x, lam_g, lbx, ubx, lbg, ubg, opt: SqpOptions):
+def sqp_python(fns: PythonFunctions, n: int, p, z, lam_x, lam_g, lbx, ubx, lbg, ubg, opt: SqpOptions, blocks=()):
     """One SQP solve in the scaled variables: ``(z, lam_x, lam_g, status, iterations)``."""
     z, lam_x, lam_g = z.copy(), lam_x.copy(), lam_g.copy()
     sigma, dx_inf, it = 0.0, 0.0, 0
@@ -312,7 +399,7 @@ def sqp_python(fns: PythonFunctions, n: int, p, z, lam_x, lam_g, lbx, ubx, lbg, 
             return z, lam_x, lam_g, MAX_ITER, it
         if it >= 1 and dx_inf <= opt.min_step:
             return z, lam_x, lam_g, SMALL_STEP, it
-        qp = _condensed_qp(fns, n, z, lbx, ubx, lbg, ubg, vals, opt.margin)
+        qp = _condensed_qp(fns, n, z, lbx, ubx, lbg, ubg, vals, opt.margin, opt.convexify, blocks)
         if qp is None:
             return z, lam_x, lam_g, QP_FAILED, it
         it += 1
@@ -437,9 +524,11 @@ def _attempt(buf: StepBuffers, fns, slot, x0, lx0, lg0, lbx, ubx, lbg, ubg) -> d
         z, lam_x, lam_g, status, iters = np.full(2 * rec.n, np.nan), lx0 * scale, lg0.copy(), INJECTED, 0
     else:
         # the options as the record holds them (what the C step reads)
-        options = SqpOptions(**{f.name: getattr(rec, f.name) for f in dataclasses.fields(SqpOptions)})
+        values = {f.name: getattr(rec, f.name) for f in dataclasses.fields(SqpOptions)}
+        values["convexify"] = CONVEXIFY[rec.convexify]
         z, lam_x, lam_g, status, iters = sqp_python(fns, rec.n, buf.p, x0 / scale, lx0 * scale, lg0.copy(),
-                                                    lbx / scale, ubx / scale, lbg, ubg, options)
+                                                    lbx / scale, ubx / scale, lbg, ubg, SqpOptions(**values),
+                                                    buf.blocks)
     x = z * scale
     f, g, ok = _fg(fns, z, buf.p)
     worst = max(_max_viol(x, lbx, ubx), _max_viol(g, lbg, ubg))

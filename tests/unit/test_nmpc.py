@@ -246,6 +246,8 @@ def test_bad_input(forest):
 
 TWIN_CASES = {
     "shipped": ("forest-litio", {}),
+    "shipped, reduced Hessian reflected": ("forest-litio", {"convexify": "reduced"}),
+    "shipped, blocks reflected always": ("forest-litio", {"convexify": "blocks"}),
     "reference": ("forest-litio", {"form": "reference"}),
     "torque limit, control horizon": ("test-bench", {"control_horizon_steps": 4}),
 }
@@ -413,3 +415,67 @@ def test_solver_sources_are_in_the_xi_cache_key():
 
     digest = hashlib.sha256(Path(nmpc_sqp.__file__).read_bytes() + nmpc_sqp.C_SOURCE.read_bytes()).hexdigest()
     assert nmpc.SOLVER_SOURCES_SHA256 == digest, f"set SOLVER_SOURCES_SHA256 in ecobench/control/nmpc.py to {digest}"
+
+
+def test_hessian_blocks_reflected_in_place():
+    """The blocks of a multiple-shooting Hessian (T_k with v_k) get ``|lambda|`` (at least the
+    margin); a positive definite block is left as it was (to rounding)."""
+    from ecobench.control.nmpc_sqp import hessian_blocks, reflect_blocks
+
+    ctrl = make(load_preset("forest-litio"))
+    blocks = hessian_blocks(ctrl._functions.derivs.sparsity_out(4))
+    assert [0] in blocks and [1, N] in blocks and all(len(b) <= 2 for b in blocks)
+    rng = np.random.default_rng(5)
+    hess = np.zeros((2 * N, 2 * N))
+    for b in blocks:
+        a = rng.normal(size=(len(b), len(b)))
+        hess[np.ix_(b, b)] = a + a.T
+    hess[np.ix_(blocks[1], blocks[1])] = [[2.0, 0.5], [0.5, 1.0]]          # positive definite
+    before = hess.copy()
+    assert reflect_blocks(hess, blocks, 1e-7)
+    for b in blocks:
+        np.testing.assert_allclose(np.linalg.eigvalsh(hess[np.ix_(b, b)]),
+                                   np.sort(np.maximum(np.abs(np.linalg.eigvalsh(before[np.ix_(b, b)])), 1e-7)), atol=1e-12)
+    np.testing.assert_allclose(hess[np.ix_(blocks[1], blocks[1])], before[np.ix_(blocks[1], blocks[1])], atol=1e-14)
+    assert not np.any(hess[np.ix_(blocks[1], blocks[2])])                  # nothing between blocks
+
+
+def test_blocks_are_reflected_only_when_the_reduced_hessian_needs_it(forest):
+    """The shipped mode changes the curvature (the blocks, as CasADi sqpmethod's eigen-reflect)
+    only on iterations whose reduced Hessian is not positive definite: where every reduced Hessian
+    is, its plans are those of the reduced mode; over a loop that needs it they differ."""
+    from ecobench.data.cycles import load_cycle
+
+    cycle = load_cycle("wltc-class-1")
+    ref = np.asarray(cycle.speed_at(np.arange(0.0, 80.0) + cycle.time_s[0]), dtype=float)
+    plans = {}
+    for mode in ("reduced", "blocks-when-needed", "blocks"):
+        ctrl, x, out = make(forest, convexify=mode), np.zeros(3), []
+        step_fn = ctrl.model.step_function(1.0)
+        for k in range(60):
+            step = ctrl.make_step(x, ref[k + 1:k + 1 + N], 0.0 if k < 30 else 2.0)
+            out.append((step.torque_nm, step.iterations))
+            x = np.asarray(step_fn(x, step.torque_nm, 0.0)).reshape(-1)
+            x[1] = max(x[1], 0.0)
+        plans[mode] = np.array(out)
+    # tracking only (beta2 = 0): convex reduced Hessians, the same solves
+    np.testing.assert_array_equal(plans["reduced"][:30], plans["blocks-when-needed"][:30])
+    assert not np.array_equal(plans["reduced"][30:], plans["blocks-when-needed"][30:])
+    assert plans["blocks"][:, 1].sum() > plans["blocks-when-needed"][:, 1].sum()
+
+
+def test_without_a_compiler_the_numpy_step_and_the_python_plant_run(forest, monkeypatch):
+    """``ECOBENCH_NMPC_COMPILE=0`` (as on a machine without a C compiler): the controller steps in
+    numpy and the plant in Python, and a closed-loop trip still runs to its end."""
+    from ecobench.sim.plant import Plant
+    from ecobench.sim.trip import TripConfig, run_trip
+
+    monkeypatch.setenv("ECOBENCH_NMPC_COMPILE", "0")
+    ctrl = NmpcController(forest)
+    assert not ctrl.compiled and ctrl._library is None
+    plant = Plant(forest, initial_soc=0.5)
+    plant.make_step(50.0, 1.0)
+    assert plant._fast is None
+    s = run_trip(forest, TripConfig(initial_soc=0.5, distance_km=0.3, beta2=1.0, seed=3,
+                                    estimate_autonomy=False)).summary()
+    assert s["outcome"] != "short" and s["nmpc"]["steps"] > 30 and s["nmpc"]["failures"] == 0
