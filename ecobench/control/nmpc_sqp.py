@@ -37,7 +37,7 @@ step at the iteration limit instead of 13; the first move within 0.012 Nm of the
 solution's (tolerances 1e-9) at the 99th percentile. That mode's closed loops land in other local
 optima often enough to move the tracking error by 0.6-0.7 % against ``sqpmethod``'s; the shipped
 ``"blocks-when-needed"`` keeps them within 0.5 % at 4.2-4.5 iterations (``benchmarks/RESULTS.md``,
-"NMPC speed").
+"NMPC solve time").
 
 :func:`step_python` and the C ``ecb_step`` (``nmpc_sqp.c``) are the same controller step (bounds,
 warm start, one retry from the feed-forward plan, choice between the attempts, fallback,
