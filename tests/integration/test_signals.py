@@ -170,14 +170,14 @@ def test_sigint_during_one_trip_gives_no_result(tmp_path):
     proc = subprocess.Popen([*_command(), "run-trip", "--no-noise", "--beta2", "0", "--soc", "1", "--distance-km", "300",
                              "--run-to-empty", "--json"], cwd=tmp_path, env=_env(tmp_path),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    # wait until the trip loop runs (the CasADi solver is being used), then interrupt it
+    # wait until the trip loop runs (the NMPC's compiled step is loaded), then interrupt it
     deadline = time.monotonic() + 120
     while proc.poll() is None and time.monotonic() < deadline:
         try:
             maps = Path(f"/proc/{proc.pid}/maps").read_text()
         except OSError:
             break
-        if "libcasadi_nlpsol_sqpmethod" in maps:
+        if "/nmpc/nmpc_" in maps:
             break
         time.sleep(0.05)
     time.sleep(1.0)
