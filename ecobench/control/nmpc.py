@@ -66,9 +66,8 @@ CasADi, compiled with the solver and the whole controller step (``nmpc_sqp.c``: 
 start, SQP, retry, choice, fallback, prediction) into one library per configuration
 (``compiled=``); a step is one ``ctypes`` call on a record of numpy arrays bound once. Without a
 C compiler the same step runs in numpy on the CasADi virtual machine: the same plans (a WLTC class 1
-closed loop gives the same energy and tracking to four digits) at ~2 ms per step, 70x the compiled
-step (CasADi's sqpmethod on its virtual machine took ~0.3 ms: a machine without a compiler is
-slower than before).
+closed loop gives the same energy and tracking to four digits) at ~3 ms of CPU per step, ~80x the
+compiled step.
 
 The solve is warm-started from the shifted previous solution and its multipliers: the cost has
 several local optima (pulse-and-glide against steady torque) and the start decides which one you
