@@ -223,7 +223,7 @@ class Plant:
         if b.capacity_follows_temperature:
             self.capacity_ah = b.capacity_ah * lookup.battery_capacity_factor(tables[0], temps[0])
         if self._fast is not None:
-            self._fast_constants()
+            self._fast_temperature_constants()
 
     def _temps(self) -> dict:
         return {"battery": self._t_batt.value_c, "inverter": self._t_inv.value_c}
@@ -360,6 +360,12 @@ class Plant:
                   "q_ws_per_soc": 3600.0 * self.capacity_ah, "sin_t": sin_t, "cos_t": cos_t, "time0": 0.0}
         self._fast.constants[:] = [values[name] for name in plant_compiled.CONSTANTS]
         self._fast_time0 = plant_compiled.CONSTANTS.index("time0")
+
+    def _fast_temperature_constants(self) -> None:
+        """The compiled loop's constants that follow the temperatures (the others do not move)."""
+        c, at = self._fast.constants, self._fast.index
+        c[at["rds"]], c[at["r0"]], c[at["r1"]], c[at["decay"]] = self._rds, self._r0, self._r1, self._decay
+        c[at["q_ws_per_soc"]] = 3600.0 * self.capacity_ah
 
     def _fast_step(self, s: PlantState, torque_cmd_nm: float) -> PlantState | None:
         """The control step through the compiled loop; None when a substep reached the pack's
