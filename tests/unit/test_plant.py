@@ -298,58 +298,12 @@ def test_constant_efficiency_plant_names_missing_keys(pset):
 
 
 def _reference_step(plant: Plant, torque_cmd_nm: float, dt_s: float):
-    """The control step as the substep methods define it (``Plant._chain`` per substep, the pack
-    limit through ``_limited_chain``): what ``make_step``'s written-out loop must reproduce."""
-    from ecobench.models import powertrain as pt
-    from ecobench.sim.plant import PlantState
-
-    s = plant.state
-    if s.depleted:
-        return s
-    h = plant.substep_s
-    t, d, v, soc = s.time_s, s.distance_m, s.speed_mps, s.soc
-    e = plant._e
-    q = 3600.0 * plant.capacity_ah
-    torque_sum = inv_sum = bat_sum = chem_sum = 0.0
-    grade, depleted, dep_d, dep_t, done = s.grade_pct, False, None, None, 0
-    for _ in range(max(1, int(round(dt_s / h)))):
-        grade = plant._grade(d)
-        torque = min(max(float(torque_cmd_nm), plant.torque_min_nm), plant.torque_max_at(v))
-        out = plant._chain(torque, v, grade, soc)
-        if out[-1]:
-            out = plant._limited_chain(torque, v, grade, soc)
-            plant.limited_s += h
-        torque, v_new, dd, p_mech, p_motor, p_inv, p_term, ocv, i, _ = out
-        bat_loss = plant._r0 * i * i + plant._u1 * i
-        soc_new = soc - i * h / q
-        if soc_new <= plant.soc_min < soc:
-            frac = (soc - plant.soc_min) / (soc - soc_new)
-            depleted, dep_d, dep_t = True, d + frac * dd, t + frac * h
-        e["traction"] += p_mech * h
-        e["motor"] += (p_motor - p_mech) * h
-        e["inverter"] += p_inv * h
-        e["battery"] += bat_loss * h
-        chem_sum += ocv * i * h
-        if p_mech < 0.0:
-            plant.regen_wheel_ws -= p_mech * h
-        if i < 0.0:
-            plant.regen_battery_ws -= ocv * i * h
-        plant._u1 = pt.rc_update_v(plant._u1, i, plant._r1, plant._decay)
-        plant._u_term = ocv - plant._u1 - plant._r0 * i
-        torque_sum += torque
-        inv_sum += p_inv * h
-        bat_sum += bat_loss * h
-        done += 1
-        t, d, v, soc = s.time_s + done * h, d + dd, v_new, soc_new
-        if depleted:
-            break
-    span = done * h
-    plant._t_batt.step(bat_sum / span, span)
-    plant._t_inv.step(inv_sum / span, span)
-    plant._refresh_temperature_params()
-    plant.state = PlantState(t, d, v, soc, s.energy_drawn_ws + chem_sum, dict(e), plant._temps(), chem_sum / span,
-                             torque_sum / done, grade, depleted, dep_d, dep_t)
-    return plant.state
+    """The control step as the substep methods define it (:meth:`Plant._step_by_methods`:
+    ``Plant._chain`` per substep, the pack limit through ``_limited_chain``): what ``make_step``'s
+    written-out and compiled loops must reproduce."""
+    if plant.state.depleted:
+        return plant.state
+    return plant._step_by_methods(torque_cmd_nm, max(1, int(round(dt_s / plant.substep_s))))
 
 
 @pytest.mark.parametrize("compiled", [False, pytest.param(True, marks=pytest.mark.skipif(
