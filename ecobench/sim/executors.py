@@ -22,6 +22,7 @@ The results of a long run stream to a file through :class:`ecobench.sim.results_
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from itertools import islice
@@ -97,7 +98,10 @@ def _pool(fn, indices: Iterable[int], seed: int, workers: int) -> Iterator[tuple
 
 
 def stop_pool(pool: ProcessPoolExecutor, grace_s: float = 2.0) -> None:
-    """Terminate a pool's workers now (SIGTERM, then SIGKILL after ``grace_s``) and shut it down."""
+    """Terminate a pool's workers now (SIGTERM, then SIGKILL after ``grace_s``) and shut it down.
+
+    The pool's shutdown runs a management thread of its own that also reaps workers; a worker it
+    has not finished with is killed again until it is gone (at most ``2 * grace_s`` more)."""
     processes = list((getattr(pool, "_processes", None) or {}).values())
     for process in processes:
         if process.is_alive():
@@ -105,9 +109,14 @@ def stop_pool(pool: ProcessPoolExecutor, grace_s: float = 2.0) -> None:
     pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:
         process.join(grace_s)
-        if process.is_alive():
+    deadline = time.monotonic() + 2 * grace_s
+    while time.monotonic() < deadline:
+        alive = [process for process in processes if process.is_alive()]
+        if not alive:
+            return
+        for process in alive:
             process.kill()
-            process.join(grace_s)
+            process.join(0.05)
 
 
 def dask_client(scheduler: Any):

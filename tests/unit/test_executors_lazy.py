@@ -24,5 +24,5 @@ def test_a_generator_of_indices_and_early_close_of_a_pool():
     pool = pool_frame.f_locals["pool"]
     processes = list(pool._processes.values())
     items.close()                      # the consumer stops: the workers are terminated
-    assert processes and not any(p.is_alive() for p in processes)
+    assert processes and not any(p.is_alive() for p in processes), processes
     assert all(got[i] == map_seeded(_demo_draw, 1, seed=1, indices=[i], workers=1)[i] for i in got)
