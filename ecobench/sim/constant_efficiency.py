@@ -73,17 +73,7 @@ class ConstantEfficiencyPlant(Plant):
             self._t_batt.network, self._t_inv.network = held_b, held_i
 
     def _chain(self, torque: float, v: float, grade: float, soc: float):
-        h, rw = self.substep_s, self._rw
-        force = self._road_force(v, grade)
-        if v >= self.speed_max_mps and torque > 0.0:
-            torque = min(torque, max(force, 0.0) * rw)
-        v_new = v + (torque / rw - force) / self._mass * h
-        if v_new < 0.0:
-            v_new = 0.0
-        elif v_new > self.speed_max_mps and v_new > v:
-            v_new = max(self.speed_max_mps, v)
-        dd = 0.5 * (v + v_new) * h
-        p_mech = torque * dd / (rw * h)
+        torque, v_new, dd, p_mech = self._dynamics(torque, v, grade)
         p_motor = pt.constant_efficiency_input_w(p_mech, self._eta_motor)
         p_term = pt.constant_efficiency_input_w(p_motor, self._eta_inv)
         p_chem = pt.constant_efficiency_input_w(p_term, self._eta_batt)

@@ -283,8 +283,9 @@ class Plant:
         eta = b0 - b1 * dn * dn - b2 * dt * dt
         return (floor if eta < floor else (b0 if eta > b0 else eta)) * 0.01
 
-    def _chain(self, torque: float, v: float, grade: float, soc: float):
-        """One substep of dynamics + losses for a held torque; returns the quantities to book."""
+    def _dynamics(self, torque: float, v: float, grade: float) -> tuple[float, float, float, float]:
+        """One substep of the longitudinal dynamics for a held torque: (torque applied, new speed,
+        distance, mechanical power at the wheel); every loss chain starts from it."""
         h, rw = self.substep_s, self._rw
         force = self._road_force(v, grade)
         if v >= self.speed_max_mps and torque > 0.0:  # no traction beyond the top speed
@@ -295,7 +296,12 @@ class Plant:
         elif v_new > self.speed_max_mps and v_new > v:
             v_new = max(self.speed_max_mps, v)
         dd = 0.5 * (v + v_new) * h
-        p_mech = torque * dd / (rw * h)
+        return torque, v_new, dd, torque * dd / (rw * h)
+
+    def _chain(self, torque: float, v: float, grade: float, soc: float):
+        """One substep of dynamics + losses for a held torque; returns the quantities to book."""
+        h = self.substep_s
+        torque, v_new, dd, p_mech = self._dynamics(torque, v, grade)
         if p_mech == 0.0:
             p_motor = 0.0
         else:
