@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import hashlib
 import os
+import tempfile
+from collections.abc import Callable
 from functools import lru_cache
 from pathlib import Path
 
@@ -52,3 +54,18 @@ def source_fingerprint() -> str:
     from ecobench import __version__
 
     return fingerprint_of(Path(__file__).resolve().parent, f"{__version__}|{np.__version__}|{casadi.__version__}")
+
+
+def built_once(folder: Path, name: str, key: str, build: Callable[[Path], Path]) -> Path:
+    """The file ``folder/name_<hash of key>.so``, made by ``build(tmp)`` when it is not there yet.
+
+    ``build`` makes the file inside the temporary folder ``tmp`` (next to the target) and returns
+    it; it is then renamed into place, so a concurrent builder never sees half a file. Raises
+    ``OSError`` or ``subprocess.SubprocessError`` when the build fails (the caller falls back).
+    """
+    path = folder / f"{name}_{hashlib.sha256(key.encode()).hexdigest()[:24]}.so"
+    if not path.exists():
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=folder) as tmp:
+            os.replace(build(Path(tmp)), path)
+    return path

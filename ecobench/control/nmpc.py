@@ -88,12 +88,10 @@ same inputs and history give the same output.
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import math
 import os
 import shutil
 import subprocess
-import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -103,6 +101,7 @@ import casadi as ca
 import numpy as np
 
 from ecobench import interrupts
+from ecobench.cache import built_once
 from ecobench.control.nmpc_sqp import (C_SOURCE, CONVERGED, CONVEXIFY, FALLBACK, STATUS, SUBOPTIMAL, PythonFunctions,
                                        SqpOptions, StepBuffers, dense_blocks, load_library, predict, step_python)
 from ecobench.control.prediction_model import PredictionModel
@@ -645,25 +644,20 @@ def _compile(functions: dict[str, ca.Function]):
     cpu = _cpu_features()
     native = NATIVE_FLAGS if cpu else ()
     gen_flags, solver_flags = (*GENERATED_FLAGS, *native), (*SOLVER_FLAGS, *native)
-    digest = hashlib.sha256("\n".join([generated, solver, cc, *gen_flags, *solver_flags, cpu, ca.__version__])
-                            .encode()).hexdigest()[:24]
-    folder = _cache_dir()
-    library = folder / f"nmpc_{digest}.so"
+    key = "\n".join([generated, solver, cc, *gen_flags, *solver_flags, cpu, ca.__version__])
+
+    def build(tmp: Path) -> Path:
+        (tmp / "gen.c").write_text(generated)
+        (tmp / "sqp.c").write_text(solver)
+        run = {"check": True, "capture_output": True, "timeout": 600}
+        subprocess.run([cc, *gen_flags, "-c", str(tmp / "gen.c"), "-o", str(tmp / "gen.o")], **run)
+        subprocess.run([cc, *solver_flags, f"-I{include}", "-c", str(tmp / "sqp.c"), "-o", str(tmp / "sqp.o")], **run)
+        subprocess.run([cc, "-shared", str(tmp / "gen.o"), str(tmp / "sqp.o"), str(daqp), "-lm",
+                        "-o", str(tmp / "nmpc.so")], **run)
+        return tmp / "nmpc.so"
+
     try:
-        if not library.exists():
-            folder.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=folder) as tmp:
-                tmp = Path(tmp)
-                (tmp / "gen.c").write_text(generated)
-                (tmp / "sqp.c").write_text(solver)
-                run = {"check": True, "capture_output": True, "timeout": 600}
-                subprocess.run([cc, *gen_flags, "-c", str(tmp / "gen.c"), "-o", str(tmp / "gen.o")], **run)
-                subprocess.run([cc, *solver_flags, f"-I{include}", "-c", str(tmp / "sqp.c"), "-o", str(tmp / "sqp.o")],
-                               **run)
-                subprocess.run([cc, "-shared", str(tmp / "gen.o"), str(tmp / "sqp.o"), str(daqp), "-lm",
-                                "-o", str(tmp / "nmpc.so")], **run)
-                os.replace(tmp / "nmpc.so", library)
-        return load_library(library)
+        return load_library(built_once(_cache_dir(), "nmpc", key, build))
     except (OSError, subprocess.SubprocessError):
         return None
 

@@ -16,15 +16,15 @@ Without a C compiler the plant runs its Python loop.
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import os
 import shutil
 import subprocess
-import tempfile
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
+
+from ecobench.cache import built_once
 
 #: state in and out: time, distance, speed, SoC, RC voltage, terminal voltage
 STATE = ("t", "d", "v", "soc", "u1", "u_term")
@@ -149,18 +149,16 @@ def library(n_sub: int, n_knots: int, n_lines: int):
         gen = ca.CodeGenerator("ecb_plant.c", {"with_header": False})
         gen.add(substeps(*key))
         source = gen.dump()
-        digest = hashlib.sha256("\n".join([source, cc, *GENERATED_FLAGS, ca.__version__]).encode()).hexdigest()[:24]
-        folder = _cache_dir()
-        path = folder / f"plant_{digest}.so"
+
+        def build(tmp: Path) -> Path:
+            src, out = tmp / "plant.c", tmp / "plant.so"
+            src.write_text(source)
+            subprocess.run([cc, *GENERATED_FLAGS, str(src), "-o", str(out), "-lm"], check=True,
+                           capture_output=True, timeout=300)
+            return out
+
         try:
-            if not path.exists():
-                folder.mkdir(parents=True, exist_ok=True)
-                with tempfile.TemporaryDirectory(dir=folder) as tmp:
-                    src, out = Path(tmp) / "plant.c", Path(tmp) / "plant.so"
-                    src.write_text(source)
-                    subprocess.run([cc, *GENERATED_FLAGS, str(src), "-o", str(out), "-lm"], check=True,
-                                   capture_output=True, timeout=300)
-                    os.replace(out, path)
+            path = built_once(_cache_dir(), "plant", "\n".join([source, cc, *GENERATED_FLAGS, ca.__version__]), build)
             lib = ctypes.CDLL(str(path))
         except (OSError, subprocess.SubprocessError):
             lib = None
