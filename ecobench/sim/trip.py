@@ -127,6 +127,10 @@ class TripResult:
 # Validation
 # ------------------------------------------------------------------------------------------------
 
+#: steepest constant grade a trip takes, in % (steeper than any road a two-wheeler climbs)
+MAX_GRADE_PCT = 40.0
+
+
 def check_config(config: TripConfig) -> None:
     """Refuse impossible trip settings with one line naming the value."""
     if not 0.0 < config.initial_soc <= 1.0:
@@ -135,8 +139,8 @@ def check_config(config: TripConfig) -> None:
         raise InputError(f"required distance {config.distance_km:g} km: must be > 0")
     if config.beta2 is not None and not (math.isfinite(config.beta2) and config.beta2 >= 0):
         raise InputError(f"beta2 {config.beta2:g}: must be >= 0")
-    if not (math.isfinite(config.grade_pct) and abs(config.grade_pct) <= 40):
-        raise InputError(f"grade {config.grade_pct:g} %: must be within +-40 %")
+    if not (math.isfinite(config.grade_pct) and abs(config.grade_pct) <= MAX_GRADE_PCT):
+        raise InputError(f"grade {config.grade_pct:g} %: must be within +-{MAX_GRADE_PCT:g} %")
     if config.route is not None and config.grade_pct != 0.0:
         raise InputError("give either a route or a constant grade, not both")
     if config.tolerance_pct <= 0:

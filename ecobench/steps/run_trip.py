@@ -27,8 +27,6 @@ DEFAULT_DISTANCE_KM = 45.0
 BALANCE_LIMIT_PCT = 0.5
 #: the most trials one run may ask for (each is a whole trip)
 MAX_TRIALS = 1_000_000
-#: steepest constant grade a trip takes, in % (the trip's own limit, :func:`ecobench.sim.trip.check_config`)
-MAX_GRADE_PCT = 40.0
 TRACE_SUFFIXES = (".csv", ".parquet")
 
 
@@ -116,6 +114,8 @@ def _check_inputs(inputs: TripInputs) -> None:
     require_finite("beta2", inputs.beta2, non_negative=True)
     if not 0.0 < inputs.soc <= 1.0:
         raise InputError(f"`soc` {inputs.soc:g}: a state of charge must be in (0, 1]")
+    from ecobench.sim.trip import MAX_GRADE_PCT
+
     if abs(inputs.grade_pct) > MAX_GRADE_PCT:
         raise InputError(f"`grade_pct` {inputs.grade_pct:g} %: must be within +-{MAX_GRADE_PCT:g} % "
                          "(steeper than any road a two-wheeler climbs)")
