@@ -39,8 +39,10 @@ MEET_RTOL = 1e-9
 #: below this distance covered, no xi is measured (the first metres say nothing about the trip)
 MIN_MEASURED_DISTANCE_M = 1.0
 
-#: updates the loop keeps for the rest of the trip (see :class:`EnergyLoop`, docs/method.md "Update period")
-UPDATES_AHEAD = 3.0
+#: updates the loop keeps for the rest of the trip (see :class:`EnergyLoop`, docs/method.md "Update period"):
+#: on the tight 20 km trip (WLTC class 1 from 8.5 % SoC) three left the last high-power part, a
+#: third of the energy left, to one period, and its noise to no correction
+UPDATES_AHEAD = 6.0
 
 
 @dataclass(frozen=True)

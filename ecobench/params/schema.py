@@ -356,7 +356,7 @@ class Controller(Section):
     energy_loop_period_s: Annotated[Positive, bounded(1.0, 1e6, "s", "the energy loop updates beta2 at this period")] = 1000.0
     #: shortest update period near the end of a trip (the loop refines when fewer than three
     #: periods of driving remain); equal to energy_loop_period_s to keep the thesis's fixed period
-    energy_loop_min_period_s: Annotated[Positive, bounded(1.0, 1e6, "s", "the energy loop's shortest update period")] = 100.0
+    energy_loop_min_period_s: Annotated[Positive, bounded(1.0, 1e6, "s", "the energy loop's shortest update period")] = 50.0
     #: extra tightening of the loop's target on over-spending (the thesis's asymmetric proportional
     #: term, doubled when measured xi > required). 0 by default: the per-road calibration already
     #: corrects the estimate by the measured/predicted energy, and the two together over-save

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ecobench.control.energy_loop import EnergyLoop, XiCurve, required_xi
+from ecobench.control.energy_loop import UPDATES_AHEAD, EnergyLoop, XiCurve, required_xi
 from ecobench.errors import InputError
 
 BETA2 = np.array([0.0, 1.0, 2.0, 3.0, 5.0])
@@ -143,18 +143,19 @@ def test_set_curve_and_bad_arguments():
 
 
 def test_period_refines_near_the_end_of_the_trip():
-    """With min_period_s the loop updates sooner once fewer than three periods of driving remain."""
+    """With min_period_s the loop updates sooner once fewer than UPDATES_AHEAD periods of driving remain."""
     loop = EnergyLoop(curve(), period_s=1000.0, min_period_s=100.0)
     speed = 10.0
-    total_m = 30_000.0
+    total_m = speed * 1000.0 * (UPDATES_AHEAD + 0.5)   # at t = 1000 fewer than UPDATES_AHEAD periods remain
     t = 0.0
-    while t <= 3000.0:
+    while t <= total_m / speed:
         d = speed * t
         loop.make_step(t, 50.0 * d, d, 50.0 * (total_m - d), total_m - d)
         t += 1.0
     times = [h["time_s"] for h in loop.history]
-    assert times[:2] == [0.0, 1000.0]            # 2000 s left at t = 1000: refine to a third of it
-    assert times[2] == pytest.approx(1000.0 + 2000.0 / 3.0, abs=1.0)
+    left_s = total_m / speed - 1000.0   # at t = 1000: refine to the time left over UPDATES_AHEAD
+    assert times[:2] == [0.0, 1000.0]
+    assert times[2] == pytest.approx(1000.0 + left_s / UPDATES_AHEAD, abs=1.0)
     gaps = np.diff(times)
     assert gaps.min() >= 100.0 - 1.0 and (gaps[1:] < 1000.0).all()
     fixed = EnergyLoop(curve(), period_s=1000.0)  # default: the thesis's fixed period
@@ -166,7 +167,7 @@ def test_period_refines_near_the_end_of_the_trip():
 
 def test_a_trip_shorter_than_one_period_is_updated_from_its_start():
     """The first update knows no driven speed: the curve's speed at the chosen beta2 sets the time
-    left, so an 850 s trip gets its next update after a third of it, not after 1000 s."""
+    left, so an 850 s trip gets its next update after 850 s / UPDATES_AHEAD, not after 1000 s."""
     speeds = np.array([20.0, 18.0, 16.0, 15.0, 12.0])
     c = XiCurve(BETA2, XI, speed_mps=speeds)
     loop = EnergyLoop(c, period_s=1000.0, min_period_s=100.0)
@@ -176,9 +177,9 @@ def test_a_trip_shorter_than_one_period_is_updated_from_its_start():
         loop.make_step(float(t), 80.0 * d, d, 80.0 * (total_m - d), total_m - d)
     times = [h["time_s"] for h in loop.history]
     assert times[0] == 0.0 and loop.history[0]["beta2"] == 0.0
-    assert times[1] == pytest.approx(np.ceil(850.0 / 3.0), abs=1.0)        # 17 km at 20 m/s: 850 s left
+    assert times[1] == pytest.approx(np.ceil(850.0 / UPDATES_AHEAD), abs=1.0)   # 17 km at 20 m/s: 850 s left
     assert len(times) >= 5 and np.diff(times).min() >= 100.0 - 1.0
-    # a long trip keeps the thesis's period until its last three
+    # a long trip keeps the thesis's period until its last UPDATES_AHEAD
     long = EnergyLoop(c, period_s=1000.0, min_period_s=100.0)
     for t in range(0, 5001, 10):
         d = 20.0 * t
