@@ -177,6 +177,43 @@ class PackHeat:
         j = bisect_right(knots, tb) - 1
         return j, (tb - knots[j]) / (knots[j + 1] - knots[j]), wi
 
+    def weights_many(self, state: tuple) -> tuple:
+        """:meth:`weights` at a state whose stages are arrays (one element per beta2 of a walk):
+        the same numbers element by element, as arrays (or one value where the state holds one)."""
+        sb, si, tb, ti = state
+        tb = self.ambient_c[0] + sum(sb) if sb else tb
+        ti = self.ambient_c[1] + sum(si) if si else ti
+        f = self.weight_inverter
+        wi = np.array([float(f(t)) for t in ti.tolist()]) if np.ndim(ti) else float(f(ti))
+        knots = self.battery_corners_c
+        if len(knots) == 1:
+            return 0, 0.0, wi
+        if np.ndim(tb) == 0:
+            if tb <= knots[0]:
+                return 0, 0.0, wi
+            if tb >= knots[-1]:
+                return len(knots) - 2, 1.0, wi
+            j = bisect_right(knots, tb) - 1
+            return j, (tb - knots[j]) / (knots[j + 1] - knots[j]), wi
+        k = np.asarray(knots)
+        j = np.clip(np.searchsorted(k, tb, side="right") - 1, 0, len(knots) - 2)
+        share = (tb - k[j]) / (k[j + 1] - k[j])
+        low, high = tb <= knots[0], tb >= knots[-1]
+        return (np.where(low, 0, np.where(high, len(knots) - 2, j)),
+                np.where(low, 0.0, np.where(high, 1.0, share)), wi)
+
+    def step_many(self, battery_stages: list, inverter_stages: list, battery_loss_w: np.ndarray,
+                  inverter_loss_w: np.ndarray, dt_s: float) -> tuple[list, list]:
+        """:meth:`step` of stages that are arrays (one element per beta2), ``dt_s`` common to all."""
+        def adv(stages, r, tau, p):
+            out = []
+            for x, rk, tk in zip(stages, r, tau):
+                a = math.exp(-dt_s / tk)
+                out.append(a * x + rk * (1.0 - a) * p)
+            return out
+        return (adv(battery_stages, self.battery_r_k_per_w, self.battery_tau_s, battery_loss_w),
+                adv(inverter_stages, self.inverter_r_k_per_w, self.inverter_tau_s, inverter_loss_w))
+
     def step(self, state: tuple, battery_loss_w: float, inverter_loss_w: float, dt_s: float) -> tuple:
         """The state after ``dt_s`` with the losses held (:meth:`ecobench.models.thermal.ThermalNetwork.step`)."""
         def adv(stages, r, tau, p):
@@ -192,30 +229,55 @@ class PackHeat:
 
 #: the weights of the first temperature corner alone
 NO_HEAT = (0, 0.0, 0.0)
+#: the rows of a table: power, speed, battery loss and inverter loss
+POWER, SPEED, BATTERY_LOSS, INVERTER_LOSS = range(4)
 
 
-def _mix(x: float, xs: list[float], corners: list[list[float]], w: tuple[int, float, float]) -> float:
-    """A table row at SoC ``x``, mixed between its temperature corners with weights ``w``
-    (:meth:`PackHeat.weights`)."""
+def _interp_rows(x, xs: np.ndarray, xl: list[float], rows: np.ndarray) -> np.ndarray:
+    """Rows over SoC (last axis of ``rows``, knots ``xs``, the same as the list ``xl``) at SoC ``x``,
+    one value or one per element of the second-last axis.
+
+    The arithmetic is the scalar walk's (``y0 + w * (y1 - y0)``, the ends held) element by
+    element, so the numbers are those of a loop over beta2 (``tests/unit/test_road_forecast.py``
+    compares them with the scalar walk on random tables).
+    """
+    m = len(xl)
+    if m == 1:
+        return rows[..., 0]
+    if np.ndim(x) == 0:
+        if x <= xl[0]:
+            return rows[..., 0]
+        if x >= xl[-1]:
+            return rows[..., -1]
+        k = bisect_right(xl, x)
+        w = (x - xl[k - 1]) / (xl[k] - xl[k - 1])
+        lo = rows[..., k - 1]
+        return lo + w * (rows[..., k] - lo)
+    k = np.clip(np.searchsorted(xs, x, side="right"), 1, m - 1)
+    r = np.arange(k.size)
+    lo = rows[..., r, k - 1]
+    w = (x - xs[k - 1]) / (xs[k] - xs[k - 1])
+    out = lo + w * (rows[..., r, k] - lo)
+    return np.where(x <= xl[0], rows[..., 0], np.where(x >= xl[-1], rows[..., -1], out))
+
+
+def _mix_rows(x, xs: np.ndarray, xl: list[float], table: np.ndarray, w) -> np.ndarray:
+    """``table`` (rows x temperature corners x beta2 x SoC) at SoC ``x``, mixed between its
+    temperature corners with weights ``w`` (:meth:`PackHeat.weights`: one tuple, or a tuple of
+    arrays over beta2): rows x beta2."""
+    corners = table.shape[1]
+    if corners == 1 or w is NO_HEAT:
+        return _interp_rows(x, xs, xl, table[:, 0])
+    at = _interp_rows(x, xs, xl, table)      # rows x corners x beta2
     j, share, wi = w
-    lo = _interp(x, xs, corners[j])
-    if len(corners) == 1 or w == NO_HEAT:
-        return lo
-    value = lo if share == 0.0 else lo + share * (_interp(x, xs, corners[j + 1]) - lo)
-    if wi != 0.0:
-        value += wi * (_interp(x, xs, corners[-1]) - _interp(x, xs, corners[0]))
-    return value
-
-
-def _interp(x: float, xs: list[float], ys: list[float]) -> float:
-    """``np.interp`` for one value on short lists (the walk's hot path)."""
-    if len(xs) == 1 or x <= xs[0]:
-        return ys[0]
-    if x >= xs[-1]:
-        return ys[-1]
-    j = bisect_right(xs, x)
-    w = (x - xs[j - 1]) / (xs[j] - xs[j - 1])
-    return ys[j - 1] + w * (ys[j] - ys[j - 1])
+    if np.ndim(j) == 0:
+        lo = at[:, j]
+        value = lo if share == 0.0 else lo + share * (at[:, j + 1] - lo)
+        return value + wi * (at[:, -1] - at[:, 0]) if wi != 0.0 else value
+    r = np.arange(j.size)
+    lo = at[:, j, r]
+    value = np.where(share == 0.0, lo, lo + share * (at[:, np.minimum(j + 1, corners - 1), r] - lo))
+    return np.where(wi != 0.0, value + wi * (at[:, -1] - at[:, 0]), value)
 
 
 class RoadForecast:
@@ -266,9 +328,11 @@ class RoadForecast:
             raise InputError("road forecast: the per-road xi curves share no beta2 value")
         socs = np.unique(np.concatenate([t.soc for t in self.tables.values()]))
         self.soc_ref = float(0.5 * (socs[0] + socs[-1]) if soc_ref is None else soc_ref)
-        # per key and beta2 of the shared grid: (SoC knots, then power, speed, battery loss and
-        # inverter loss, each a list of temperature corners of lists over SoC) for the walk
-        self._rows = {k: [self._row(t, b) for b in self.beta2] for k, t in self.tables.items()}
+        # per key: the SoC knots (array and list) and the rows (power, speed, battery loss,
+        # inverter loss) x temperature corners x beta2 of the shared grid x SoC, for the walk
+        self._rows = {k: self._row(t) for k, t in self.tables.items()}
+        self._road_key = {k: road_of(k) for k in self.tables}
+        self._at_ref: dict[str, np.ndarray] = {}   # key -> (power, speed) over beta2 at soc_ref, first corner
         self.roads = sorted({road_of(k) for k, _ in self.segments})
         # the road-level curves at soc_ref (distance-weighted over a road's pieces): what the
         # calibration and the profile guard compare with the energy measured per road category
@@ -276,29 +340,42 @@ class RoadForecast:
         # the walk's chunks: segments cut to at most CHUNK_S when the SoC is followed
         self._chunks = [(k, d / n) for k, d in self.segments for n in [max(1, int(np.ceil(d / CHUNK_S - 1e-9)))]
                         for _ in range(n)]
+        self._mean_speed = None
 
     # -- reading the tables --------------------------------------------------------------------
-    def _row(self, t: XiSocTable, b: float) -> tuple:
-        def at_b(q):   # (beta2, soc) -> one list over SoC at beta2 b
-            return [float(np.interp(b, t.beta2, q[:, i])) for i in range(t.soc.size)]
+    def _row(self, t: XiSocTable) -> tuple[np.ndarray, list[float], np.ndarray]:
         if self.heat is None:
-            zero = [0.0] * t.soc.size
-            return t.soc.tolist(), [at_b(t.power_w)], [at_b(t.speed_mps)], [zero], [zero]
-        return (t.soc.tolist(), *([at_b(t.heat[c, q]) for c in range(t.heat.shape[0])] for q in range(4)))
+            q = np.stack([t.power_w, t.speed_mps, np.zeros_like(t.power_w), np.zeros_like(t.power_w)])[:, None]
+        else:
+            q = np.swapaxes(t.heat, 0, 1)   # rows x corners x beta2 x SoC
+        if t.beta2.shape != self.beta2.shape or (t.beta2 != self.beta2).any():
+            # np.interp at each beta2 of the shared grid (on the table's own knots it returns the knot's value)
+            q = np.stack([np.interp(self.beta2, t.beta2, col) for col in np.moveaxis(q, 2, -1).reshape(-1, t.beta2.size)])
+            q = np.moveaxis(q.reshape(4, -1, t.soc.size, self.beta2.size), -1, 2)
+        return t.soc, t.soc.tolist(), np.ascontiguousarray(q, dtype=float)
 
-    def _at(self, key: str, j: int, soc: float, factor: Mapping[str, float],
-            w: tuple[int, float, float] = NO_HEAT) -> tuple[float, float]:
-        """(power scaled by its road's factor, speed) of ``key`` at beta2 index ``j``, ``soc`` and
-        temperature weights ``w``."""
-        socs, p, v, _, _ = self._rows[key][j]
-        return _mix(soc, socs, p, w) * factor.get(road_of(key), 1.0), _mix(soc, socs, v, w)
+    def _at(self, key: str, soc, factor: Mapping[str, float], w=NO_HEAT, idx: np.ndarray | None = None,
+            rows: slice = slice(0, 2)) -> np.ndarray:
+        """``rows`` of ``key`` (power and speed by default) over beta2 (the indices ``idx`` of the
+        grid, all when ``None``) at ``soc`` (one value or one per beta2) and temperature weights
+        ``w``; power and losses scaled by their road's factor."""
+        xs, xl, table = self._rows[key]
+        table = table[rows] if idx is None else table[rows, :, idx]
+        out = _mix_rows(soc, xs, xl, table, w)
+        f = factor.get(self._road_key[key], 1.0)
+        if f != 1.0:   # the energies scale, the speed does not
+            scaled = out * f
+            if rows.start <= SPEED < rows.stop:
+                scaled[SPEED - rows.start] = out[SPEED - rows.start]
+            out = scaled
+        return out
 
-    def _losses(self, key: str, j: int, soc: float, factor: Mapping[str, float],
-                w: tuple[int, float, float]) -> tuple[float, float]:
-        """(battery, inverter) loss power of ``key``, scaled as its energy is."""
-        socs, _, _, lb, li = self._rows[key][j]
-        f = factor.get(road_of(key), 1.0)
-        return _mix(soc, socs, lb, w) * f, _mix(soc, socs, li, w) * f
+    def _ref(self, key: str) -> np.ndarray:
+        """(power, speed) of ``key`` over the whole grid at ``soc_ref`` and the first temperature corner."""
+        out = self._at_ref.get(key)
+        if out is None:
+            out = self._at_ref[key] = self._at(key, self.soc_ref, {})
+        return out
 
     def _weights(self, temps_c: tuple[float, float] | None) -> tuple[int, float, float]:
         if temps_c is None or self.heat is None:
@@ -311,10 +388,9 @@ class RoadForecast:
         for key, dur in self.segments:
             if road_of(key) != road:
                 continue
-            for j in range(self.beta2.size):
-                p, v = self._at(key, j, soc, {}, w)
-                m[j] += dur * v
-                ws[j] += dur * p
+            p, v = self._at(key, soc, {}, w)
+            m += dur * v
+            ws += dur * p
         if (m <= 0).any():
             raise InputError(f"road forecast: the bike never moves on road '{road}'")
         return XiCurve(self.beta2, np.maximum(ws / m, MIN_XI_WS_PER_M), profile=road, speed_mps=m / self.period_s)
@@ -323,72 +399,111 @@ class RoadForecast:
         return dict(factor) if isinstance(factor, Mapping) else dict.fromkeys(self.roads, float(factor))
 
     # -- the walk ------------------------------------------------------------------------------
-    def _walk(self, j: int, start_s: float, soc: float | None, factor: Mapping[str, float], *,
+    def _walk(self, start_s: float, soc: float | None, factor: Mapping[str, float], *,
               distance_m: float = math.inf, energy_ws: float = math.inf,
-              temps_c: tuple[float, float] | None = None) -> tuple[float, float]:
-        """Drive beta2 index ``j`` from ``start_s`` until ``distance_m`` is covered or ``energy_ws``
-        is spent, from temperatures ``temps_c`` when given; returns (distance, energy)."""
+              temps_c: tuple[float, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Drive every beta2 of the grid from ``start_s`` until ``distance_m`` is covered or
+        ``energy_ws`` is spent, from temperatures ``temps_c`` when given; returns (distance,
+        energy) over beta2.
+
+        Every beta2 walks the same chunks; one that has finished leaves the arrays. Element by
+        element the arithmetic is that of a walk of one beta2 at a time (the chunk a beta2 ends in
+        is the only one cut short, and the networks are stepped only for the beta2 that go on, all
+        over the whole chunk), so the numbers do not depend on the vectorisation.
+        """
+        nb = self.beta2.size
         follow = soc is not None and self.charge is not None
         hot = follow and temps_c is not None and self.heat is not None
-        state = self.heat.start(temps_c) if hot else None
+        heat, charge = self.heat, self.charge
+        idx = np.arange(nb)
+        out_m, out_ws = np.zeros(nb), np.zeros(nb)
+        covered, spent = np.zeros(nb), np.zeros(nb)
+        s = np.full(nb, float(soc)) if follow else self.soc_ref
+        if hot:
+            sb, si, tb, ti = heat.start(temps_c)
+            sb = [np.full(nb, x) for x in sb]
+            si = [np.full(nb, x) for x in si]
         w = NO_HEAT
-        s = soc if follow else self.soc_ref
         chunks = self._chunks if follow else self.segments
         i, into = _locate(chunks, float(start_s) % self.period_s)
-        covered = spent = 0.0
+        d_end, e_end = distance_m * (1 - 1e-12), energy_ws * (1 - 1e-12)
+        sub = None   # idx while some beta2 have finished (None: the whole grid)
         for _ in range(100_000_000):
             if i == 0 and into == 0.0 and not hot:   # at a pass's start: whole passes in one go while they fit
-                n, pm, pws = self._passes(j, s, factor, follow, distance_m - covered, energy_ws - spent)
-                if n > 0:
-                    covered += n * pm
-                    spent += n * pws
+                n, pm, pws = self._passes(s, factor, follow, distance_m - covered, energy_ws - spent, sub)
+                some = n > 0
+                if some.any():
+                    covered = np.where(some, covered + n * pm, covered)
+                    spent = np.where(some, spent + n * pws, spent)
                     if follow:
-                        s = float(self.charge.soc_after(s, n * pws))
+                        s = np.where(some, charge.soc_after(s, n * pws), s)
             key, dur = chunks[i]
             if hot:
-                w = self.heat.weights(state)
-            p, v = self._at(key, j, s, factor, w)
+                w = heat.weights_many((sb, si, tb, ti))
+            left = dur - into
             if follow:   # midpoint in SoC over the chunk
-                s_mid = float(self.charge.soc_after(s, 0.5 * (dur - into) * p))
-                p, v = self._at(key, j, s_mid, factor, w)
-            dm, de = (dur - into) * v, (dur - into) * p
-            f = min(1.0, (distance_m - covered) / dm if dm > 0 else math.inf,
-                    (energy_ws - spent) / de if de > 0 else math.inf)
-            covered += f * dm
-            spent += f * de
-            if hot:   # the chunk's losses heat the networks
-                state = self.heat.step(state, *self._losses(key, j, s_mid, factor, w), f * (dur - into))
+                p = self._at(key, s, factor, w, sub, slice(0, 1))[0]
+                s_mid = charge.soc_after(s, 0.5 * left * p)
+                if hot:
+                    p, v, lb, li = self._at(key, s_mid, factor, w, sub, slice(0, 4))
+                else:
+                    p, v = self._at(key, s_mid, factor, w, sub)
+            elif sub is None:
+                p, v = self._ref(key) if factor.get(self._road_key[key], 1.0) == 1.0 else self._at(key, s, factor)
+            else:
+                p, v = self._at(key, s, factor, w, sub)
+            dm, de = left * v, left * p
+            with np.errstate(divide="ignore", invalid="ignore"):
+                f = np.minimum(np.minimum(1.0, np.where(dm > 0, (distance_m - covered) / dm, math.inf)),
+                               np.where(de > 0, (energy_ws - spent) / de, math.inf))
+            covered = covered + f * dm
+            spent = spent + f * de
+            done = (f < 1.0) | (covered >= d_end) | (spent >= e_end)
+            if done.any():
+                ends = idx[done]
+                out_m[ends], out_ws[ends] = covered[done], spent[done]
+                if done.all():
+                    return out_m, out_ws
+                go = ~done
+                idx, covered, spent = idx[go], covered[go], spent[go]
+                sub = idx
+                if follow:
+                    s, s_mid, f, de = s[go], s_mid[go], f[go], de[go]
+                if hot:
+                    sb, si = [x[go] for x in sb], [x[go] for x in si]
+                    lb, li = lb[go], li[go]
+                    w = tuple(x[go] if np.ndim(x) else x for x in w)
+            if hot:   # the chunk's losses heat the networks (whole chunk: f is 1 for every beta2 going on)
+                sb, si = heat.step_many(sb, si, lb, li, left)
             if follow:
-                s = float(self.charge.soc_after(s, f * de))
-            if f < 1.0 or covered >= distance_m * (1 - 1e-12) or spent >= energy_ws * (1 - 1e-12):
-                return covered, spent
+                s = charge.soc_after(s, f * de)
             i, into = (i + 1) % len(chunks), 0.0
         raise InputError("road forecast: the walk did not end")   # pragma: no cover (speeds are > 0)
 
-    def _passes(self, j, soc, factor, follow, left_m, left_ws) -> tuple[int, float, float]:
+    def _passes(self, soc, factor, follow, left_m, left_ws, sub) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Whole passes that fit in what is left (one at most while the SoC is followed), with the
-        distance and energy of one at the pass's mid SoC."""
+        distance and energy of one at the pass's mid SoC, over the beta2 ``sub`` (all when ``None``)."""
         def one(s):
             pm = pws = 0.0
             for key, dur in self.segments:
-                p, v = self._at(key, j, s, factor)
-                pm += dur * v
-                pws += dur * p
+                p, v = self._at(key, s, factor, NO_HEAT, sub)
+                pm = pm + dur * v
+                pws = pws + dur * p
             return pm, pws
 
         pm, pws = one(soc)
-        if pm <= 0 or pws <= 0:
-            return 0, pm, pws
+        ok = (pm > 0) & (pws > 0)
         if follow:
-            if soc - float(self.charge.soc_after(soc, pws)) > PASS_SOC_STEP:
-                return 0, pm, pws
-            pm, pws = one(float(self.charge.soc_after(soc, 0.5 * pws)))
-            n = 1 if pm < left_m and pws < left_ws else 0
-        else:
-            n = int(max(0.0, min(np.floor(left_m / pm), np.floor(left_ws / pws) if math.isfinite(left_ws) else math.inf)))
-            if n * pm >= left_m or n * pws >= left_ws:   # the last pass is walked, so the walk ends inside it
-                n -= 1
-        return max(n, 0), pm, pws
+            ok &= ~(soc - self.charge.soc_after(soc, pws) > PASS_SOC_STEP)
+            pm2, pws2 = one(self.charge.soc_after(soc, 0.5 * pws))
+            pm, pws = np.where(ok, pm2, pm), np.where(ok, pws2, pws)
+            return np.where(ok & (pm < left_m) & (pws < left_ws), 1.0, 0.0), pm, pws
+        with np.errstate(divide="ignore", invalid="ignore"):
+            n_m = np.floor(left_m / pm)
+            n_ws = np.where(np.isfinite(left_ws), np.floor(left_ws / pws), math.inf)
+        n = np.maximum(0.0, np.minimum(n_m, n_ws))
+        n = np.where((n * pm >= left_m) | (n * pws >= left_ws), n - 1.0, n)   # the last pass is walked
+        return np.where(ok, np.maximum(n, 0.0), 0.0), pm, pws
 
     def curve_ahead(self, time_s: float, distance_m: float, factor: float | Mapping[str, float] = 1.0,
                     profile: str = "", soc: float | None = None, temps_c: tuple[float, float] | None = None) -> XiCurve:
@@ -404,13 +519,16 @@ class RoadForecast:
             c = self._road_curve(road, soc if soc is not None and self.charge is not None else self.soc_ref,
                                  self._weights(temps_c))
             return XiCurve(self.beta2, c.xi_ws_per_m * scale.get(road, 1.0), profile=profile, speed_mps=c.speed_mps)
-        energy = np.array([self._walk(j, time_s, soc, scale, distance_m=distance, temps_c=temps_c)[1]
-                           for j in range(self.beta2.size)])
-        mean_speed = np.array([sum(d * self._at(k, j, self.soc_ref, {})[1] for k, d in self.segments) / self.period_s
-                               for j in range(self.beta2.size)])
+        energy = self._walk(time_s, soc, scale, distance_m=distance, temps_c=temps_c)[1]
+        if self._mean_speed is None:
+            total = 0
+            for k, d in self.segments:
+                total = total + d * self._ref(k)[1]
+            self._mean_speed = total / self.period_s
         # the last metres of a trip may lie in a braking piece that gives energy back: nothing is
         # needed there, which any beta2 meets (xi is kept positive for the loop's curve)
-        return XiCurve(self.beta2, np.maximum(energy / distance, MIN_XI_WS_PER_M), profile=profile, speed_mps=mean_speed)
+        return XiCurve(self.beta2, np.maximum(energy / distance, MIN_XI_WS_PER_M), profile=profile,
+                       speed_mps=self._mean_speed.copy())
 
     def distance_on(self, time_s: float, energy_ws: float, soc: float | None = None,
                     factor: float | Mapping[str, float] = 1.0, temps_c: tuple[float, float] | None = None) -> np.ndarray:
@@ -418,8 +536,7 @@ class RoadForecast:
         ``soc`` down when given: the estimator's expected autonomy when ``energy_ws`` is the usable
         energy."""
         scale = self._scale(factor)
-        return np.array([self._walk(j, time_s, soc, scale, energy_ws=max(float(energy_ws), 0.0), temps_c=temps_c)[0]
-                         for j in range(self.beta2.size)])
+        return self._walk(time_s, soc, scale, energy_ws=max(float(energy_ws), 0.0), temps_c=temps_c)[0]
 
     def energy_over(self, t0_s: float, t1_s: float, beta2: float, soc: float | None = None,
                     temps_c: tuple[float, float] | None = None) -> float:
@@ -428,7 +545,7 @@ class RoadForecast:
         ahead measured in time."""
         s = self.soc_ref if soc is None else float(soc)
         w = self._weights(temps_c)
-        power = {k: np.interp(beta2, self.beta2, [self._at(k, j, s, {}, w)[0] for j in range(self.beta2.size)])
+        power = {k: np.interp(beta2, self.beta2, self._at(k, s, {}, w, rows=slice(0, 1))[0])
                  for k in {k for k, _ in self.segments}}
         left = max(float(t1_s) - float(t0_s), 0.0)
         passes = np.floor(left / self.period_s)
