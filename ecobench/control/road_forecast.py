@@ -341,6 +341,7 @@ class RoadForecast:
         self._chunks = [(k, d / n) for k, d in self.segments for n in [max(1, int(np.ceil(d / CHUNK_S - 1e-9)))]
                         for _ in range(n)]
         self._mean_speed = None
+        self._stacks = None
 
     # -- reading the tables --------------------------------------------------------------------
     def _row(self, t: XiSocTable) -> tuple[np.ndarray, list[float], np.ndarray]:
@@ -545,8 +546,9 @@ class RoadForecast:
         ahead measured in time."""
         s = self.soc_ref if soc is None else float(soc)
         w = self._weights(temps_c)
-        power = {k: np.interp(beta2, self.beta2, self._at(k, s, {}, w, rows=slice(0, 1))[0])
-                 for k in {k for k, _ in self.segments}}
+        power = {}
+        for keys, xs, xl, table in self._power_stacks():   # the keys that share SoC knots, in one go
+            power.update(zip(keys, _interp_like_numpy(beta2, self.beta2, _mix_rows(s, xs, xl, table, w))))
         left = max(float(t1_s) - float(t0_s), 0.0)
         passes = np.floor(left / self.period_s)
         energy = passes * sum(d * power[k] for k, d in self.segments)
@@ -560,6 +562,18 @@ class RoadForecast:
             i, into = (i + 1) % len(self.segments), 0.0
         return float(energy)
 
+    def _power_stacks(self) -> list[tuple[list[str], np.ndarray, list[float], np.ndarray]]:
+        """The power tables of the segments' keys stacked (keys x corners x beta2 x SoC), one stack
+        per set of SoC knots: :meth:`energy_over` reads them all at one SoC."""
+        if self._stacks is None:
+            groups: dict[tuple, list[str]] = {}
+            for k in sorted({k for k, _ in self.segments}):
+                xs, xl, table = self._rows[k]
+                groups.setdefault((tuple(xl), table.shape), []).append(k)
+            self._stacks = [(keys, self._rows[keys[0]][0], self._rows[keys[0]][1],
+                             np.stack([self._rows[k][2][POWER] for k in keys])) for keys in groups.values()]
+        return self._stacks
+
     def _locate(self, t_s: float) -> tuple[int, float]:
         """Index of the segment containing ``t_s`` (within one period) and the time into it."""
         return _locate(self.segments, t_s)
@@ -572,6 +586,26 @@ class RoadForecast:
         curves = (self.curves if soc is None and w == NO_HEAT
                   else {r: self._road_curve(r, self.soc_ref if soc is None else soc, w) for r in distance_by_road})
         return {r: d * curves[r].xi_at(beta2) for r, d in distance_by_road.items()}
+
+
+def _interp_like_numpy(x: float, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
+    """``np.interp(x, xp, row)`` for one ``x`` and every row of ``fp`` (last axis over ``xp``): numpy's
+    own operations for a single point (the knot's value on a knot, else ``slope * (x - x_j) + y_j``)."""
+    n = xp.size
+    if not x >= xp[0] or n == 1:   # (a NaN x is not asked for)
+        return fp[..., 0]
+    if x > xp[-1]:
+        return fp[..., -1]
+    j = int(np.searchsorted(xp, x, side="right")) - 1
+    if j == n - 1 or xp[j] == x:
+        return fp[..., j]
+    slope = (fp[..., j + 1] - fp[..., j]) / (xp[j + 1] - xp[j])
+    out = slope * (x - xp[j]) + fp[..., j]
+    if np.isnan(out).any():   # numpy's fall-backs for a non-finite slope
+        alt = slope * (x - xp[j + 1]) + fp[..., j + 1]
+        alt = np.where(np.isnan(alt) & (fp[..., j] == fp[..., j + 1]), fp[..., j], alt)
+        out = np.where(np.isnan(out), alt, out)
+    return out
 
 
 def _locate(segments: Sequence[tuple[str, float]], t_s: float) -> tuple[int, float]:

@@ -198,6 +198,7 @@ class ThermalNetwork:
         self._ambient_now = self.ambient_c
         rise = 0.0 if initial_c is None else float(initial_c) - self.ambient_c
         self.state_k = steady_split(self.r, rise)
+        self._step_dt_s = self._step_a = self._step_drive = None
 
     @classmethod
     def from_section(cls, section, ambient_c: float | None = None) -> ThermalNetwork:
@@ -211,14 +212,16 @@ class ThermalNetwork:
     @property
     def temperature_c(self) -> float:
         """Junction (input node) temperature now."""
-        return float(self._ambient_now + self.state_k.sum())
+        return float(self._ambient_now + np.add.reduce(self.state_k))   # ndarray.sum's reduction, without its wrapper
 
     def step(self, power_w: float, dt_s: float, ambient_c: float | None = None) -> float:
         """Advance ``dt_s`` with ``power_w`` held; return the junction temperature (C) after it."""
         if dt_s < 0:
             raise InputError(f"thermal step dt_s={dt_s:g}: must be >= 0")
-        a = np.exp(-dt_s / self.tau)
-        self.state_k = a * self.state_k + self.r * (1.0 - a) * float(power_w)
+        if dt_s != self._step_dt_s:   # a closed loop steps with one dt: its factors once
+            a = np.exp(-dt_s / self.tau)
+            self._step_dt_s, self._step_a, self._step_drive = dt_s, a, self.r * (1.0 - a)
+        self.state_k = self._step_a * self.state_k + self._step_drive * float(power_w)
         if ambient_c is not None:
             self._ambient_now = float(ambient_c)
         return self.temperature_c

@@ -168,7 +168,7 @@ class Plant:
         self.state = PlantState(0.0, 0.0, 0.0, float(initial_soc), 0.0, dict(self._e), self._temps(), 0.0, 0.0,
                                 self._grade(0.0))
         self._temps_used: tuple[float, float] | None = None
-        self._lookup_tables: tuple[dict, dict] | None = None
+        self._lookup_tables: tuple | None = None
         self._fast = None                # the compiled substep loop (plant_compiled), set up at the first step
         self._fast_state = None          # the state its last step produced (its inputs are then current)
         # a subclass with its own loss chain (the constant-efficiency plant) steps through its methods
@@ -208,20 +208,21 @@ class Plant:
         self._temps_used = temps
         b = self.battery
         tables = self._lookup_tables
-        if tables is None:   # the tables as plain data once (a table model is dumped on every lookup)
+        if tables is None:   # the tables read once into lists (lookup.ScalarTable: np.interp's numbers)
+            def reader(table, name, constant):
+                return (lambda t: float(constant)) if table is None else lookup.ScalarTable(table, name)
             tables = self._lookup_tables = (
-                {k: None if getattr(b, k) is None else getattr(b, k).model_dump()
-                 for k in ("resistance_factor_table", "capacity_factor_table")},
-                {"rds_on_table": None if self.inv.rds_on_table is None else self.inv.rds_on_table.model_dump(),
-                 "rds_on_ohm": self.inv.rds_on_ohm})
-        rf = lookup.battery_resistance_factor(tables[0], temps[0])
+                reader(b.resistance_factor_table, "battery.resistance_factor_table", 1.0),
+                reader(self.inv.rds_on_table, "inverter.rds_on_table", self.inv.rds_on_ohm),
+                reader(b.capacity_factor_table, "battery.capacity_factor_table", 1.0))
+        rf = tables[0](temps[0])
         self._r0 = b.r0_ohm * rf
         self._r1 = b.r1_ohm * rf
         tau = self._r1 * b.c1_f
         self._decay = math.exp(-self.substep_s / tau) if tau > 0 else 0.0
-        self._rds = lookup.rds_on_ohm(tables[1], temps[1])
+        self._rds = tables[1](temps[1])
         if b.capacity_follows_temperature:
-            self.capacity_ah = b.capacity_ah * lookup.battery_capacity_factor(tables[0], temps[0])
+            self.capacity_ah = b.capacity_ah * tables[2](temps[0])
         if self._fast is not None:
             self._fast_temperature_constants()
 

@@ -76,3 +76,37 @@ def test_without_a_table_the_constant_is_used():
 def test_stays_between_neighbours(x):
     y = lookup(TABLE, x)
     assert min(TABLE.y) <= y <= max(TABLE.y)
+
+
+def test_one_value_is_read_as_numpy_reads_it():
+    """The scalar path (the plant's every step) gives np.interp's bits: knots, ends, margins, random points."""
+    from ecobench.models.lookup import interp_like_numpy
+
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        n = int(rng.integers(2, 9))
+        xs = np.cumsum(rng.uniform(0.1, 30.0, n)) - 40.0
+        ys = rng.normal(0.0, 5.0, n) * 10.0 ** rng.integers(-4, 3)
+        if rng.random() < 0.2:
+            ys[1] = ys[0]   # a flat stretch
+        table = LookupTable(x=xs.tolist(), y=ys.tolist(), extrapolation_margin=5.0)
+        points = np.concatenate([xs, rng.uniform(xs[0] - 5.0, xs[-1] + 5.0, 20), [xs[0] - 5.0, xs[-1] + 5.0]])
+        for x in points.tolist():
+            want = float(np.interp(np.asarray(x), xs, ys))
+            assert interp_like_numpy(x, xs.tolist(), ys.tolist()) == want
+            assert lookup(table, x) == want and type(lookup(table, x)) is float
+            assert lookup(table.model_dump(), np.float64(x)) == want
+    with pytest.raises(InputError, match="outside its range"):
+        lookup(TABLE.model_dump(), 25.5)
+
+
+def test_a_table_model_changed_after_a_read_is_read_anew():
+    table = LookupTable(x=[0.0, 10.0], y=[1.0, 2.0])
+    assert lookup(table, 5.0) == 1.5
+    table.y = [1.0, 4.0]
+    assert lookup(table, 5.0) == 2.5
+    table.y[1] = 6.0   # in place, past the model's validation
+    assert lookup(table, 5.0) == 3.5
+    table.extrapolation_margin = 0.0
+    with pytest.raises(InputError, match="outside its range"):
+        lookup(table, 11.0)

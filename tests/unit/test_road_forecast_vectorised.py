@@ -198,7 +198,7 @@ def test_the_vectorised_walk_is_the_scalar_walk(seed, heat):
         want = np.array([ref.walk(j, start, soc, scale, energy_ws=energy, temps_c=temps)[0] for j in range(nb)])
         np.testing.assert_array_equal(got, want)
         t1 = start + float(rng.uniform(0.0, 4 * fc.period_s))
-        beta2 = float(rng.uniform(0.0, 4.0))
+        beta2 = float(rng.choice(fc.beta2)) if rng.random() < 0.3 else float(rng.uniform(-0.5, 4.0))
         assert fc.energy_over(start, t1, beta2, soc, temps) == ref.energy_over(start, t1, beta2, soc, temps)
 
 
