@@ -24,6 +24,13 @@ Usage::
     python benchmarks/bench_trials.py --engine-trials 0 --real-trials 24
     python benchmarks/bench_trials.py --engine-trials 0 --real-trials 12 --soc 0.085
     python benchmarks/bench_trials.py --full 1000 --soc 0.085     # really run 1,000 trips on 2 workers
+    python benchmarks/bench_trials.py --engine-trials 0 --real-trials 0 --per-trip 8 --soc 0.085
+
+``--per-trip N`` measures the steady cost of one trip in this process: N drawn trials (the
+trial engine's draws from seed 1, the nominal model's xi tables), each run once to build its
+tables, then all N again, ``--repeat`` times; it prints the CPU per trip of each repetition and
+which ``ecobench`` it ran (``PYTHONPATH`` may point at another checkout, to compare two versions
+in one session).
 """
 
 from __future__ import annotations
@@ -97,6 +104,28 @@ def real(trials: int, workers: int, results: Path, soc: float = 0.11) -> dict:
             "solve_median_ms": 1e3 * (s["solve_time_s"]["median"] or float("nan"))}
 
 
+def per_trip(trials: int, soc: float, repeat: int) -> list[float]:
+    """CPU (s) per trip of ``repeat`` passes over ``trials`` drawn trials, after a warm-up pass."""
+    import ecobench
+    from ecobench.sim.trials import TrialSpec, draw_trial
+    from ecobench.sim.trip import TripConfig, run_trip
+
+    params = load_preset("forest-litio")
+    config = TripConfig(cycle="wltc-class-1", distance_km=20.0, initial_soc=soc)
+    draws = [draw_trial(params, config, TrialSpec(), ss)[:2] for ss in np.random.SeedSequence(1).spawn(trials)]
+    for p, c in draws:   # builds (or reads) each trial's xi tables
+        run_trip(p, c, model_params=params)
+    out = []
+    for _ in range(repeat):
+        t0 = time.process_time()
+        for p, c in draws:
+            run_trip(p, c, model_params=params)
+        out.append((time.process_time() - t0) / trials)
+    print(f"CPU per tight trip ({trials} drawn trials, SoC {soc:g}, {load()}; ecobench from "
+          f"{Path(ecobench.__file__).parent.parent.name}): " + ", ".join(f"{x:.3f} s" for x in out))
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--engine-trials", type=int, default=16)
@@ -104,7 +133,12 @@ def main() -> None:
     ap.add_argument("--real-trials", type=int, default=16)
     ap.add_argument("--soc", type=float, default=0.11, help="initial SoC of the 20 km trip (0.085: tight, energy loop at beta2 ~ 2)")
     ap.add_argument("--full", type=int, default=0, help="run this many real trips on 2 workers and time them")
+    ap.add_argument("--per-trip", type=int, default=0, help="CPU per trip over this many drawn trials, in this process")
+    ap.add_argument("--repeat", type=int, default=2, help="passes of --per-trip")
     args = ap.parse_args()
+
+    if args.per_trip:
+        per_trip(args.per_trip, args.soc, args.repeat)
 
     if args.engine_trials:
         startup = engine(2, 2, work=0)[0]

@@ -196,7 +196,7 @@ class PackHeat:
             j = bisect_right(knots, tb) - 1
             return j, (tb - knots[j]) / (knots[j + 1] - knots[j]), wi
         k = np.asarray(knots)
-        j = np.clip(np.searchsorted(k, tb, side="right") - 1, 0, len(knots) - 2)
+        j = np.searchsorted(k[1:-1], tb, side="right")   # bisect_right - 1, kept within 0 .. len - 2
         share = (tb - k[j]) / (k[j + 1] - k[j])
         low, high = tb <= knots[0], tb >= knots[-1]
         return (np.where(low, 0, np.where(high, len(knots) - 2, j)),
@@ -253,7 +253,7 @@ def _interp_rows(x, xs: np.ndarray, xl: list[float], rows: np.ndarray) -> np.nda
         w = (x - xl[k - 1]) / (xl[k] - xl[k - 1])
         lo = rows[..., k - 1]
         return lo + w * (rows[..., k] - lo)
-    k = np.clip(np.searchsorted(xs, x, side="right"), 1, m - 1)
+    k = np.searchsorted(xs[1:-1], x, side="right") + 1   # bisect_right, kept within 1 .. m - 1
     r = np.arange(k.size)
     lo = rows[..., r, k - 1]
     w = (x - xs[k - 1]) / (xs[k] - xs[k - 1])

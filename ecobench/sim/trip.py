@@ -537,7 +537,10 @@ class _TripLoop:
         rows: list[tuple] = []
         solve_times: list[float] = []
         failures = fallbacks = 0
-        offsets = np.arange(1, self.n + 1)
+        # the reference repeated past its end: the preview from step k is one slice (values of
+        # ref[(k + 1 ... k + n) % n_ref])
+        ref_ext = np.tile(ref, self.n // n_ref + 2)
+        n = self.n
         # the pack's capacity follows its temperature (sim/plant.py): the energy the NMPC may still
         # draw is re-read from the plant at every step, not fixed at the start
         follow_budget = hasattr(ctrl, "energy_budget_ws")
@@ -553,7 +556,8 @@ class _TripLoop:
             beta2 = self.outer.make_step(s)
             if follow_budget:
                 ctrl.energy_budget_ws = s.energy_drawn_ws + plant.remaining_energy_ws()
-            preview = ref[(k + offsets) % n_ref]
+            j = k % n_ref + 1
+            preview = ref_ext[j:j + n].copy()
             grade = self._grade_preview(s)
             step = ctrl.make_step(np.array([s.distance_m, v_seen, s.energy_drawn_ws]), preview, beta2, grade)
             solve_times.append(float(getattr(step, "solve_time_s", 0.0)))
