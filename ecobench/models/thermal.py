@@ -197,8 +197,21 @@ class ThermalNetwork:
         self.ambient_c = float(ambient_c)
         self._ambient_now = self.ambient_c
         rise = 0.0 if initial_c is None else float(initial_c) - self.ambient_c
-        self.state_k = steady_split(self.r, rise)
         self._step_dt_s = self._step_a = self._step_drive = None
+        self.state_k = steady_split(self.r, rise)
+
+    @property
+    def state_k(self) -> np.ndarray:
+        """Stage temperatures above ambient (K)."""
+        return np.array(self._x) if self._x is not None else self._state
+
+    @state_k.setter
+    def state_k(self, value: ArrayLike) -> None:
+        # one or two stages (the presets' networks) step as Python floats: the same operations
+        # as numpy's element by element, and numpy's sum of two values is their sum
+        state = np.array(value, dtype=float).reshape(-1)
+        self._x = state.tolist() if state.size <= 2 else None
+        self._state = state
 
     @classmethod
     def from_section(cls, section, ambient_c: float | None = None) -> ThermalNetwork:
@@ -212,7 +225,10 @@ class ThermalNetwork:
     @property
     def temperature_c(self) -> float:
         """Junction (input node) temperature now."""
-        return float(self._ambient_now + np.add.reduce(self.state_k))   # ndarray.sum's reduction, without its wrapper
+        x = self._x
+        if x is None:
+            return float(self._ambient_now + np.add.reduce(self._state))   # ndarray.sum's reduction, without its wrapper
+        return self._ambient_now + (x[0] if len(x) == 1 else x[0] + x[1])
 
     def step(self, power_w: float, dt_s: float, ambient_c: float | None = None) -> float:
         """Advance ``dt_s`` with ``power_w`` held; return the junction temperature (C) after it."""
@@ -221,7 +237,12 @@ class ThermalNetwork:
         if dt_s != self._step_dt_s:   # a closed loop steps with one dt: its factors once
             a = np.exp(-dt_s / self.tau)
             self._step_dt_s, self._step_a, self._step_drive = dt_s, a, self.r * (1.0 - a)
-        self.state_k = self._step_a * self.state_k + self._step_drive * float(power_w)
+            self._step_lists = list(zip(a.tolist(), self._step_drive.tolist()))
+        p = float(power_w)
+        if self._x is not None:
+            self._x = [a * x + d * p for (a, d), x in zip(self._step_lists, self._x)]
+        else:
+            self._state = self._step_a * self._state + self._step_drive * p
         if ambient_c is not None:
             self._ambient_now = float(ambient_c)
         return self.temperature_c

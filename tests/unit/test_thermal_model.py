@@ -171,3 +171,23 @@ def test_table_3_3_values_kept():
     assert TABLE_3_3["lithium"]["specific_heat_printed"] == 3.56
     assert TABLE_3_3["aluminium"]["conductivity_printed"] == 209.3
     assert MATERIALS["lithium"]["specific_heat_j_per_kg_k"] == 3560.0
+
+
+def test_a_network_of_one_or_two_stages_steps_as_numpy_does():
+    """The float path of small networks gives the array recurrence's bits (and its sum's)."""
+    from ecobench.models.thermal import ThermalNetwork
+
+    rng = np.random.default_rng(5)
+    for stages in (1, 2, 3):
+        r, c = rng.uniform(0.01, 0.5, stages), rng.uniform(10.0, 5000.0, stages)
+        net = ThermalNetwork(r, c, ambient_c=21.5, initial_c=30.0)
+        x = net.state_k.copy()
+        tau = r * c
+        for k in range(400):
+            dt = 1.0 if k % 7 else float(rng.uniform(0.1, 3.0))
+            p = float(rng.uniform(-20.0, 300.0))
+            got = net.step(p, dt)
+            a = np.exp(-dt / tau)
+            x = a * x + r * (1.0 - a) * p
+            assert got == float(21.5 + x.sum())
+            np.testing.assert_array_equal(net.state_k, x)
