@@ -259,7 +259,8 @@ class EnergySupervisor:
             temps_period = self._temps_ahead(self._temps_of(s))
             xi_open_loop = (sum(self.forecast.energy_ws(self.period_road_m, beta2_used, soc_period, temps_period).values())
                             / (s.distance_m - d0))
-            if not self.style.road_fallback and self.style.apply_road_fallback(xi_open_loop, xi_period, road):
+            if (not self.style.road_fallback and self.style.apply_road_fallback(xi_open_loop, xi_period, road)
+                    and self.style.profile is not None):   # before the first style window there is none to follow
                 self.window_profiles.append(self.style.profile)
             if len(self.forecast.curves) == 1:
                 self._close_stretch()
