@@ -42,7 +42,8 @@ from ecobench.cache import source_fingerprint
 from ecobench.sim.executors import check_seed, iter_seeded, resolve_workers
 from ecobench.sim.results_journal import ResultsJournal
 
-__all__ = ["TrialSpec", "TrialsResult", "run_trip_trials", "perturb_params", "draw_trial", "trip_row",
+__all__ = ["TrialSpec", "TrialsResult", "run_trip_trials", "perturb_params", "draw_trial", "trip_row", "ambient_range",
+           "prebuild_tables",
            "wilson_interval", "THESIS_COMPLETION"]
 
 #: the thesis's headline probabilities (§5.3.3): trip completed with < 1.5% distance error
@@ -232,6 +233,16 @@ def _draw_valid(model_cls: type, nominal: dict, rng: np.random.Generator, label:
 # ------------------------------------------------------------------ one trial
 
 
+def ambient_range(config: Any, spec: TrialSpec) -> tuple[float, float]:
+    """The range the trials' ambient temperatures are drawn from (see :class:`TrialSpec`)."""
+    if spec.ambient_c_range is not None:
+        lo, hi = spec.ambient_c_range
+        return float(lo), float(hi)
+    centre = getattr(config, "ambient_c", None)
+    centre = 25.0 if centre is None else float(centre)
+    return centre - 5.0, centre + 5.0
+
+
 def draw_trial(params: ParameterSet, config: Any, spec: TrialSpec, ss: np.random.SeedSequence) -> tuple[ParameterSet, Any, dict]:
     """The drawn parameter set, trip config and a record of every draw for one trial."""
     rng = np.random.default_rng(ss)
@@ -241,12 +252,7 @@ def draw_trial(params: ParameterSet, config: Any, spec: TrialSpec, ss: np.random
     names = list(cycles)
     weights = np.array([cycles[n] for n in names], dtype=float)
     driven = names[int(rng.choice(len(names), p=weights / weights.sum()))]
-    if spec.ambient_c_range is not None:
-        lo, hi = spec.ambient_c_range
-    else:
-        centre = getattr(config, "ambient_c", None)
-        centre = 25.0 if centre is None else float(centre)
-        lo, hi = centre - 5.0, centre + 5.0
+    lo, hi = ambient_range(config, spec)
     ambient = float(rng.uniform(lo, hi))
     phase = float(rng.uniform(0.0, spec.phase_max_s))
     params_i, drawn = perturb_params(params, rng, spec.uncertain_sections)
@@ -315,14 +321,20 @@ def _default_trip_fn(params: ParameterSet, config: Any, nominal: ParameterSet | 
 
 
 def _trial(index: int, ss: np.random.SeedSequence, *, params: ParameterSet, config: Any, spec: TrialSpec,
-           trip_fn: Callable[[ParameterSet, Any], Any], run_seed: int, run_key: str) -> dict:
-    """One trial, run in a worker: draw, run the trip, reduce to one flat row."""
+           trip_fn: Callable[[ParameterSet, Any], Any], run_seed: int, run_key: str,
+           span_c: tuple | None = None) -> dict:
+    """One trial, run in a worker: draw, run the trip, reduce to one flat row. ``span_c``: the run's
+    start-temperature span, so every trial's xi tables share one set of corners (see
+    :func:`run_trip_trials`)."""
+    from ecobench.sim.xi_table import corner_span
+
     params_i, config_i, record = draw_trial(params, config, spec, ss)
     t0, c0 = time.perf_counter(), time.process_time()
     row: dict[str, Any] = {"trial": index, "run_seed": run_seed, "run_key": run_key, **record}
     try:
-        result = (_default_trip_fn(params_i, config_i, nominal=params) if trip_fn is _default_trip_fn
-                  else trip_fn(params_i, config_i))
+        with corner_span(span_c):
+            result = (_default_trip_fn(params_i, config_i, nominal=params) if trip_fn is _default_trip_fn
+                      else trip_fn(params_i, config_i))
         outcome = trip_row(result, config_i, spec.tolerance_pct)
         failure = ""
     except InputError:
@@ -537,10 +549,14 @@ def run_trip_trials(params: ParameterSet, config: Any, *, trials: int, seed: int
     todo = (i for i in range(int(trials)) if i not in done)     # lazy: never a list of every index
     if progress is not None and resumed:
         progress(float(len(resumed)))
-    fn = functools.partial(_trial, params=params, config=config, spec=spec, trip_fn=trip_fn, run_seed=seed, run_key=key)
+    span = _start_span(params, config, spec)
+    fn = functools.partial(_trial, params=params, config=config, spec=spec, trip_fn=trip_fn, run_seed=seed, run_key=key,
+                           span_c=span)
     rows: list[dict] = []
     t0 = time.perf_counter()
     local = None if scheduler is not None else min(n_workers, max(1, int(trials) - len(resumed)))
+    if local is not None and local > 1 and trip_fn is _default_trip_fn and int(trials) > len(resumed):
+        prebuild_tables(params, config, span, local, ambient_c=0.5 * sum(ambient_range(config, spec)))
     items = iter_seeded(fn, todo, seed, workers=local, scheduler=scheduler)
     try:
         for _, row in items:
@@ -563,6 +579,64 @@ def run_trip_trials(params: ParameterSet, config: Any, *, trials: int, seed: int
     return TrialsResult(table, seed, int(trials), spec.tolerance_pct, wall, len(resumed),
                         "dask" if scheduler is not None else "local", 0 if scheduler is not None else n_workers,
                         str(results_path) if results_path is not None else None, key, _notes(table, config))
+
+
+def _start_span(params: ParameterSet, config: Any, spec: TrialSpec) -> tuple | None:
+    """The (battery, inverter) start-temperature span of the run's trials (``None``: not a
+    :class:`~ecobench.sim.trip.TripConfig` trip with an ambient temperature)."""
+    if not hasattr(config, "ambient_c"):
+        return None
+    from ecobench.sim.xi_table import start_span
+
+    return start_span(params, ambient_range(config, spec))
+
+
+def prebuild_tables(params: ParameterSet, config: Any, span_c: tuple | None, workers: int,
+                    ambient_c: float | None = None) -> int:
+    """Build the xi tables every trial of the run reads (:mod:`ecobench.sim.xi_table`) once, before
+    the trials, spread over ``workers`` processes, into the disk cache the trials then read.
+
+    Without it each worker builds the same passes at the same time. The first pass runs here (it
+    compiles the NMPC once for all workers), the rest on the pool. Only the estimated cycle's
+    tables as the trip asks for them first; nothing without a disk cache (the workers could not
+    share them) or for a config without the SoC table. ``ambient_c``: a trial's ambient temperature
+    (the middle of the run's range). Returns the number of jobs run.
+    """
+    from ecobench.params.schema import controller_section
+    from ecobench.sim.xi_curves import cache_dir
+    from ecobench.sim.xi_table import build_table_job, table_jobs, trip_tables_args
+
+    if not getattr(config, "xi_table", False) or cache_dir() is None:
+        return 0
+    if config.beta2 is not None and not config.estimate_autonomy:
+        return 0
+    grid = None if config.beta2 is None else (float(config.beta2),)
+    if ambient_c is not None:   # a start inside the span: the corners are the span's alone
+        config = dataclasses.replace(config, ambient_c=float(ambient_c))
+    args = trip_tables_args(params, config, float(params.battery.soc_min), controller_section(params).sample_time_s,
+                            grid, span_c)
+    try:
+        jobs = table_jobs(params, str(config.cycle), **args)
+    except InputError:
+        return 0        # the trips report it, one line, as they do without the prebuild
+    passes = [j for j in jobs if j.kind == "pass"]
+    if passes:          # compiles here once: the workers then load the compiled functions
+        build_table_job(params, passes[0])
+        jobs.remove(passes[0])
+    fn = functools.partial(_table_job, params=params, jobs=tuple(jobs))
+    items = iter_seeded(fn, range(len(jobs)), 0, workers=min(workers, max(1, len(jobs))))
+    try:
+        for _ in items:
+            pass
+    finally:
+        items.close()
+    return len(jobs) + bool(passes)
+
+
+def _table_job(index: int, ss: np.random.SeedSequence, *, params: ParameterSet, jobs: tuple) -> None:
+    from ecobench.sim.xi_table import build_table_job
+
+    build_table_job(params, jobs[index])
 
 
 def _notes(table: pd.DataFrame, config: Any) -> list[str]:

@@ -392,22 +392,20 @@ class _Tables:
         self.used: dict[str, dict] = {}
         # the passes are held at the trip's starting temperatures and two hotter corners, and the
         # walk follows the battery's and inverter's networks (docs/method.md §8, thesis §3.3)
-        from ecobench.sim.xi_table import pack_heat, start_temperatures
+        # (a Monte Carlo run's corners serve its whole start-temperature span: xi_table.corner_span)
+        from ecobench.sim.xi_table import current_span, pack_heat, start_temperatures
 
+        self.soc_min, self.span_c = plant.soc_min, current_span()
         self.temps_c = start_temperatures(model, config.ambient_c)
-        self.heat = pack_heat(model, self.temps_c, config.ambient_c)
+        self.heat = pack_heat(model, self.temps_c, config.ambient_c, self.span_c)
 
     def tables(self, profile: str, grid=None, required: bool = True):
         """The SoC tables of a profile's cycle (``None``, and a note, when they cannot be had)."""
-        from ecobench.sim.xi_table import cycle_tables, soc_points
+        from ecobench.sim.xi_table import cycle_tables, trip_tables_args
 
         try:
-            return cycle_tables(self.model, profile, tuple(grid or self.grid),
-                                soc_points(self.model, self.config.initial_soc), substep_s=self.config.substep_s,
-                                controller_factory=self.factory, noise=self.config.noise,
-                                noise_soc=estimate_soc(self.soc), sample_time_s=self.ts,
-                                noise_grid=None if grid else default_beta2_grid(self.model),
-                                temps_c=self.temps_c if self.heat is not None else None)
+            return cycle_tables(self.model, profile, controller_factory=self.factory,
+                                **trip_tables_args(self.model, self.config, self.soc_min, self.ts, grid, self.span_c))
         except InputError as exc:
             if required:
                 raise

@@ -35,6 +35,7 @@ import hashlib
 import json
 import math
 from collections.abc import Callable, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,7 +47,7 @@ from ecobench.data.cycles import Cycle, capped_profile, load_profile, split_prof
 from ecobench.errors import InputError
 from ecobench.params.schema import ParameterSet, controller_section, speed_limit_mps
 from ecobench.sim.open_loop import open_loop_run, reference_period
-from ecobench.sim.xi_curves import MIN_COVERAGE, cache_dir, params_hash, xi_curve
+from ecobench.sim.xi_curves import MIN_COVERAGE, cache_dir, default_beta2_grid, estimate_soc, params_hash, xi_curve
 
 #: capacity multiplier that holds the SoC over a pass (a 765 s HWFET pass moves it by ~2e-7)
 HOLD_CAPACITY_FACTOR = 1e6
@@ -102,20 +103,61 @@ def _knot_below(t_c: float) -> float:
     return CORNER_STEP_K * math.floor((t_c - 5.0) / CORNER_STEP_K + 1e-9) + 5.0
 
 
-def heat_corners(temps_c: tuple[float, float]) -> tuple[tuple[float, float], ...]:
+def heat_corners(temps_c: tuple[float, float],
+                 span_c: tuple[tuple[float, float], tuple[float, float]] | None = None) -> tuple[tuple[float, float], ...]:
     """The (battery, inverter) temperature corners of a table for a trip starting at ``temps_c``: the
     battery's knots (the inverter at its base knot), then the inverter hot (the battery at its
     lowest knot).
+
+    ``span_c`` (lowest and highest (battery, inverter) start of a run of trips, see
+    :func:`corner_span`) widens the corners to one set that serves every start in it: the base knots
+    below the lowest start, the battery's knots up to the highest start's rise.
 
     >>> heat_corners((25.0, 25.0))
     ((25.0, 25.0), (35.0, 25.0), (45.0, 25.0), (25.0, 100.0))
     >>> heat_corners((21.3, 21.3))
     ((15.0, 15.0), (25.0, 15.0), (35.0, 15.0), (45.0, 15.0), (15.0, 90.0))
+    >>> heat_corners((27.0, 27.0), ((20.0, 20.0), (30.0, 30.0)))
+    ((15.0, 15.0), (25.0, 15.0), (35.0, 15.0), (45.0, 15.0), (55.0, 15.0), (15.0, 90.0))
     """
     tb, ti = (float(t) for t in temps_c)
-    lo, ti0 = _knot_below(tb), _knot_below(ti)
-    n = int(math.ceil((tb + BATTERY_RISE_K - lo) / CORNER_STEP_K - 1e-9))
+    tb_lo = tb_hi = tb
+    ti_lo = ti
+    if span_c is not None:
+        (sb_lo, si_lo), (sb_hi, _) = span_c
+        tb_lo, tb_hi, ti_lo = min(tb, float(sb_lo)), max(tb, float(sb_hi)), min(ti, float(si_lo))
+    lo, ti0 = _knot_below(tb_lo), _knot_below(ti_lo)
+    n = int(math.ceil((tb_hi + BATTERY_RISE_K - lo) / CORNER_STEP_K - 1e-9))
     return (*((lo + CORNER_STEP_K * k, ti0) for k in range(n + 1)), (lo, ti0 + HOT_INVERTER_K))
+
+
+#: the start-temperature span of the run of trips in progress (:func:`corner_span`)
+_SPAN: list = []
+
+
+@contextmanager
+def corner_span(span_c: tuple[tuple[float, float], tuple[float, float]] | None):
+    """Within the block, every trip's tables take the corners of ``span_c`` (lowest and highest
+    (battery, inverter) start temperature of a run of trips, :func:`heat_corners`), so trips of one
+    Monte Carlo run at different ambient temperatures share one set of passes. ``None``: each
+    trip's own corners."""
+    _SPAN.append(None if span_c is None else tuple(tuple(float(t) for t in pair) for pair in span_c))
+    try:
+        yield
+    finally:
+        _SPAN.pop()
+
+
+def current_span() -> tuple[tuple[float, float], tuple[float, float]] | None:
+    """The span set by the innermost :func:`corner_span` (``None`` outside one)."""
+    return _SPAN[-1] if _SPAN else None
+
+
+def start_span(params: ParameterSet, ambient_range_c: tuple[float, float]) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The (battery, inverter) start temperatures of trips whose ambient temperature is in
+    ``ambient_range_c``: lowest and highest of each (:func:`start_temperatures` at both ends)."""
+    ends = [start_temperatures(params, float(t)) for t in ambient_range_c]
+    return ((min(e[0] for e in ends), min(e[1] for e in ends)), (max(e[0] for e in ends), max(e[1] for e in ends)))
 
 
 def start_temperatures(params: ParameterSet, ambient_c: float | None = None) -> tuple[float, float]:
@@ -132,9 +174,11 @@ def start_temperatures(params: ParameterSet, ambient_c: float | None = None) -> 
     return float(out[0]), float(out[1])
 
 
-def pack_heat(params: ParameterSet, temps_c: tuple[float, float], ambient_c: float | None = None) -> PackHeat | None:
+def pack_heat(params: ParameterSet, temps_c: tuple[float, float], ambient_c: float | None = None,
+              span_c: tuple[tuple[float, float], tuple[float, float]] | None = None) -> PackHeat | None:
     """The walk's :class:`ecobench.control.road_forecast.PackHeat` for tables made at
-    :func:`heat_corners` of ``temps_c`` (``None`` when the parameter set has no thermal network)."""
+    :func:`heat_corners` of ``temps_c`` and ``span_c`` (``None`` when the parameter set has no
+    thermal network)."""
     from ecobench.models import lookup
     from ecobench.models.thermal import ThermalNetwork
 
@@ -142,7 +186,7 @@ def pack_heat(params: ParameterSet, temps_c: tuple[float, float], ambient_c: flo
         return None
     nets = {name: ThermalNetwork.from_section(params.thermal[name], ambient_c=ambient_c) if name in params.thermal else None
             for name in ("battery", "inverter")}
-    corners = heat_corners(temps_c)
+    corners = heat_corners(temps_c, span_c)
     base, hot_i = corners[0], corners[-1]
 
     def weight(f, t0, t1):
@@ -289,7 +333,8 @@ def cycle_tables(params: ParameterSet, profile: str, grid: Sequence[float], socs
                  substep_s: float = 0.1, controller_factory: Callable | None = None, noise: bool = True,
                  noise_soc: float = 0.5, sample_time_s: float | None = None,
                  noise_grid: Sequence[float] | None = None,
-                 temps_c: tuple[float, float] | None = None) -> CycleTables:
+                 temps_c: tuple[float, float] | None = None,
+                 span_c: tuple[tuple[float, float], tuple[float, float]] | None = None) -> CycleTables:
     """xi and speed of ``profile``'s cycle over ``grid`` x ``socs``, per piece and per road category.
 
     Parameters
@@ -313,15 +358,13 @@ def cycle_tables(params: ParameterSet, profile: str, grid: Sequence[float], socs
         :func:`heat_corners` of them too (the thermal networks removed), and the tables carry the
         corners and the losses (:attr:`ecobench.control.road_forecast.XiSocTable.heat`). ``None``:
         the passes keep the parameter set's thermal networks.
+    span_c
+        With ``temps_c``: the start-temperature span of a run of trips, the corners then serve
+        every start in it (:func:`heat_corners`).
     """
-    name, _ = split_profile(str(profile))
-    cycle, _ = capped_profile(load_profile(name), speed_limit_mps(params))
-    ts = float(sample_time_s or controller_section(params).sample_time_s)
-    pieces = cycle_pieces(cycle, ts)
+    name, cycle, ts, pieces, corners, helds = _plan(params, profile, sample_time_s, temps_c, span_c)
     grid = tuple(float(b) for b in grid)
     socs = tuple(float(s) for s in socs)
-    corners = heat_corners(temps_c) if temps_c is not None else (None,)
-    helds = [held_soc_params(params if c is None else held_temperature_params(params, c)) for c in corners]
     held = helds[0]
     nb, ns, npc = len(grid), len(socs), len(pieces)
     sums = np.zeros((len(corners), 4, npc, nb, ns))
@@ -362,6 +405,101 @@ def cycle_tables(params: ParameterSet, profile: str, grid: Sequence[float], socs
             return (np.interp(grid, noisy.beta2[:k], noisy.xi_ws_per_m[:k] / clean.xi_ws_per_m[:k]),
                     np.interp(grid, noisy.beta2[:k], noisy.speed_mps[:k] / clean.speed_mps[:k]))
     return CycleTables(name, pieces, ts, grid, socs, m, ws, ratio, heat)
+
+
+def trip_tables_args(model: ParameterSet, config, soc_min: float, sample_time_s: float,
+                     grid: Sequence[float] | None = None,
+                     span_c: tuple[tuple[float, float], tuple[float, float]] | None = None) -> dict:
+    """The :func:`cycle_tables` (and :func:`table_jobs`) arguments of a trip's tables, after the
+    profile: ``config`` a :class:`ecobench.sim.trip.TripConfig`, ``grid`` the beta2 values asked
+    for (``None``: the trip's grid, the noise ratio on the curves' grid)."""
+    temps = start_temperatures(model, config.ambient_c)
+    own = tuple(config.beta2_grid) if config.beta2_grid else table_grid(model)
+    return dict(grid=tuple(grid or own), socs=soc_points(model, config.initial_soc), substep_s=config.substep_s,
+                noise=config.noise, noise_soc=estimate_soc(0.5 * (config.initial_soc + soc_min)),
+                sample_time_s=sample_time_s, noise_grid=None if grid else default_beta2_grid(model),
+                temps_c=temps if pack_heat(model, temps, config.ambient_c) is not None else None, span_c=span_c)
+
+
+def _plan(params: ParameterSet, profile: str, sample_time_s: float | None, temps_c, span_c) -> tuple:
+    """(cycle name, capped cycle, control step, pieces, temperature corners, held parameter sets) of a table."""
+    name, _ = split_profile(str(profile))
+    cycle, _ = capped_profile(load_profile(name), speed_limit_mps(params))
+    ts = float(sample_time_s or controller_section(params).sample_time_s)
+    corners = heat_corners(temps_c, span_c) if temps_c is not None else (None,)
+    helds = [held_soc_params(params if c is None else held_temperature_params(params, c)) for c in corners]
+    return name, cycle, ts, cycle_pieces(cycle, ts), corners, helds
+
+
+@dataclass(frozen=True)
+class TableJob:
+    """One independent unit of a table's build (:func:`table_jobs`): a held pass, or one of the
+    noise ratio's curves."""
+
+    kind: str                           # "pass" or "curve"
+    profile: str                        # the cycle (a pass) or the road's profile (a curve)
+    corner: tuple[float, float] | None  # the held temperatures (None: the thermal networks kept)
+    beta2: float = 0.0                  # a pass's beta2 and held SoC
+    soc: float = 0.0
+    substep_s: float = 0.1
+    sample_time_s: float = 1.0
+    grid: tuple[float, ...] = ()        # a curve's beta2 grid, its noise and SoC
+    noise: bool = False
+
+
+def table_jobs(params: ParameterSet, profile: str, grid: Sequence[float], socs: Sequence[float], *,
+               substep_s: float = 0.1, noise: bool = True, noise_soc: float = 0.5,
+               sample_time_s: float | None = None, noise_grid: Sequence[float] | None = None,
+               temps_c: tuple[float, float] | None = None,
+               span_c: tuple[tuple[float, float], tuple[float, float]] | None = None) -> list[TableJob]:
+    """The passes and noise-ratio curves :func:`cycle_tables` with these arguments (and the default
+    controller) would compute, the passes already on disk left out; the noisy curves first (the
+    longest). Run them anywhere with :func:`build_table_job`: each writes the disk cache, so the
+    tables are then read, not built (a Monte Carlo run spreads them over its workers)."""
+    name, cycle, ts, pieces, corners, helds = _plan(params, profile, sample_time_s, temps_c, span_c)
+    jobs: list[TableJob] = []
+    if noise:
+        roads = sorted({p.road for p in pieces})
+        coarse = tuple(float(b) for b in (noise_grid if noise_grid is not None else grid))
+        for flag in (True, False):
+            for road in roads:
+                road_profile = name if len(roads) == 1 else f"{name}:{road}"
+                if _curve_on_disk(helds[0], road_profile, coarse, flag, noise_soc, substep_s):
+                    continue
+                jobs.append(TableJob("curve", road_profile, corners[0], substep_s=float(substep_s), sample_time_s=ts,
+                                     grid=coarse, noise=flag, soc=float(noise_soc)))
+    spans = tuple((p.start, p.end) for p in pieces)
+    for c, h in zip(corners, helds):
+        for b in grid:
+            for soc in socs:
+                key = _key(h, cycle, None, float(b), round(float(soc), 9), float(substep_s), spans)
+                path = _disk_path(key)
+                if path is not None and _read(path, len(pieces)) is not None:
+                    continue
+                jobs.append(TableJob("pass", name, c, beta2=float(b), soc=float(soc), substep_s=float(substep_s),
+                                     sample_time_s=ts))
+    return jobs
+
+
+def _curve_on_disk(held: ParameterSet, profile: str, grid: tuple, noise: bool, soc: float, substep_s: float) -> bool:
+    """Whether :func:`ecobench.sim.xi_curves.xi_curve` of these arguments is in its disk cache."""
+    from ecobench.sim import xi_curves
+
+    seeds = xi_curves.estimate_seeds(held, load_profile(profile), noise)
+    key = (params_hash(held), str(profile), grid, estimate_soc(soc), float(substep_s), seeds)
+    path = xi_curves._disk_path(key)
+    return path is not None and xi_curves._read_disk(path, grid) is not None
+
+
+def build_table_job(params: ParameterSet, job: TableJob) -> None:
+    """Compute one :class:`TableJob` of ``params`` (the nominal set) into the caches."""
+    base = params if job.corner is None else held_temperature_params(params, job.corner)
+    held = held_soc_params(base)
+    if job.kind == "curve":
+        xi_curve(held, job.profile, job.grid, noise=job.noise, initial_soc=job.soc, substep_s=job.substep_s)
+        return
+    cycle, _ = capped_profile(load_profile(job.profile), speed_limit_mps(params))
+    _piece_sums(held, cycle, job.beta2, job.soc, cycle_pieces(cycle, job.sample_time_s), job.substep_s, None)
 
 
 def _piece_sums(held: ParameterSet, cycle: Cycle, beta2: float, soc: float, pieces: list[Piece],
@@ -445,5 +583,6 @@ def clear_cache() -> None:
     _PASSES.clear()
 
 
-__all__ = ["CycleTables", "Piece", "cycle_pieces", "cycle_tables", "heat_corners", "held_soc_params",
-           "held_temperature_params", "pack_heat", "soc_points", "start_temperatures", "table_grid"]
+__all__ = ["CycleTables", "Piece", "TableJob", "build_table_job", "corner_span", "current_span", "cycle_pieces",
+           "cycle_tables", "heat_corners", "held_soc_params", "held_temperature_params", "pack_heat", "soc_points",
+           "start_span", "start_temperatures", "table_grid", "table_jobs", "trip_tables_args"]

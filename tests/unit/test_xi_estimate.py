@@ -231,3 +231,80 @@ def test_estimate_is_the_noise_free_closed_loop_distance_with_the_nmpc(pset):
         trip = run_trip(pset, replace(config, beta2=beta2, run_to_empty=True, distance_km=2 * estimate,
                                       estimate_autonomy=False)).summary()
         assert estimate == pytest.approx(trip["obtained_km"], rel=rel), (beta2, estimate, trip["obtained_km"])
+
+
+# -- one set of corners for a run of trips, built once ------------------------------------------------
+
+def test_one_corner_set_serves_every_start_of_the_span():
+    """Starts on both sides of a knot (the 25 C one) take one corner set, whose battery knots reach
+    each start's rise and whose base knots are at or below every start."""
+    span = ((20.0, 20.0), (30.0, 30.0))
+    starts = [(t, t) for t in np.linspace(20.0, 30.0, 21)]
+    sets = {xi_table.heat_corners(t, span) for t in starts}
+    assert len(sets) == 1
+    corners = sets.pop()
+    battery = [c[0] for c in corners[:-1]]
+    assert battery[0] <= 20.0 and battery[-1] >= 30.0 + xi_table.BATTERY_RISE_K
+    assert all(c[1] <= 20.0 for c in corners[:-1]) and corners[-1][1] > 90.0 - 1e-9
+    # without the span, the two sides of 25 C need other sets (and a start above 25.5 C one more knot)
+    assert len({xi_table.heat_corners(t) for t in starts}) == 3
+    # a start outside the span still gets corners around itself
+    assert xi_table.heat_corners((41.0, 41.0), span)[-2][0] >= 61.0
+
+
+def test_start_span_of_an_ambient_range(pset):
+    lo, hi = xi_table.start_span(pset, (20.0, 30.0))
+    assert lo == xi_table.start_temperatures(pset, 20.0) and hi == xi_table.start_temperatures(pset, 30.0)
+    assert xi_table.current_span() is None
+    with xi_table.corner_span((lo, hi)):
+        assert xi_table.current_span() == (lo, hi)
+        with xi_table.corner_span(None):
+            assert xi_table.current_span() is None
+    assert xi_table.current_span() is None
+
+
+def test_estimate_with_the_run_corners_is_the_noise_free_closed_loop(pset, cruise):
+    """Known truth as above, the trip starting at 28 C with the corners of a 23-33 C run of trips
+    (the inverter's base knot 15 C below its start, its correction mixed from there)."""
+    from ecobench.sim.trip import TripConfig, run_trip
+
+    config = TripConfig(cycle=cruise, initial_soc=0.3, noise=False, beta2_grid=(0.0,), beta2=0.0,
+                        run_to_empty=True, distance_km=100.0, ambient_c=28.0)
+    span = xi_table.start_span(pset, (23.0, 33.0))
+    with xi_table.corner_span(span):
+        s = run_trip(pset, config, controller_factory=SpeedController).summary()
+    own = run_trip(pset, config, controller_factory=SpeedController).summary()
+    assert s["obtained_km"] == own["obtained_km"]          # the corners change the estimate only
+    assert s["expected_autonomy_km"] != own["expected_autonomy_km"]
+    assert s["expected_autonomy_km"] == pytest.approx(s["obtained_km"], rel=0.005)
+
+
+def test_table_jobs_leave_the_trip_nothing_to_compute(pset, hop, tmp_path, monkeypatch):
+    """The jobs of a trip's tables, built one by one, are every pass and curve the trip then reads:
+    its tables are made without one open-loop run."""
+    from ecobench.sim import xi_curves as xc
+    from ecobench.sim.trip import TripConfig, estimated_distance_km
+
+    monkeypatch.setattr(xc, "cache_dir", lambda: tmp_path / "xi")
+    monkeypatch.setattr(xi_table, "cache_dir", lambda: tmp_path / "xi")
+    p = with_noise_s(pset, 200.0)
+    config = TripConfig(cycle=hop, initial_soc=0.02, beta2_grid=(0.0, 2.0), ambient_c=27.0)
+    span = xi_table.start_span(p, (22.0, 32.0))
+    args = xi_table.trip_tables_args(p, config, p.battery.soc_min, 1.0, None, span)
+    jobs = xi_table.table_jobs(p, hop, **args)
+    corners = xi_table.heat_corners(args["temps_c"], span)
+    assert sum(j.kind == "pass" for j in jobs) == len(corners) * 2 * len(args["socs"])
+    assert {j.noise for j in jobs if j.kind == "curve"} == {True, False}
+    for job in jobs:
+        xi_table.build_table_job(p, job)
+    assert xi_table.table_jobs(p, hop, **args) == []           # all on disk now
+    xi_table.clear_cache()
+    xc.clear_cache()
+
+    def no_run(*a, **k):
+        raise AssertionError("an open-loop run after the jobs")
+
+    monkeypatch.setattr(xi_table, "open_loop_run", no_run)
+    monkeypatch.setattr(xc, "open_loop_run", no_run)
+    with xi_table.corner_span(span):
+        assert estimated_distance_km(p, config, 2.0) > 0
