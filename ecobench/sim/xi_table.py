@@ -104,7 +104,8 @@ def _knot_below(t_c: float) -> float:
 
 
 def heat_corners(temps_c: tuple[float, float],
-                 span_c: tuple[tuple[float, float], tuple[float, float]] | None = None) -> tuple[tuple[float, float], ...]:
+                 span_c: tuple[tuple[float, float], tuple[float, float]] | None = None,
+                 battery_top_c: float | None = None) -> tuple[tuple[float, float], ...]:
     """The (battery, inverter) temperature corners of a table for a trip starting at ``temps_c``: the
     battery's knots (the inverter at its base knot), then the inverter hot (the battery at its
     lowest knot).
@@ -113,12 +114,19 @@ def heat_corners(temps_c: tuple[float, float],
     :func:`corner_span`) widens the corners to one set that serves every start in it: the base knots
     below the lowest start, the battery's knots up to the highest start's rise.
 
+    ``battery_top_c`` (:func:`battery_table_top`): the battery's temperature tables end there and
+    hold their last value above it, so a pass held at a knot above the first one at or above it is
+    that knot's pass again (bit for bit); those corners are left out, the walk holding the top
+    corner's values above it (:class:`ecobench.control.road_forecast.PackHeat`).
+
     >>> heat_corners((25.0, 25.0))
     ((25.0, 25.0), (35.0, 25.0), (45.0, 25.0), (25.0, 100.0))
     >>> heat_corners((21.3, 21.3))
     ((15.0, 15.0), (25.0, 15.0), (35.0, 15.0), (45.0, 15.0), (15.0, 90.0))
     >>> heat_corners((27.0, 27.0), ((20.0, 20.0), (30.0, 30.0)))
     ((15.0, 15.0), (25.0, 15.0), (35.0, 15.0), (45.0, 15.0), (55.0, 15.0), (15.0, 90.0))
+    >>> heat_corners((27.0, 27.0), ((20.0, 20.0), (30.0, 30.0)), battery_top_c=40.0)
+    ((15.0, 15.0), (25.0, 15.0), (35.0, 15.0), (45.0, 15.0), (15.0, 90.0))
     """
     tb, ti = (float(t) for t in temps_c)
     tb_lo = tb_hi = tb
@@ -128,7 +136,23 @@ def heat_corners(temps_c: tuple[float, float],
         tb_lo, tb_hi, ti_lo = min(tb, float(sb_lo)), max(tb, float(sb_hi)), min(ti, float(si_lo))
     lo, ti0 = _knot_below(tb_lo), _knot_below(ti_lo)
     n = int(math.ceil((tb_hi + BATTERY_RISE_K - lo) / CORNER_STEP_K - 1e-9))
+    if battery_top_c is not None and battery_top_c < lo + CORNER_STEP_K * n:
+        n = 0 if battery_top_c <= lo else int(math.ceil((battery_top_c - lo) / CORNER_STEP_K - 1e-9))
     return (*((lo + CORNER_STEP_K * k, ti0) for k in range(n + 1)), (lo, ti0 + HOT_INVERTER_K))
+
+
+def battery_table_top(params: ParameterSet) -> float:
+    """The highest temperature (C) of the battery's temperature tables (resistance and capacity
+    factors, interpolated and held flat beyond their ends, :func:`ecobench.models.lookup.lookup`):
+    above it a held pass no longer depends on the battery's temperature (``-inf``: never does).
+
+    >>> from ecobench.params.presets import load_preset
+    >>> battery_table_top(load_preset("forest-litio"))
+    40.0
+    """
+    b = params.battery
+    tops = [float(max(t.x)) for t in (b.resistance_factor_table, b.capacity_factor_table) if t is not None]
+    return max(tops) if tops else -math.inf
 
 
 #: the start-temperature span of the run of trips in progress (:func:`corner_span`)
@@ -186,7 +210,7 @@ def pack_heat(params: ParameterSet, temps_c: tuple[float, float], ambient_c: flo
         return None
     nets = {name: ThermalNetwork.from_section(params.thermal[name], ambient_c=ambient_c) if name in params.thermal else None
             for name in ("battery", "inverter")}
-    corners = heat_corners(temps_c, span_c)
+    corners = heat_corners(temps_c, span_c, battery_table_top(params))
     base, hot_i = corners[0], corners[-1]
 
     def weight(f, t0, t1):
@@ -426,7 +450,7 @@ def _plan(params: ParameterSet, profile: str, sample_time_s: float | None, temps
     name, _ = split_profile(str(profile))
     cycle, _ = capped_profile(load_profile(name), speed_limit_mps(params))
     ts = float(sample_time_s or controller_section(params).sample_time_s)
-    corners = heat_corners(temps_c, span_c) if temps_c is not None else (None,)
+    corners = heat_corners(temps_c, span_c, battery_table_top(params)) if temps_c is not None else (None,)
     helds = [held_soc_params(params if c is None else held_temperature_params(params, c)) for c in corners]
     return name, cycle, ts, cycle_pieces(cycle, ts), corners, helds
 
@@ -583,6 +607,6 @@ def clear_cache() -> None:
     _PASSES.clear()
 
 
-__all__ = ["CycleTables", "Piece", "TableJob", "build_table_job", "corner_span", "current_span", "cycle_pieces",
+__all__ = ["CycleTables", "Piece", "TableJob", "battery_table_top", "build_table_job", "corner_span", "current_span", "cycle_pieces",
            "cycle_tables", "heat_corners", "held_soc_params", "held_temperature_params", "pack_heat", "soc_points",
            "start_span", "start_temperatures", "table_grid", "table_jobs", "trip_tables_args"]

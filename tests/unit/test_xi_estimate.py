@@ -252,6 +252,21 @@ def test_one_corner_set_serves_every_start_of_the_span():
     assert xi_table.heat_corners((41.0, 41.0), span)[-2][0] >= 61.0
 
 
+def test_a_battery_corner_above_its_tables_is_the_top_corner_again(pset, cruise):
+    """Known truth: the battery's temperature tables end at 40 C, so passes held at 45 C and 55 C are
+    the same pass, and the table stops at the first knot at or above 40 C."""
+    runs = [open_loop_run(xi_table.held_soc_params(xi_table.held_temperature_params(pset, (t, 25.0))), cruise, 0.0,
+                          initial_soc=0.05, controller_factory=SpeedController) for t in (45.0, 55.0, 35.0)]
+    assert runs[0].energy_ws == runs[1].energy_ws and runs[0].distance_m == runs[1].distance_m
+    assert runs[2].energy_ws != runs[0].energy_ws            # below the tables' end the temperature matters
+    assert xi_table.pack_heat(pset, (27.0, 27.0)).battery_corners_c == (25.0, 35.0, 45.0)
+    assert xi_table.heat_corners((27.0, 27.0)) == ((25.0, 25.0), (35.0, 25.0), (45.0, 25.0), (55.0, 25.0), (25.0, 100.0))
+    # a parameter set without battery temperature tables: one battery corner
+    flat = pset.model_copy(update={"battery": pset.battery.model_copy(update={"resistance_factor_table": None,
+                                                                              "capacity_factor_table": None})})
+    assert xi_table.pack_heat(flat, (27.0, 27.0)).battery_corners_c == (25.0,)
+
+
 def test_start_span_of_an_ambient_range(pset):
     lo, hi = xi_table.start_span(pset, (20.0, 30.0))
     assert lo == xi_table.start_temperatures(pset, 20.0) and hi == xi_table.start_temperatures(pset, 30.0)
@@ -292,7 +307,8 @@ def test_table_jobs_leave_the_trip_nothing_to_compute(pset, hop, tmp_path, monke
     span = xi_table.start_span(p, (22.0, 32.0))
     args = xi_table.trip_tables_args(p, config, p.battery.soc_min, 1.0, None, span)
     jobs = xi_table.table_jobs(p, hop, **args)
-    corners = xi_table.heat_corners(args["temps_c"], span)
+    corners = xi_table.heat_corners(args["temps_c"], span, xi_table.battery_table_top(p))
+    assert len(corners) == 5            # battery 15 / 25 / 35 / 45 C (the tables end at 40 C), the inverter hot
     assert sum(j.kind == "pass" for j in jobs) == len(corners) * 2 * len(args["socs"])
     assert {j.noise for j in jobs if j.kind == "curve"} == {True, False}
     for job in jobs:
