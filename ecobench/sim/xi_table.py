@@ -115,9 +115,11 @@ def heat_corners(temps_c: tuple[float, float],
     below the lowest start, the battery's knots up to the highest start's rise.
 
     ``battery_top_c`` (:func:`battery_table_top`): the battery's temperature tables end there and
-    hold their last value above it, so a pass held at a knot above the first one at or above it is
-    that knot's pass again (bit for bit); those corners are left out, the walk holding the top
-    corner's values above it (:class:`ecobench.control.road_forecast.PackHeat`).
+    hold their last value above it, so a pass held above it is the pass held at it (bit for bit).
+    The knots above it are replaced by one corner at it: the walk, linear in temperature between
+    corners, then bends where the tables do (the Forest-Litio resistance factor 0.84 at 35 C, 0.77
+    at 40 C and above; a corner at 45 C put 0.805 at 40 C) and holds the top corner's values above
+    it (:class:`ecobench.control.road_forecast.PackHeat`).
 
     >>> heat_corners((25.0, 25.0))
     ((25.0, 25.0), (35.0, 25.0), (45.0, 25.0), (25.0, 100.0))
@@ -126,7 +128,7 @@ def heat_corners(temps_c: tuple[float, float],
     >>> heat_corners((27.0, 27.0), ((20.0, 20.0), (30.0, 30.0)))
     ((15.0, 15.0), (25.0, 15.0), (35.0, 15.0), (45.0, 15.0), (55.0, 15.0), (15.0, 90.0))
     >>> heat_corners((27.0, 27.0), ((20.0, 20.0), (30.0, 30.0)), battery_top_c=40.0)
-    ((15.0, 15.0), (25.0, 15.0), (35.0, 15.0), (45.0, 15.0), (15.0, 90.0))
+    ((15.0, 15.0), (25.0, 15.0), (35.0, 15.0), (40.0, 15.0), (15.0, 90.0))
     """
     tb, ti = (float(t) for t in temps_c)
     tb_lo = tb_hi = tb
@@ -136,9 +138,10 @@ def heat_corners(temps_c: tuple[float, float],
         tb_lo, tb_hi, ti_lo = min(tb, float(sb_lo)), max(tb, float(sb_hi)), min(ti, float(si_lo))
     lo, ti0 = _knot_below(tb_lo), _knot_below(ti_lo)
     n = int(math.ceil((tb_hi + BATTERY_RISE_K - lo) / CORNER_STEP_K - 1e-9))
-    if battery_top_c is not None and battery_top_c < lo + CORNER_STEP_K * n:
-        n = 0 if battery_top_c <= lo else int(math.ceil((battery_top_c - lo) / CORNER_STEP_K - 1e-9))
-    return (*((lo + CORNER_STEP_K * k, ti0) for k in range(n + 1)), (lo, ti0 + HOT_INVERTER_K))
+    knots = [lo + CORNER_STEP_K * k for k in range(n + 1)]
+    if battery_top_c is not None and battery_top_c < knots[-1]:
+        knots = [k for k in knots if k < battery_top_c - 1e-9] + [float(battery_top_c)] if battery_top_c > lo else [lo]
+    return (*((k, ti0) for k in knots), (lo, ti0 + HOT_INVERTER_K))
 
 
 def battery_table_top(params: ParameterSet) -> float:

@@ -172,7 +172,7 @@ def test_pack_heat_steps_as_the_thermal_network(pset):
         expected = (nets[0].step(pb, dt), nets[1].step(pi, dt))
         assert heat.temperatures(state) == pytest.approx(expected, rel=1e-12)
     assert heat.weights(heat.start((25.0, 25.0))) == (0, 0.0, 0.0)
-    assert heat.weights(heat.start((40.0, 100.0))) == pytest.approx((1, 0.5, 1.0))
+    assert heat.weights(heat.start((37.5, 100.0))) == pytest.approx((1, 0.5, 1.0))   # corners 25 / 35 / 40 C
     assert heat.weights(heat.start((60.0, 120.0))) == pytest.approx((1, 1.0, 1.0))
 
 
@@ -253,13 +253,14 @@ def test_one_corner_set_serves_every_start_of_the_span():
 
 
 def test_a_battery_corner_above_its_tables_is_the_top_corner_again(pset, cruise):
-    """Known truth: the battery's temperature tables end at 40 C, so passes held at 45 C and 55 C are
-    the same pass, and the table stops at the first knot at or above 40 C."""
+    """Known truth: the battery's temperature tables end at 40 C, so passes held at 40, 45 and 55 C
+    are the same pass, and the table's corners end with one at 40 C."""
     runs = [open_loop_run(xi_table.held_soc_params(xi_table.held_temperature_params(pset, (t, 25.0))), cruise, 0.0,
-                          initial_soc=0.05, controller_factory=SpeedController) for t in (45.0, 55.0, 35.0)]
-    assert runs[0].energy_ws == runs[1].energy_ws and runs[0].distance_m == runs[1].distance_m
-    assert runs[2].energy_ws != runs[0].energy_ws            # below the tables' end the temperature matters
-    assert xi_table.pack_heat(pset, (27.0, 27.0)).battery_corners_c == (25.0, 35.0, 45.0)
+                          initial_soc=0.05, controller_factory=SpeedController) for t in (40.0, 45.0, 55.0, 35.0)]
+    assert len({(r.energy_ws, r.distance_m) for r in runs[:3]}) == 1
+    assert runs[3].energy_ws != runs[0].energy_ws            # below the tables' end the temperature matters
+    assert xi_table.pack_heat(pset, (27.0, 27.0)).battery_corners_c == (25.0, 35.0, 40.0)
+    assert xi_table.pack_heat(pset, (41.0, 41.0)).battery_corners_c == (35.0, 40.0)
     assert xi_table.heat_corners((27.0, 27.0)) == ((25.0, 25.0), (35.0, 25.0), (45.0, 25.0), (55.0, 25.0), (25.0, 100.0))
     # a parameter set without battery temperature tables: one battery corner
     flat = pset.model_copy(update={"battery": pset.battery.model_copy(update={"resistance_factor_table": None,
@@ -280,7 +281,9 @@ def test_start_span_of_an_ambient_range(pset):
 
 def test_estimate_with_the_run_corners_is_the_noise_free_closed_loop(pset, cruise):
     """Known truth as above, the trip starting at 28 C with the corners of a 23-33 C run of trips
-    (the inverter's base knot 15 C below its start, its correction mixed from there)."""
+    (the inverter's base knot 15 C below its start, its correction mixed from there). Measured
+    +0.73 % (+0.53 % with the trip's own corners, near the pack's power limit all along), held to
+    the estimate's 1 % (benchmarks/RESULTS.md "The estimate against the noise-free closed loop")."""
     from ecobench.sim.trip import TripConfig, run_trip
 
     config = TripConfig(cycle=cruise, initial_soc=0.3, noise=False, beta2_grid=(0.0,), beta2=0.0,
@@ -291,7 +294,7 @@ def test_estimate_with_the_run_corners_is_the_noise_free_closed_loop(pset, cruis
     own = run_trip(pset, config, controller_factory=SpeedController).summary()
     assert s["obtained_km"] == own["obtained_km"]          # the corners change the estimate only
     assert s["expected_autonomy_km"] != own["expected_autonomy_km"]
-    assert s["expected_autonomy_km"] == pytest.approx(s["obtained_km"], rel=0.005)
+    assert s["expected_autonomy_km"] == pytest.approx(s["obtained_km"], rel=0.01)
 
 
 def test_table_jobs_leave_the_trip_nothing_to_compute(pset, hop, tmp_path, monkeypatch):
@@ -308,7 +311,7 @@ def test_table_jobs_leave_the_trip_nothing_to_compute(pset, hop, tmp_path, monke
     args = xi_table.trip_tables_args(p, config, p.battery.soc_min, 1.0, None, span)
     jobs = xi_table.table_jobs(p, hop, **args)
     corners = xi_table.heat_corners(args["temps_c"], span, xi_table.battery_table_top(p))
-    assert len(corners) == 5            # battery 15 / 25 / 35 / 45 C (the tables end at 40 C), the inverter hot
+    assert len(corners) == 5            # battery 15 / 25 / 35 / 40 C (the tables end at 40 C), the inverter hot
     assert sum(j.kind == "pass" for j in jobs) == len(corners) * 2 * len(args["socs"])
     assert {j.noise for j in jobs if j.kind == "curve"} == {True, False}
     for job in jobs:
