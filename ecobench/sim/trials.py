@@ -555,10 +555,13 @@ def run_trip_trials(params: ParameterSet, config: Any, *, trials: int, seed: int
     rows: list[dict] = []
     t0 = time.perf_counter()
     local = None if scheduler is not None else min(n_workers, max(1, int(trials) - len(resumed)))
-    if local is not None and local > 1 and trip_fn is _default_trip_fn and int(trials) > len(resumed):
-        prebuild_tables(params, config, span, local, ambient_c=0.5 * sum(ambient_range(config, spec)))
-    items = iter_seeded(fn, todo, seed, workers=local, scheduler=scheduler)
+    items = None
     try:
+        if local is not None and local > 1 and trip_fn is _default_trip_fn and int(trials) > len(resumed):
+            # the xi tables every trial reads, once, over the workers (an interruption here leaves
+            # the results file as it was: the finally below closes it)
+            prebuild_tables(params, config, span, local, ambient_c=0.5 * sum(ambient_range(config, spec)))
+        items = iter_seeded(fn, todo, seed, workers=local, scheduler=scheduler)
         for _, row in items:
             rows.append(row)
             if journal is not None:
@@ -568,7 +571,8 @@ def run_trip_trials(params: ParameterSet, config: Any, *, trials: int, seed: int
     finally:
         # on an interruption: stop the workers first (closing the generator terminates them), then
         # flush and close the results file with every finished row and no unfinished one
-        items.close()
+        if items is not None:
+            items.close()
         if journal is not None:
             journal.close()
     wall = time.perf_counter() - t0
