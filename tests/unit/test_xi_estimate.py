@@ -218,15 +218,15 @@ def test_estimate_follows_the_temperatures_to_the_noise_free_closed_loop(pset, c
 def test_estimate_is_the_noise_free_closed_loop_distance_with_the_nmpc(pset):
     """Known truth with the NMPC: HWFET from 30 % SoC, the trip of the issue that was 20 % short
     with one curve made at one SoC; the estimate at beta2 0 and 5 against the noise-free closed
-    loop at that beta2 run until the energy runs out. beta2 = 5 within 1 %; beta2 = 0 measured
-    -1.15 % (the estimate low: held-SoC passes near empty enter each piece behind the reference,
-    benchmarks/RESULTS.md "The estimate against the noise-free closed loop"), held to 1.5 %."""
+    loop at that beta2 run until the energy runs out, within 1 % (beta2 = 0 measured -0.31 % with
+    the battery's top corner at 40 C, -1.15 % with it at 45 C; benchmarks/RESULTS.md "The estimate
+    against the noise-free closed loop")."""
     from dataclasses import replace
 
     from ecobench.sim.trip import TripConfig, estimated_distance_km, run_trip
 
     config = TripConfig(cycle="hwfet", initial_soc=0.3, noise=False, beta2_grid=(0.0, 5.0))
-    for beta2, rel in ((0.0, 0.015), (5.0, 0.01)):
+    for beta2, rel in ((0.0, 0.01), (5.0, 0.01)):
         estimate = estimated_distance_km(pset, config, beta2)
         trip = run_trip(pset, replace(config, beta2=beta2, run_to_empty=True, distance_km=2 * estimate,
                                       estimate_autonomy=False)).summary()
@@ -327,3 +327,21 @@ def test_table_jobs_leave_the_trip_nothing_to_compute(pset, hop, tmp_path, monke
     monkeypatch.setattr(xc, "open_loop_run", no_run)
     with xi_table.corner_span(span):
         assert estimated_distance_km(p, config, 2.0) > 0
+
+
+@pytest.mark.slow
+def test_estimate_of_a_trip_warming_the_cells_past_the_tables_end(pset):
+    """Known truth with the NMPC at a high SoC: WLTC class 3a from 60 % SoC at beta2 = 2, the cells
+    warming past 40 C, where the battery's temperature tables end. Measured -0.39 % with the top
+    corner at 40 C, -1.01 % with it at 45 C (benchmarks/RESULTS.md "The estimate against the
+    noise-free closed loop", SoC 0.6 and 1.0)."""
+    from dataclasses import replace
+
+    from ecobench.sim.trip import TripConfig, estimated_distance_km, run_trip
+
+    config = TripConfig(cycle="wltc-class-3a", initial_soc=0.6, noise=False, beta2_grid=(2.0,))
+    estimate = estimated_distance_km(pset, config, 2.0)
+    trip = run_trip(pset, replace(config, beta2=2.0, run_to_empty=True, distance_km=2 * estimate,
+                                  estimate_autonomy=False)).summary()
+    assert trip["temperatures_c"]["battery_max"] > 40.0
+    assert estimate == pytest.approx(trip["obtained_km"], rel=0.01), (estimate, trip["obtained_km"])
