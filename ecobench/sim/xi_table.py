@@ -63,11 +63,12 @@ MAX_OCV_STEP_V = 2.0
 GRID_FRACTIONS = (0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.7, 1.0)
 
 #: the table's temperature corners: the battery at every CORNER_STEP_K knot (5 + 10 k C) from the
-#: one at or below the trip's start to the first at least BATTERY_RISE_K above it, the inverter at
-#: the knot at or below its start and HOT_INVERTER_K above that. The Forest-Litio pack's resistance
-#: factor falls from 1.0 at 25 C to 0.84 at 35 C and 0.77 at 45 C, the MOSFETs' R_ds_on rises to
-#: 100 C (Table 3.4). Knots shared by every start temperature let trials at other ambient
-#: temperatures reuse the passes.
+#: one at or below the trip's start to the first at least BATTERY_RISE_K above it (none beyond the
+#: end of the battery's temperature tables, :func:`heat_corners`), the inverter at the knot at or
+#: below its start and HOT_INVERTER_K above that. The Forest-Litio pack's resistance factor falls
+#: from 1.0 at 25 C to 0.84 at 35 C and 0.77 at 40 C (its table's end), the MOSFETs' R_ds_on rises
+#: to 100 C (Table 3.4). Knots shared by every start temperature, and one set for a whole run of
+#: trials (:func:`corner_span`), let trials at other ambient temperatures reuse the passes.
 CORNER_STEP_K = 10.0
 BATTERY_RISE_K = 20.0
 HOT_INVERTER_K = 75.0
