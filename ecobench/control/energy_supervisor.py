@@ -291,8 +291,16 @@ class EnergySupervisor:
         energy measured over the finished road stretches better than the current ones: the style windows
         classify speed and acceleration, not energy, and on a scaled test bench (half-speed WLTC)
         they call every window "relaxed", whose full-size profile predicts twice the energy drawn.
+        A forecast on the driven cycle's own pieces (``in_phase``) is kept.
         """
         self.family_counts.update(split_profile(p)[0] for p in self.window_profiles)
+        if getattr(self.forecast, "in_phase", False):
+            # the rider drives the estimated cycle itself and the forecast walks its own pieces: a
+            # style's representative profile can only be a worse forecast. Under the noise one
+            # stretch reads up to ~18 % off the in-phase forecast (WMTC from 10 % SoC, seed 2501,
+            # beta2 2: 0.176 against 0.004 for WLTC class 1's urban curve), and the swap then
+            # forecast WMTC's 108 km/h parts with WLTC class 1's rural curve: -31 %
+            return
         current = split_profile(self.profile)[0]
         best = max(self.family_counts.values())
         if self.family_counts.get(current, 0) == best:

@@ -54,3 +54,35 @@ def test_an_update_before_the_first_style_window_takes_the_road_fallback_without
     assert sup.style.road_fallback and sup.style.profile is None
     assert sup.profile == "wltc-class-1"
     assert all(np.isfinite(beta2))
+
+
+@dataclass(frozen=True)
+class Window:
+    """A style window's estimate, as the supervisor reads it."""
+
+    profile: str
+
+
+def _style_swapping_trip(in_phase: bool) -> EnergySupervisor:
+    """1 km at 90 Ws/m on a road whose curve says 50: every style window points to Manhattan, whose
+    curve says 90 (it explains the finished stretches exactly)."""
+    beta2 = np.array([0.0, 1.0, 2.0, 5.0])
+    curves = {name: XiCurve(beta2, xi * np.array([1.0, 0.9, 0.85, 0.8]), profile=name,
+                            speed_mps=np.array([10.0, 9.5, 9.0, 8.0]))
+              for name, xi in (("wltc-class-1:urban", 50.0), ("manhattan:urban", 90.0))}
+    sup = _supervisor(required_m=20_000.0, xi_curve_ws_per_m=50.0)
+    sup.curve_source = lambda profile, grid=None, required=False: curves[profile]
+    sup.forecast.in_phase = in_phase
+    for t in range(0, 1200):
+        d = 10.0 * t
+        if t % 100 == 99:
+            sup.observe_window(Window("manhattan:urban"))
+        sup.make_step(State(float(t), d, 90.0 * d, 0.5 - 1e-6 * t))
+    return sup
+
+
+def test_style_windows_swap_a_road_curve_forecast_but_not_one_on_the_driven_cycles_pieces():
+    """The style estimate takes another profile when its curves explain the energy measured better
+    (docs/method.md §8), unless the forecast walks the driven cycle's own pieces (in phase)."""
+    assert _style_swapping_trip(in_phase=False).profile == "manhattan:urban"
+    assert _style_swapping_trip(in_phase=True).profile == "wltc-class-1"
