@@ -25,7 +25,6 @@ import argparse
 import csv
 import time
 from concurrent.futures import ProcessPoolExecutor
-from functools import partial
 
 
 def _cell(cell: tuple, params_path: str | None, obtained: dict, ambient_c: float | None = None,

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ecobench.control.road_forecast import PackHeat, XiSocTable, road_of
+from ecobench.control.road_forecast import PackHeat, XiSocTable
 from ecobench.cache import source_fingerprint
 from ecobench.data.cycles import Cycle, capped_profile, load_profile, split_profile
 from ecobench.errors import InputError
