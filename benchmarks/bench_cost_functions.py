@@ -1,45 +1,48 @@
 """Table 4.6 on any profile: autonomy and travel time of each cost function against J0.
 
-For every cycle, one pass is optimised under J0 (pure tracking) and under the costs asked for
-(``ecobench optimize-trip`` does one), on the Forest-Litio preset from a full battery. Printed per
-cost: autonomy gain over J0, the travel time of Table 4.6 (time to drive the whole autonomy) over
-J0's, and the pace (mean speed) over J0's. The two times differ by the autonomy itself:
-``time ratio = autonomy ratio / pace ratio``, so at J0's pace any gain above +30 % is a travel time
-above 1.3x J0's.
+On the Forest-Litio preset from a full battery, one pass of each cycle (``ecobench optimize-trip``
+does one). Three tables:
 
-``--pace`` lists the shares of the reference's distance the ``losses`` cost must cover in the cycle's
-time (docs/method.md §9; the shipped default is 0.95).
+``--mode table``  per cost, the autonomy gain over J0, the travel time of Table 4.6 (time to drive
+    the whole autonomy) over J0's, and the pace (mean speed) over J0's; ``--pace`` lists the shares
+    of the reference's distance the ``losses`` cost must cover in the cycle's time. The two times
+    differ by the autonomy itself: ``time ratio = autonomy ratio / pace ratio``.
+``--mode eco``  the eco trip of ``optimize-trip --cost losses`` (:func:`ecobench.sim.optimize.eco_trip`):
+    the pace share found for the budget ``--max-time-ratio``, its autonomy against J0's, the time
+    ratio, the passes it took. ``--cycles all`` runs every bundled cycle.
+``--mode readings``  J0-J4 autonomies under each reading of docs/method.md §9 that could flip
+    Table 4.6's ordering: fixed / free final time, the regeneration credit (1, 0.5, 0), the motor
+    map at low speed (``--knees``, rpm).
 
 Usage::
 
-    python benchmarks/bench_cost_functions.py --cycles nycc,manhattan,ece-15 --costs losses --pace 0.95,1.0
+    python benchmarks/bench_cost_functions.py --mode table --cycles nycc,manhattan --costs J3,J4,losses --pace 0.95,1.0
+    python benchmarks/bench_cost_functions.py --mode eco --cycles all
+    python benchmarks/bench_cost_functions.py --mode readings --cycles nycc --knees 30,60
 """
 
 from __future__ import annotations
 
 import argparse
+import time
 
+from ecobench.data.cycles import cycle_names
+from ecobench.errors import FitFailed
 from ecobench.params.presets import load_preset
-from ecobench.sim.optimize import DEFAULT_MIN_DISTANCE_FRACTION, CostWeights, optimize_trip
+from ecobench.sim.optimize import (DEFAULT_MIN_DISTANCE_FRACTION, THESIS_COSTS, CostWeights, eco_trip,
+                                   optimize_trip)
 from ecobench.steps.optimize_trip import DEFAULT_Q1
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--cycles", default="nycc,manhattan,ece-15")
-    parser.add_argument("--costs", default="J1,J2,J3,J4,losses")
-    parser.add_argument("--pace", default=str(DEFAULT_MIN_DISTANCE_FRACTION), help="losses only: comma-separated shares")
-    parser.add_argument("--preset", default="forest-litio")
-    args = parser.parse_args()
-    params = load_preset(args.preset)
+def table(params, cycles, costs, paces) -> None:
     print("| cycle | cost | pace share | autonomy km | vs J0 | travel time / J0's | pace / J0's |")
     print("|---|---|---|---|---|---|---|")
-    for cycle in args.cycles.split(","):
+    for cycle in cycles:
         j0 = optimize_trip(params, cycle, "J0").summary()
         j0_pace = j0["autonomy_km"] / j0["travel_time_h"]
         print(f"| {cycle} | J0 | | {j0['autonomy_km']:.2f} | | | |", flush=True)
-        for cost in args.costs.split(","):
-            shares = [float(s) for s in args.pace.split(",")] if cost == "losses" else [None]
+        for cost in costs:
+            shares = paces if cost == "losses" else [None]
             for share in shares:
                 extra = {} if share is None else {"min_distance_fraction": share}
                 weights = CostWeights(q1=DEFAULT_Q1.get(cost, 1.0))
@@ -48,6 +51,70 @@ def main() -> None:
                 print(f"| {cycle} | {cost} | {'' if share is None else f'{share:g}'} | {s['autonomy_km']:.2f} | "
                       f"{100 * (s['autonomy_km'] / j0['autonomy_km'] - 1):+.1f} % | "
                       f"{s['travel_time_h'] / j0['travel_time_h']:.3f} | {pace / j0_pace:.3f} |", flush=True)
+
+
+def eco(params, cycles, budget: float, q1: float | None) -> None:
+    print("| cycle | J0 km | losses km | vs J0 | time ratio | pace share | pace / J0's | passes | wall s |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for cycle in cycles:
+        start = time.perf_counter()
+        weights = None if q1 is None else CostWeights(q1=q1)
+        res = eco_trip(params, cycle, max_time_ratio=budget, weights=weights)
+        wall = time.perf_counter() - start
+        e = res.summary()["eco"]
+        if not res.met:
+            print(f"| {cycle} | {e['j0_autonomy_km']:.2f} | budget not met | | lowest {e['lowest_time_ratio']} at "
+                  f"{e['lowest_time_ratio_pace_share']} | | | {len(e['passes'])} | {wall:.0f} |", flush=True)
+            continue
+        print(f"| {cycle} | {e['j0_autonomy_km']:.2f} | {res.best.autonomy_km:.2f} | {e['autonomy_vs_j0_pct']:+.1f} % | "
+              f"{e['time_ratio']:.3f} | {e['pace_share']:.3f} | {e['pace_vs_j0']:.3f} | {len(e['passes'])} | {wall:.0f} |",
+              flush=True)
+
+
+READINGS = [("fixed time, full regen credit (ecobench)", {}),
+            ("free final time", {"final_time": "free"}),
+            ("regen credit 0.5", {"regen_credit": 0.5}),
+            ("regen credit 0", {"regen_credit": 0.0})]
+
+
+def readings(params, cycles, knees) -> None:
+    rows = READINGS + [(f"low-speed map, knee {k:g} rpm", {"low_speed_knee_rpm": k}) for k in knees]
+    print("| cycle | reading | J0 km | J1 | J2 | J3 | J4 | ordering (best first) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for cycle in cycles:
+        for label, kw in rows:
+            km = {}
+            for cost in THESIS_COSTS:
+                try:
+                    km[cost] = optimize_trip(params, cycle, cost, **kw).autonomy_km
+                except FitFailed as exc:
+                    km[cost] = float("nan")
+                    print(f"<!-- {cycle} {label} {cost}: {exc} -->", flush=True)
+            j0 = km["J0"]
+            cells = " | ".join(f"{km[c]:.1f} ({100 * (km[c] / j0 - 1):+.1f} %)" for c in THESIS_COSTS[1:])
+            order = " > ".join(sorted((c for c in km if km[c] == km[c]), key=lambda c: -km[c]))
+            print(f"| {cycle} | {label} | {j0:.1f} | {cells} | {order} |", flush=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--mode", choices=("table", "eco", "readings"), default="table")
+    parser.add_argument("--cycles", default="nycc,manhattan,ece-15", help="comma-separated, or 'all'")
+    parser.add_argument("--costs", default="J1,J2,J3,J4,losses")
+    parser.add_argument("--pace", default=str(DEFAULT_MIN_DISTANCE_FRACTION), help="table: comma-separated shares")
+    parser.add_argument("--max-time-ratio", type=float, default=1.3, help="eco: the travel-time budget over J0's")
+    parser.add_argument("--q1", type=float, default=None, help="eco: energy weight (default: the search's)")
+    parser.add_argument("--knees", default="30,60", help="readings: low-speed map knees (rpm)")
+    parser.add_argument("--preset", default="forest-litio")
+    args = parser.parse_args()
+    params = load_preset(args.preset)
+    cycles = cycle_names() if args.cycles == "all" else args.cycles.split(",")
+    if args.mode == "table":
+        table(params, cycles, args.costs.split(","), [float(s) for s in args.pace.split(",")])
+    elif args.mode == "eco":
+        eco(params, cycles, args.max_time_ratio, args.q1)
+    else:
+        readings(params, cycles, [float(k) for k in args.knees.split(",") if k])
 
 
 if __name__ == "__main__":

@@ -37,7 +37,7 @@ import numpy as np
 import pandas as pd
 
 from ecobench.control.prediction_model import PredictionModel
-from ecobench.data.cycles import load_cycle
+from ecobench.data.cycles import capped_profile, load_cycle
 from ecobench.errors import FitFailed, InputError
 from ecobench.jsonable import jsonable
 from ecobench.params.schema import ParameterSet
@@ -52,6 +52,22 @@ THESIS_TABLE_4_6 = {
 }
 ABS_EPS_NM = 1.0
 TRACKING_GAIN_NM_PER_MPS = 40.0  # plant replay: feedback that keeps the plant on the optimised profile
+#: the share of the reference's distance a ``losses`` pass covers in the cycle's time when none is given
+DEFAULT_MIN_DISTANCE_FRACTION = 0.95
+#: readings of the final time (docs/method.md §9): the cycle's duration, or free with the reference's distance
+FINAL_TIMES = ("fixed", "free")
+#: free final time: bounds of the step length, so of one pass's duration over the cycle's (0.5x to 2x)
+FREE_STEP_BOUNDS_S = (0.5, 2.0)
+#: the eco trip's search over the pace share: the bracket it may use, and when it stops
+PACE_BOUNDS = (0.5, 1.6)
+PACE_TOL = 0.01
+MAX_PACE_PASSES = 8
+#: a pass covering more than its pace share plus this is not held by the pace constraint
+BINDING_MARGIN = 0.005
+#: the energy weight of the eco trip's search: large enough that the pace share, not the weight,
+#: sets the trade-off (docs/method.md §9: on ece-15 Q1 = 0.5 stops at 0.94 of the reference's
+#: distance whatever share is asked, Q1 = 2 follows the share down to 0.80)
+ECO_Q1 = 2.0
 
 
 @dataclass(frozen=True)
@@ -77,10 +93,15 @@ class TripOptimum:
     iterations: int
     status: str
     extra: dict = field(default_factory=dict)
+    #: chemical energy the pack took back over the pass (braking), Ws
+    regen_battery_ws: float = 0.0
+    #: share of ``regen_battery_ws`` credited in the energy coefficient (1 full, 0 none)
+    regen_credit: float = 1.0
 
     @property
     def xi_ws_per_m(self) -> float:
-        return self.energy_ws / self.distance_m
+        """Energy per metre, the regenerated energy credited at ``regen_credit`` (docs/method.md §9)."""
+        return (self.energy_ws + (1.0 - self.regen_credit) * self.regen_battery_ws) / self.distance_m
 
     @property
     def autonomy_km(self) -> float:
@@ -103,6 +124,7 @@ class TripOptimum:
             "rms_tracking_error_mps": float(np.sqrt(np.mean((self.trace["speed_mps"] - self.trace["speed_ref_mps"]) ** 2))),
             "losses_wh": {k: v / 3600 for k, v in self.losses_ws.items()},
             "losses_pct_of_energy": {k: 100 * v / total for k, v in self.losses_ws.items() if k != "traction"},
+            "regen_battery_wh": self.regen_battery_ws / 3600, "regen_credit": self.regen_credit,
             "thesis": {"autonomy_km": thesis[0], "travel_time_h": thesis[1], "table": "4.6"},
             **self.extra,
         })
@@ -132,14 +154,47 @@ def optimize_trip(
     initial_soc: float = 1.0,
     grade_pct: float = 0.0,
     max_iter: int = 3000,
-    min_distance_fraction: float = 0.95,
+    min_distance_fraction: float = DEFAULT_MIN_DISTANCE_FRACTION,
+    final_time: str = "fixed",
+    regen_credit: float = 1.0,
+    low_speed_knee_rpm: float = 0.0,
 ) -> TripOptimum:
     """Optimise one pass of ``cycle`` under cost ``cost`` and evaluate it on the full plant.
+
+    Parameters
+    ----------
+    params
+        Parameter set with the vehicle, efficiency and plant sections.
+    cycle
+        Bundled cycle name or CSV.
+    cost
+        One of :data:`COSTS`.
+    weights
+        Q1-Q3 (:class:`CostWeights`).
+    initial_soc, grade_pct
+        Battery state for the autonomy figure; constant road grade.
+    max_iter
+        IPOPT's iteration limit.
+    min_distance_fraction
+        ``losses`` only: the share of the reference's distance the pass covers in the cycle's time
+        (the pace share; above 1 the pass drives faster than the reference).
+    final_time
+        ``"fixed"``: the pass lasts the cycle's duration, the distance is free. ``"free"``: the
+        pass must cover the reference's distance, its duration is free within
+        :data:`FREE_STEP_BOUNDS_S` x the cycle's, the reference followed step by step (its clock
+        stretched) and the cost integrated over the pass's own time (docs/method.md §9).
+    regen_credit
+        Share of the energy the pack takes back when braking that the energy coefficient (and the
+        ``losses`` cost's energy term) credits: 1 at full value, 0.5 at a discount, 0 not at all.
+    low_speed_knee_rpm
+        0: the paraboloid as fitted (flat in speed: 87-92 % at standstill). Above 0: the motor map
+        falls to its floor at standstill, ``eta = floor + (eta_paraboloid - floor) n / sqrt(n^2 +
+        n_k^2)``, in the optimiser's model and in the plant alike (docs/method.md §9).
 
     Raises
     ------
     InputError
-        Unknown cost or cycle, parameter set without what the model and plant need.
+        Unknown cost, cycle or reading; parameter set without what the model and plant need.
     FitFailed
         IPOPT did not find a feasible optimum (the message gives its status).
 
@@ -152,23 +207,38 @@ def optimize_trip(
     """
     if cost not in COSTS:
         raise InputError(f"unknown cost '{cost}'; expected one of: {', '.join(COSTS)}")
+    if final_time not in FINAL_TIMES:
+        raise InputError(f"unknown final time '{final_time}'; expected one of: {', '.join(FINAL_TIMES)}")
+    if final_time == "free" and cost == "losses":
+        raise InputError("the losses cost keeps the cycle's time (its pace share is what it searches over)")
+    if not (np.isfinite(regen_credit) and 0.0 <= regen_credit <= 1.0):
+        raise InputError(f"regen_credit {regen_credit:g}: must be in [0, 1]")
+    if not (np.isfinite(low_speed_knee_rpm) and low_speed_knee_rpm >= 0.0):
+        raise InputError(f"low_speed_knee_rpm {low_speed_knee_rpm:g}: must be >= 0")
+    if not (np.isfinite(min_distance_fraction) and min_distance_fraction > 0.0):
+        raise InputError(f"min_distance_fraction {min_distance_fraction:g}: must be > 0")
     w = weights or CostWeights()
     cyc = load_cycle(cycle).resample(1.0)
-    model = PredictionModel(params, form="shipped")
+    model = _LowSpeedModel(params, low_speed_knee_rpm) if low_speed_knee_rpm > 0 else PredictionModel(params, form="shipped")
     veh = model.veh
     n = len(cyc.time_s) - 1
+    # a reference above the top speed cannot be tracked: the rider's request is the top speed there
+    cyc, _ = capped_profile(cyc, veh.speed_max_mps)
     v_ref = cyc.speed_mps
+    ref_distance_m = float(np.sum(0.5 * (v_ref[1:] + v_ref[:-1])))
     plant_probe = Plant(params, initial_soc=initial_soc, grade_pct=grade_pct)
 
     # --- variables -----------------------------------------------------------------------------
     opti = ca.Opti()
     x = opti.variable(3, n + 1)   # d, v, e
     u = opti.variable(1, n)       # wheel torque
+    free = final_time == "free"
+    h = opti.variable() if free else 1.0   # step length (s)
     # --- dynamics (multiple shooting, one RK4 step per interval) -------------------------------
-    step = model.step_function(1.0)
+    step = _step_function(model) if free else model.step_function(1.0)
     opti.subject_to(x[:, 0] == ca.DM([0.0, float(v_ref[0]), 0.0]))
     for k in range(n):
-        opti.subject_to(x[:, k + 1] == step(x[:, k], u[k], grade_pct))
+        opti.subject_to(x[:, k + 1] == (step(x[:, k], u[k], grade_pct, h) if free else step(x[:, k], u[k], grade_pct)))
     # --- constraints -----------------------------------------------------------------------------
     opti.subject_to(opti.bounded(veh.speed_min_mps, x[1, :], veh.speed_max_mps))
     opti.subject_to(opti.bounded(veh.torque_min_nm, u, veh.torque_max_nm))
@@ -176,20 +246,30 @@ def optimize_trip(
     if limit is not None:
         opti.subject_to(u <= limit)
     opti.subject_to(x[2, n] <= plant_probe.usable_energy_ws)
+    if free:
+        opti.subject_to(opti.bounded(FREE_STEP_BOUNDS_S[0], h, FREE_STEP_BOUNDS_S[1]))
+        opti.subject_to(x[0, n] >= ref_distance_m)
     if cost == "losses":
-        # the eco trip keeps the rider's pace: at least this share of the reference's distance in
-        # the cycle's time (without it a large Q1 buys range by crawling)
-        opti.subject_to(x[0, n] >= min_distance_fraction * float(np.sum(0.5 * (v_ref[1:] + v_ref[:-1]))))
+        # the eco trip keeps a pace: at least this share of the reference's distance in the cycle's
+        # time (without it a large Q1 buys range by crawling)
+        opti.subject_to(x[0, n] >= min_distance_fraction * ref_distance_m)
     # --- objective -------------------------------------------------------------------------------
     eta = model.efficiency_pct(x[1, :n], u)
     dT = ca.horzcat(ca.DM.zeros(1, 1), u[1:] - u[:-1])
     # the torque applied over interval k moves the speed to v_{k+1}: track v_{k+1} against v_ref,{k+1}
     energy = None
     if cost == "losses":
-        loss_w = model.battery_power_w(x[1, :n], u) - model.mechanical_power_w(x[1, :n], u)
-        energy = (loss_w * 1.0 + (x[2, 1:] - x[2, :n])) / _energy_scale_ws(model)
+        p_batt = model.battery_power_w(x[1, :n], u)
+        loss_w = p_batt - model.mechanical_power_w(x[1, :n], u)
+        # the energy drawn over each step, what the pack takes back credited at regen_credit
+        de = x[2, 1:] - x[2, :n]
+        if regen_credit < 1.0:
+            de = de + (1.0 - regen_credit) * ca.fmax(-p_batt, 0.0) * 1.0
+        energy = (loss_w * 1.0 + de) / _energy_scale_ws(model)
     stage = _stage_cost(cost, w, eta, x[1, 1:], ca.DM(v_ref[1:]).T, dT, energy)
-    opti.minimize(ca.sum2(stage) / n)
+    # fixed time: the mean over the pass; free time: the integral over the pass's own time, in
+    # units of the cycle's duration (the same number when h = 1 s)
+    opti.minimize(ca.sum2(stage) * h / n if free else ca.sum2(stage) / n)
     # --- initial guess: the reference itself, with the torque that tracks it -------------------
     acc = np.diff(v_ref)
     from ecobench.models.vehicle import wheel_torque_for_nm
@@ -198,6 +278,8 @@ def optimize_trip(
     opti.set_initial(x[1, :], v_ref)
     opti.set_initial(x[0, :], np.concatenate([[0.0], np.cumsum(v_ref[:-1])]))
     opti.set_initial(u, t_guess)
+    if free:
+        opti.set_initial(h, 1.0)
     # --- solve -----------------------------------------------------------------------------------
     opti.solver("ipopt", {"print_time": False, "error_on_fail": False},
                 {"print_level": 0, "max_iter": max_iter, "tol": 1e-6, "sb": "yes", "mu_strategy": "adaptive"})
@@ -210,20 +292,243 @@ def optimize_trip(
         raise FitFailed(f"optimize-trip {cost} on {cycle}: IPOPT did not converge ({status})")
     v_opt = np.asarray(sol.value(x[1, :])).ravel()
     t_opt = np.asarray(sol.value(u)).ravel()
+    step_s = float(sol.value(h)) if free else 1.0
     # --- post-processing: drive the optimum through the full plant --------------------------------
-    plant = Plant(params, initial_soc=initial_soc, grade_pct=grade_pct)
+    if low_speed_knee_rpm > 0:
+        plant = _LowSpeedPlant(params, low_speed_knee_rpm, initial_soc=initial_soc, grade_pct=grade_pct)
+    else:
+        plant = Plant(params, initial_soc=initial_soc, grade_pct=grade_pct)
+    if free:
+        # the plant steps in whole substeps: the replay's step is h rounded to them
+        step_s = max(1, round(step_s / plant.substep_s)) * plant.substep_s
     rows = []
     for k in range(n):
         s = plant.state
         cmd = t_opt[k] + TRACKING_GAIN_NM_PER_MPS * (v_opt[k] - s.speed_mps)
-        s = plant.make_step(cmd, 1.0)
+        s = plant.make_step(cmd, step_s)
         rows.append((s.time_s, s.distance_m, s.speed_mps, v_opt[k + 1], v_ref[k + 1], s.torque_nm, s.battery_power_w,
-                     s.soc, float(model_eta(params, s.speed_mps, s.torque_nm))))
+                     s.soc, float(model_eta(params, s.speed_mps, s.torque_nm, low_speed_knee_rpm))))
     trace = pd.DataFrame(rows, columns=["time_s", "distance_m", "speed_mps", "speed_plan_mps", "speed_ref_mps",
                                         "torque_nm", "battery_power_w", "soc", "efficiency_pct"])
     st = plant.state
+    reading = {"final_time": final_time, "step_s": step_s, "regen_credit": regen_credit,
+               "low_speed_knee_rpm": low_speed_knee_rpm}
+    extra = {"reading": reading}
+    if cost == "losses":
+        extra["pace_share"] = min_distance_fraction
+        # the share the plan covers: above the one asked, the pace constraint does not bind
+        extra["covered_share"] = float(np.asarray(sol.value(x[0, n])).ravel()[0]) / ref_distance_m
     return TripOptimum(cost, cyc.name, w, trace, st.energy_drawn_ws, st.distance_m, dict(st.energy_by_component_ws),
-                       plant.usable_energy_ws, elapsed, int(stats.get("iter_count", -1)), status)
+                       plant.usable_energy_ws, elapsed, int(stats.get("iter_count", -1)), status, extra,
+                       float(plant.regen_battery_ws), float(regen_credit))
+
+
+@dataclass
+class EcoTrip:
+    """Result of :func:`eco_trip`: the ``losses`` pass at the pace share found, J0's pass, every pass tried."""
+
+    best: TripOptimum | None
+    j0: TripOptimum
+    max_time_ratio: float
+    #: (pace share, autonomy km, travel time / J0's, IPOPT status) of every pass, in the order run
+    passes: list
+    #: the largest pace share the profile allowed (IPOPT found no pass above it), or None
+    pace_limit: float | None = None
+
+    @property
+    def met(self) -> bool:
+        return self.best is not None
+
+    def ratios(self, opt: TripOptimum) -> tuple[float, float]:
+        """(autonomy / J0's, travel time / J0's) of a pass (Table 4.6's travel time)."""
+        a, t = opt.summary(), self.j0.summary()
+        return a["autonomy_km"] / t["autonomy_km"], a["travel_time_h"] / t["travel_time_h"]
+
+    def summary(self) -> dict:
+        j0 = self.j0.summary()
+        lowest = min(self.passes, key=lambda p: p[2]) if self.passes else None
+        eco = {"max_time_ratio": self.max_time_ratio, "met": self.met,
+               "j0_autonomy_km": j0["autonomy_km"], "j0_travel_time_h": j0["travel_time_h"],
+               "pace_limit": self.pace_limit,
+               "passes": [{"pace_share": p, "autonomy_km": a, "time_ratio": r, "status": st} for p, a, r, st in self.passes],
+               "lowest_time_ratio": None if lowest is None else lowest[2],
+               "lowest_time_ratio_pace_share": None if lowest is None else lowest[0]}
+        if self.best is None:
+            return jsonable({"cost": "losses", "cycle": self.j0.cycle, "eco": eco})
+        gain, ratio = self.ratios(self.best)
+        eco.update({"pace_share": self.best.extra["pace_share"], "autonomy_vs_j0_pct": 100 * (gain - 1),
+                    "time_ratio": ratio, "pace_vs_j0": self.best.mean_speed_mps / self.j0.mean_speed_mps})
+        return jsonable({**self.best.summary(), "eco": eco})
+
+
+def eco_trip(
+    params: ParameterSet,
+    cycle: str = "wltc-class-1",
+    *,
+    max_time_ratio: float = 1.3,
+    weights: CostWeights | None = None,
+    initial_soc: float = 1.0,
+    grade_pct: float = 0.0,
+    j0: TripOptimum | None = None,
+    pace_bounds: tuple[float, float] = PACE_BOUNDS,
+    tol: float = PACE_TOL,
+    max_passes: int = MAX_PACE_PASSES,
+    **readings,
+) -> EcoTrip:
+    """The ``losses`` pass with the most autonomy whose travel time is at most ``max_time_ratio`` x J0's.
+
+    The travel time of Table 4.6 is the time to drive the whole autonomy, so its ratio to J0's is
+    the autonomy ratio over the pace ratio: a lower pace share buys autonomy and costs time, and
+    the best pass within the budget is the one at the lowest pace share the budget allows. The
+    search over the pace share (the share of the reference's distance covered in the cycle's
+    time, above 1 where the profile lets the pass drive faster than the reference) starts at the
+    rider's pace (1.0), steps to ``p r / B`` (the share at which the ratio would be ``B`` if the
+    autonomy did not move), then closes the bracket by regula falsi (Illinois) to ``tol``; every
+    point is one IPOPT pass. A share IPOPT cannot drive (the profile's top speed and torque) caps
+    the bracket. ``best`` is None when no pass within ``pace_bounds`` meets the budget.
+
+    Raises
+    ------
+    InputError
+        A budget that is not a positive finite number, bounds that do not hold 1.0.
+    FitFailed
+        J0's pass did not converge.
+
+    Example
+    -------
+    >>> from ecobench.params.presets import load_preset
+    >>> eco = eco_trip(load_preset("forest-litio"), "ece-15")                # doctest: +SKIP
+    >>> eco.met, eco.summary()["eco"]["time_ratio"] <= 1.3                     # doctest: +SKIP
+    (True, True)
+    """
+    if not (np.isfinite(max_time_ratio) and max_time_ratio > 0):
+        raise InputError(f"max_time_ratio {max_time_ratio:g}: must be a positive number")
+    lo_bound, hi_bound = pace_bounds
+    if not 0 < lo_bound <= 1.0 <= hi_bound:
+        raise InputError(f"pace bounds {pace_bounds}: must hold 1.0")
+    w = weights or CostWeights(q1=ECO_Q1)
+    common = {"initial_soc": initial_soc, "grade_pct": grade_pct, **readings}
+    j0 = j0 or optimize_trip(params, cycle, "J0", **common)
+    passes: list = []
+    feasible: dict[float, tuple[TripOptimum, float]] = {}   # share -> (pass, time ratio)
+    pace_limit = None
+    binding: dict[float, bool] = {}
+
+    def run(share: float):
+        nonlocal pace_limit
+        share = float(round(share, 6))
+        if share in feasible:
+            return feasible[share][1]
+        if pace_limit is not None and share >= pace_limit:
+            return None
+        try:
+            opt = optimize_trip(params, cycle, "losses", weights=w, min_distance_fraction=share, **common)
+        except FitFailed as exc:
+            passes.append((share, None, None, str(exc).rsplit("(", 1)[-1].rstrip(")")))
+            pace_limit = share if pace_limit is None else min(pace_limit, share)
+            return None
+        ratio = (opt.autonomy_km / j0.autonomy_km) * (j0.mean_speed_mps / opt.mean_speed_mps)
+        passes.append((share, opt.autonomy_km, ratio, opt.status))
+        binding[share] = opt.extra["covered_share"] <= share + BINDING_MARGIN
+        feasible[share] = (opt, ratio)
+        return ratio
+
+    budget = float(max_time_ratio)
+    slow = fast = None     # (share, ratio): the fastest share over the budget, the slowest within it
+    cap = hi_bound         # the shares IPOPT could not drive start here
+    p, r = 1.0, run(1.0)
+    for _ in range(3 * max_passes):   # a cached share adds no pass: bound the loop itself too
+        if len(passes) >= max_passes:
+            break
+        if r is None:
+            cap = min(cap, p)
+        elif r <= budget:
+            fast = (p, r) if fast is None or p < fast[0] else fast
+        else:
+            slow = (p, r) if slow is None or p > slow[0] else slow
+        if fast is not None and slow is not None:
+            width = fast[0] - slow[0]
+            if width <= tol:
+                break
+            # secant on the ratio, kept a tenth of the bracket inside it so the bracket shrinks
+            p = slow[0] + width * (slow[1] - budget) / (slow[1] - fast[1])
+            p = min(max(p, slow[0] + 0.1 * width), fast[0] - 0.1 * width)
+        elif fast is not None:
+            if fast[0] <= lo_bound + 1e-9 or not binding[fast[0]]:
+                break   # a slower share changes nothing once the pass covers more than it asks
+            # the share at which the ratio would reach the budget if the autonomy stayed put; the
+            # autonomy rises as the pace falls, so the ratio there is over the budget: a bracket
+            p = max(min(fast[0] * fast[1] / budget, fast[0] - tol), lo_bound)
+        elif slow is not None:
+            if slow[0] >= cap - tol:
+                break
+            p = slow[0] * slow[1] / budget * (1 + tol)
+            if p >= cap:
+                p = 0.5 * (slow[0] + cap)
+        else:                   # not even the rider's pace could be driven: try slower
+            p = 0.5 * (p + lo_bound)
+            if p <= lo_bound + tol:
+                break
+        r = run(p)
+    within = [(share, opt) for share, (opt, ratio) in feasible.items() if ratio <= budget]
+    best = max(within, key=lambda item: item[1].autonomy_km)[1] if within else None
+    return EcoTrip(best, j0, budget, passes, pace_limit)
+
+
+def _step_function(model: PredictionModel) -> ca.Function:
+    """``F(x[3], T, grade_pct, dt_s) -> x_next[3]``: one RK4 step with the step length an input
+    (a decision variable under a free final time)."""
+    x = ca.SX.sym("x", 3)
+    t = ca.SX.sym("T")
+    g = ca.SX.sym("grade_pct")
+    dt = ca.SX.sym("dt_s")
+    nxt = model.step(x[0], x[1], x[2], t, g, dt)
+    return ca.Function("step", [x, t, g, dt], [ca.vertcat(*nxt)])
+
+
+def low_speed_factor(speed_rpm, knee_rpm: float):
+    """Share of the paraboloid's margin above the floor kept at ``speed_rpm``: ``n / sqrt(n^2 + n_k^2)``
+    (0 at standstill, 0.71 at the knee, 0.95 at three knees; NumPy or CasADi).
+
+    >>> round(float(low_speed_factor(30.0, 30.0)), 3), float(low_speed_factor(0.0, 30.0))
+    (0.707, 0.0)
+    """
+    sqrt = ca.sqrt if isinstance(speed_rpm, (ca.SX, ca.MX, ca.DM)) else np.sqrt
+    n = speed_rpm if not isinstance(speed_rpm, (int, float)) else float(speed_rpm)
+    return n / sqrt(n * n + knee_rpm * knee_rpm)
+
+
+class _LowSpeedModel(PredictionModel):
+    """The prediction model with the motor map falling to its floor at standstill (``low_speed_knee_rpm``)."""
+
+    def __init__(self, params: ParameterSet, knee_rpm: float) -> None:
+        super().__init__(params, form="shipped")
+        self.knee_rpm = float(knee_rpm)
+
+    def efficiency_pct(self, speed_mps, torque_nm):
+        from ecobench.models.efficiency import RAD_S_PER_RPM
+
+        eta = super().efficiency_pct(speed_mps, torque_nm)
+        speed_rpm = ca.fabs(speed_mps) / self.veh.wheel_radius_m / RAD_S_PER_RPM
+        floor = self.eff.floor_pct
+        return floor + (eta - floor) * low_speed_factor(speed_rpm, self.knee_rpm)
+
+
+class _LowSpeedPlant(Plant):
+    """The plant with the same low-speed map; it steps through its methods (not the compiled loop)."""
+
+    def __init__(self, params: ParameterSet, knee_rpm: float, **kwargs) -> None:
+        self.knee_rpm = float(knee_rpm)
+        super().__init__(params, **kwargs)
+
+    def _efficiency(self, speed_rpm: float, torque: float) -> float:
+        eta = super()._efficiency(speed_rpm, torque)
+        floor = 0.01 * self._eff[5]
+        return floor + (eta - floor) * float(low_speed_factor(abs(speed_rpm), self.knee_rpm))
+
+    def _chain(self, torque: float, v: float, grade: float, soc: float):
+        # overriding the chain is what sends the plant through its methods, so _efficiency is read
+        return super()._chain(torque, v, grade, soc)
 
 
 def _energy_scale_ws(model: PredictionModel) -> float:
@@ -236,8 +541,14 @@ def _energy_scale_ws(model: PredictionModel) -> float:
     return max(float(model.battery_power_w(v, torque)), 1.0) / ECONOMY_WEIGHT
 
 
-def model_eta(params: ParameterSet, speed_mps: float, torque_nm: float) -> float:
-    """Clipped paraboloid efficiency (percent) at a wheel operating point."""
+def model_eta(params: ParameterSet, speed_mps: float, torque_nm: float, low_speed_knee_rpm: float = 0.0) -> float:
+    """Clipped paraboloid efficiency (percent) at a wheel operating point (with the low-speed map
+    of :func:`optimize_trip` when ``low_speed_knee_rpm`` > 0)."""
     from ecobench.models.efficiency import efficiency_pct, wheel_speed_to_rpm
 
-    return float(efficiency_pct(wheel_speed_to_rpm(speed_mps, params.vehicle.wheel_radius_m), torque_nm, params.efficiency))
+    speed_rpm = wheel_speed_to_rpm(speed_mps, params.vehicle.wheel_radius_m)
+    eta = float(efficiency_pct(speed_rpm, torque_nm, params.efficiency))
+    if low_speed_knee_rpm > 0:
+        floor = float(params.efficiency.floor_pct)
+        eta = floor + (eta - floor) * float(low_speed_factor(abs(speed_rpm), low_speed_knee_rpm))
+    return eta

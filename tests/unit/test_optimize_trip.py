@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from ecobench.errors import InputError
 from ecobench.params import load_preset
-from ecobench.sim.optimize import CostWeights, optimize_trip
+
+from ecobench.sim.optimize import ECO_Q1, FREE_STEP_BOUNDS_S, PACE_TOL, CostWeights, eco_trip, optimize_trip
+from ecobench.sim.plant import Plant
 from ecobench.steps.optimize_trip import DEFAULT_Q1
 
 
@@ -14,7 +17,6 @@ from ecobench.steps.optimize_trip import DEFAULT_Q1
 def results():
     params = load_preset("forest-litio")
     out = {cost: optimize_trip(params, "ece-15", cost) for cost in ("J0", "J1", "J3")}
-    out["losses"] = optimize_trip(params, "ece-15", "losses", weights=CostWeights(q1=DEFAULT_Q1["losses"]))
     return out
 
 
@@ -43,15 +45,91 @@ def test_unknown_cost_is_refused():
         optimize_trip(load_preset("forest-litio"), "ece-15", "J9")
 
 
-def test_losses_cost_buys_autonomy_at_a_modest_travel_time(results):
-    """The eco trip (docs/method.md §9): +10 % autonomy over pure tracking within 1.3x its travel time
-    and at least 95 % of its pace (measured on ece-15: +11.1 % at 1.17x)."""
-    j0, eco = results["J0"].summary(), results["losses"].summary()
-    assert eco["solver"]["status"] == "Solve_Succeeded"
-    assert eco["autonomy_km"] >= 1.10 * j0["autonomy_km"]
-    assert eco["travel_time_h"] <= 1.3 * j0["travel_time_h"]
-    assert eco["mean_speed_mps"] >= 0.95 * j0["mean_speed_mps"] * (1 - 5e-3)   # the plant replay, not the plan
-    assert eco["thesis"]["autonomy_km"] is None   # not a Table 4.6 cost
+@pytest.fixture(scope="module")
+def eco(results):
+    return eco_trip(load_preset("forest-litio"), "ece-15", j0=results["J0"])
+
+
+def test_eco_trip_meets_the_budget_at_the_slowest_pace_it_allows(eco, results):
+    """The eco trip (docs/method.md §9): the most autonomy within 1.3x J0's travel time. The travel
+    time is recomputed here from the two plant replays (time to drive the whole autonomy: autonomy
+    / mean speed), not read from the search; the budget binds, so a slower pace breaks it."""
+    assert eco.met and eco.best.status == "Solve_Succeeded"
+    j0, best = results["J0"], eco.best
+    time_ratio = (best.autonomy_km / (best.distance_m / best.trace["time_s"].iloc[-1])) / \
+        (j0.autonomy_km / (j0.distance_m / j0.trace["time_s"].iloc[-1]))
+    assert time_ratio <= 1.3
+    assert time_ratio == pytest.approx(eco.summary()["eco"]["time_ratio"], rel=1e-9)
+    assert best.autonomy_km >= 1.10 * j0.autonomy_km
+    share = eco.summary()["eco"]["pace_share"]
+    # the plant's pace follows the share asked (the constraint binds), to the replay's 1 %
+    assert best.distance_m / j0.distance_m == pytest.approx(share, abs=0.01)
+    slower = optimize_trip(load_preset("forest-litio"), "ece-15", "losses", weights=CostWeights(q1=ECO_Q1),
+                           min_distance_fraction=share - 2 * PACE_TOL)
+    assert slower.autonomy_km > best.autonomy_km
+    assert eco.ratios(slower)[1] > 1.3
+    assert eco.summary()["thesis"]["autonomy_km"] is None   # not a Table 4.6 cost
+
+
+def test_eco_trip_reports_an_unmet_budget(results):
+    """No pace share keeps ece-15 within 0.3x J0's travel time (that would take 3x the pace)."""
+    eco = eco_trip(load_preset("forest-litio"), "ece-15", max_time_ratio=0.3, j0=results["J0"])
+    assert not eco.met and eco.best is None
+    summary = eco.summary()["eco"]
+    assert summary["lowest_time_ratio"] > 0.3 and summary["met"] is False
+    assert all(p["time_ratio"] is None or p["time_ratio"] > 0.3 for p in summary["passes"])
+
+
+def test_cli_exits_1_with_one_line_when_the_budget_cannot_be_met(tmp_path):
+    from typer.testing import CliRunner
+
+    from ecobench.cli.app import app
+
+    trace = tmp_path / "trace.csv"
+    out = CliRunner().invoke(app, ["optimize-trip", "--cost", "losses", "--cycle", "ece-15", "--max-time-ratio", "0.3",
+                                   "--trace-out", str(trace)])
+    assert out.exit_code == 1, out.output
+    lines = [line for line in out.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and "time_ratio" in lines[0] and "--max-time-ratio" in lines[0], out.stderr
+    assert not trace.exists()   # nothing written for a budget not met
+    assert "Traceback" not in out.output
+
+
+def test_regeneration_credit_is_booked_against_the_energy(results):
+    """J0's cost has no energy term, so the credit moves only the bookkeeping: with none, the pack's
+    regenerated energy is added back to the energy drawn."""
+    none = optimize_trip(load_preset("forest-litio"), "ece-15", "J0", regen_credit=0.0)
+    full = results["J0"]
+    assert none.regen_battery_ws == pytest.approx(full.regen_battery_ws, rel=1e-9) and full.regen_battery_ws > 0
+    assert none.xi_ws_per_m == pytest.approx((full.energy_ws + full.regen_battery_ws) / full.distance_m, rel=1e-9)
+    assert none.autonomy_km < full.autonomy_km
+    with pytest.raises(InputError, match="regen_credit"):
+        optimize_trip(load_preset("forest-litio"), "ece-15", "J0", regen_credit=1.5)
+
+
+def test_low_speed_map_falls_to_the_floor_at_standstill():
+    from ecobench.sim.optimize import _LowSpeedPlant
+
+    params = load_preset("forest-litio")
+    plant = _LowSpeedPlant(params, 30.0, initial_soc=1.0)
+    floor = params.efficiency.floor_pct / 100
+    assert plant._efficiency(0.0, 60.0) == pytest.approx(floor)
+    base = Plant(params, initial_soc=1.0)._efficiency(30.0, 60.0)
+    assert plant._efficiency(30.0, 60.0) == pytest.approx(floor + (base - floor) / np.sqrt(2))
+    # the replay reads it (the plant steps through its methods): the same J0 costs more energy
+    slow_map = optimize_trip(params, "ece-15", "J0", low_speed_knee_rpm=30.0)
+    assert slow_map.extra["reading"]["low_speed_knee_rpm"] == 30.0
+    assert slow_map.xi_ws_per_m > optimize_trip(params, "ece-15", "J0").xi_ws_per_m * 1.02
+
+
+def test_free_final_time_covers_the_reference_distance(results):
+    free = optimize_trip(load_preset("forest-litio"), "ece-15", "J1", final_time="free")
+    step_s = free.extra["reading"]["step_s"]
+    assert FREE_STEP_BOUNDS_S[0] <= step_s <= FREE_STEP_BOUNDS_S[1]
+    assert free.distance_m >= 0.99 * results["J0"].distance_m
+    assert free.trace["time_s"].iloc[-1] == pytest.approx(step_s * (len(free.trace)), rel=1e-6)
+    with pytest.raises(InputError, match="losses cost keeps the cycle's time"):
+        optimize_trip(load_preset("forest-litio"), "ece-15", "losses", final_time="free")
 
 
 def test_optimize_step_defaults_the_losses_weight():
@@ -61,3 +139,6 @@ def test_optimize_step_defaults_the_losses_weight():
         run(OptimizeInputs(cost="J9"))
     with pytest.raises(InputError, match="`q1` -1"):
         run(OptimizeInputs(cost="losses", q1=-1.0))
+    with pytest.raises(InputError, match="`max_time_ratio` -1"):
+        run(OptimizeInputs(cost="losses", max_time_ratio=-1.0))
+    assert DEFAULT_Q1["losses"] == ECO_Q1
