@@ -24,6 +24,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 from ecobench.data.cycles import cycle_names
@@ -34,7 +35,7 @@ from ecobench.sim.optimize import (DEFAULT_MIN_DISTANCE_FRACTION, THESIS_COSTS, 
 from ecobench.steps.optimize_trip import DEFAULT_Q1
 
 
-def table(params, cycles, costs, paces) -> None:
+def table(params, cycles, costs, paces, q1: float | None = None) -> None:
     print("| cycle | cost | pace share | autonomy km | vs J0 | travel time / J0's | pace / J0's |")
     print("|---|---|---|---|---|---|---|")
     for cycle in cycles:
@@ -45,7 +46,7 @@ def table(params, cycles, costs, paces) -> None:
             shares = paces if cost == "losses" else [None]
             for share in shares:
                 extra = {} if share is None else {"min_distance_fraction": share}
-                weights = CostWeights(q1=DEFAULT_Q1.get(cost, 1.0))
+                weights = CostWeights(q1=q1 if q1 is not None and cost == "losses" else DEFAULT_Q1.get(cost, 1.0))
                 s = optimize_trip(params, cycle, cost, weights=weights, **extra).summary()
                 pace = s["autonomy_km"] / s["travel_time_h"]
                 print(f"| {cycle} | {cost} | {'' if share is None else f'{share:g}'} | {s['autonomy_km']:.2f} | "
@@ -59,7 +60,11 @@ def eco(params, cycles, budget: float, q1: float | None) -> None:
     for cycle in cycles:
         start = time.perf_counter()
         weights = None if q1 is None else CostWeights(q1=q1)
-        res = eco_trip(params, cycle, max_time_ratio=budget, weights=weights)
+        def progress(share, opt, ratio, t0=start, cycle=cycle):
+            done = "not driven" if opt is None else f"{opt.autonomy_km:.1f} km, ratio {ratio:.3f}, {opt.iterations} it"
+            print(f"{cycle}: share {share:.4f}: {done} ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+
+        res = eco_trip(params, cycle, max_time_ratio=budget, weights=weights, on_pass=progress)
         wall = time.perf_counter() - start
         e = res.summary()["eco"]
         if not res.met:
@@ -77,23 +82,28 @@ READINGS = [("fixed time, full regen credit (ecobench)", {}),
             ("regen credit 0", {"regen_credit": 0.0})]
 
 
-def readings(params, cycles, knees) -> None:
+def readings(params, cycles, knees, only: list[str] | None = None) -> None:
     rows = READINGS + [(f"low-speed map, knee {k:g} rpm", {"low_speed_knee_rpm": k}) for k in knees]
+    if only:
+        rows = [row for row in rows if any(word in row[0] for word in only)]
     print("| cycle | reading | J0 km | J1 | J2 | J3 | J4 | ordering (best first) |")
     print("|---|---|---|---|---|---|---|---|")
     for cycle in cycles:
         for label, kw in rows:
-            km = {}
+            km, hours, steps = {}, {}, {}
             for cost in THESIS_COSTS:
                 try:
-                    km[cost] = optimize_trip(params, cycle, cost, **kw).autonomy_km
+                    s = optimize_trip(params, cycle, cost, **kw).summary()
+                    km[cost], hours[cost], steps[cost] = s["autonomy_km"], s["travel_time_h"], s["reading"]["step_s"]
                 except FitFailed as exc:
-                    km[cost] = float("nan")
+                    km[cost] = hours[cost] = steps[cost] = float("nan")
                     print(f"<!-- {cycle} {label} {cost}: {exc} -->", flush=True)
             j0 = km["J0"]
-            cells = " | ".join(f"{km[c]:.1f} ({100 * (km[c] / j0 - 1):+.1f} %)" for c in THESIS_COSTS[1:])
+            step = "" if kw.get("final_time") != "free" else ", h " + "/".join(f"{steps[c]:.1f}" for c in THESIS_COSTS) + " s"
+            cells = " | ".join(f"{km[c]:.1f} ({100 * (km[c] / j0 - 1):+.1f} %, t {hours[c] / hours['J0']:.2f}x)"
+                               for c in THESIS_COSTS[1:])
             order = " > ".join(sorted((c for c in km if km[c] == km[c]), key=lambda c: -km[c]))
-            print(f"| {cycle} | {label} | {j0:.1f} | {cells} | {order} |", flush=True)
+            print(f"| {cycle} | {label}{step} | {j0:.1f} ({hours['J0']:.1f} h) | {cells} | {order} |", flush=True)
 
 
 def main() -> None:
@@ -103,18 +113,19 @@ def main() -> None:
     parser.add_argument("--costs", default="J1,J2,J3,J4,losses")
     parser.add_argument("--pace", default=str(DEFAULT_MIN_DISTANCE_FRACTION), help="table: comma-separated shares")
     parser.add_argument("--max-time-ratio", type=float, default=1.3, help="eco: the travel-time budget over J0's")
-    parser.add_argument("--q1", type=float, default=None, help="eco: energy weight (default: the search's)")
+    parser.add_argument("--q1", type=float, default=None, help="losses: energy weight (default: the search's)")
     parser.add_argument("--knees", default="30,60", help="readings: low-speed map knees (rpm)")
+    parser.add_argument("--only", default="", help="readings: run only the readings whose label holds one of these words")
     parser.add_argument("--preset", default="forest-litio")
     args = parser.parse_args()
     params = load_preset(args.preset)
     cycles = cycle_names() if args.cycles == "all" else args.cycles.split(",")
     if args.mode == "table":
-        table(params, cycles, args.costs.split(","), [float(s) for s in args.pace.split(",")])
+        table(params, cycles, args.costs.split(","), [float(s) for s in args.pace.split(",")], args.q1)
     elif args.mode == "eco":
         eco(params, cycles, args.max_time_ratio, args.q1)
     else:
-        readings(params, cycles, [float(k) for k in args.knees.split(",") if k])
+        readings(params, cycles, [float(k) for k in args.knees.split(",") if k], [w for w in args.only.split(",") if w])
 
 
 if __name__ == "__main__":

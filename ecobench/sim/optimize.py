@@ -62,6 +62,9 @@ FREE_STEP_BOUNDS_S = (0.5, 2.0)
 PACE_BOUNDS = (0.5, 1.6)
 PACE_TOL = 0.01
 MAX_PACE_PASSES = 8
+#: after the budget's share: how far, and how many times, the search steps up while autonomy grows
+UP_STEP = 0.1
+UP_PROBES = 3
 #: a pass covering more than its pace share plus this is not held by the pace constraint
 BINDING_MARGIN = 0.005
 #: the energy weight of the eco trip's search: large enough that the pace share, not the weight,
@@ -180,7 +183,7 @@ def optimize_trip(
         (the pace share; above 1 the pass drives faster than the reference).
     final_time
         ``"fixed"``: the pass lasts the cycle's duration, the distance is free. ``"free"``: the
-        pass must cover the reference's distance, its duration is free within
+        pass covers exactly the reference's distance, its duration is free within
         :data:`FREE_STEP_BOUNDS_S` x the cycle's, the reference followed step by step (its clock
         stretched) and the cost integrated over the pass's own time (docs/method.md §9).
     regen_credit
@@ -248,7 +251,8 @@ def optimize_trip(
     opti.subject_to(x[2, n] <= plant_probe.usable_energy_ws)
     if free:
         opti.subject_to(opti.bounded(FREE_STEP_BOUNDS_S[0], h, FREE_STEP_BOUNDS_S[1]))
-        opti.subject_to(x[0, n] >= ref_distance_m)
+        # exactly the reference's distance: with ">=" J0 would be indifferent to any h >= 1
+        opti.subject_to(x[0, n] == ref_distance_m)
     if cost == "losses":
         # the eco trip keeps a pace: at least this share of the reference's distance in the cycle's
         # time (without it a large Q1 buys range by crawling)
@@ -284,7 +288,11 @@ def optimize_trip(
     opti.solver("ipopt", {"print_time": False, "error_on_fail": False},
                 {"print_level": 0, "max_iter": max_iter, "tol": 1e-6, "sb": "yes", "mu_strategy": "adaptive"})
     start = time.perf_counter()
-    sol = opti.solve()
+    try:
+        sol = opti.solve()
+    except RuntimeError as exc:   # CasADi raises on some failures even with error_on_fail off
+        status = str(opti.stats().get("return_status", "")) or str(exc).splitlines()[-1]
+        raise FitFailed(f"optimize-trip {cost} on {cycle}: IPOPT did not converge ({status})") from None
     elapsed = time.perf_counter() - start
     stats = opti.stats()
     status = str(stats.get("return_status", ""))
@@ -373,18 +381,22 @@ def eco_trip(
     pace_bounds: tuple[float, float] = PACE_BOUNDS,
     tol: float = PACE_TOL,
     max_passes: int = MAX_PACE_PASSES,
+    on_pass=None,
     **readings,
 ) -> EcoTrip:
     """The ``losses`` pass with the most autonomy whose travel time is at most ``max_time_ratio`` x J0's.
 
     The travel time of Table 4.6 is the time to drive the whole autonomy, so its ratio to J0's is
-    the autonomy ratio over the pace ratio: a lower pace share buys autonomy and costs time, and
-    the best pass within the budget is the one at the lowest pace share the budget allows. The
-    search over the pace share (the share of the reference's distance covered in the cycle's
-    time, above 1 where the profile lets the pass drive faster than the reference) starts at the
-    rider's pace (1.0), steps to ``p r / B`` (the share at which the ratio would be ``B`` if the
-    autonomy did not move), then closes the bracket by regula falsi (Illinois) to ``tol``; every
-    point is one IPOPT pass. A share IPOPT cannot drive (the profile's top speed and torque) caps
+    the autonomy ratio over the pace ratio, and it falls as the pace share rises: the budget is met
+    from one share up. The search over the pace share (the share of the reference's distance
+    covered in the cycle's time, above 1 where the profile lets the pass drive faster than the
+    reference) starts at the rider's pace (1.0), steps to ``p r / B`` (the share at which the ratio
+    would be ``B`` if the autonomy did not move), then closes the bracket by a safeguarded secant
+    to ``tol``. A lower share usually buys autonomy, but not always (on NYCC a faster pass sits
+    nearer the motor's centre speed), so it then steps the share up by :data:`UP_STEP` while the
+    autonomy grows (at most :data:`UP_PROBES` passes). Every point is one IPOPT pass
+    (``on_pass(share, pass or None, time ratio)`` is called after each). A share IPOPT cannot
+    drive (the profile's top speed and torque) caps
     the bracket. ``best`` is None when no pass within ``pace_bounds`` meets the budget.
 
     Raises
@@ -425,10 +437,14 @@ def eco_trip(
             opt = optimize_trip(params, cycle, "losses", weights=w, min_distance_fraction=share, **common)
         except FitFailed as exc:
             passes.append((share, None, None, str(exc).rsplit("(", 1)[-1].rstrip(")")))
+            if on_pass is not None:
+                on_pass(share, None, None)
             pace_limit = share if pace_limit is None else min(pace_limit, share)
             return None
         ratio = (opt.autonomy_km / j0.autonomy_km) * (j0.mean_speed_mps / opt.mean_speed_mps)
         passes.append((share, opt.autonomy_km, ratio, opt.status))
+        if on_pass is not None:
+            on_pass(share, opt, ratio)
         binding[share] = opt.extra["covered_share"] <= share + BINDING_MARGIN
         feasible[share] = (opt, ratio)
         return ratio
@@ -470,8 +486,21 @@ def eco_trip(
             if p <= lo_bound + tol:
                 break
         r = run(p)
-    within = [(share, opt) for share, (opt, ratio) in feasible.items() if ratio <= budget]
-    best = max(within, key=lambda item: item[1].autonomy_km)[1] if within else None
+    def best_within():
+        within = [(share, opt) for share, (opt, ratio) in feasible.items() if ratio <= budget]
+        return max(within, key=lambda item: item[1].autonomy_km) if within else (None, None)
+
+    # the autonomy need not fall as the pace rises (on NYCC a faster pass sits nearer the motor's
+    # centre speed): every faster share is within the budget too, so climb while autonomy grows
+    share, best = best_within()
+    for _ in range(UP_PROBES):
+        if best is None or share + UP_STEP >= cap - 1e-9:
+            break
+        r = run(share + UP_STEP)
+        new_share, new_best = best_within()
+        if r is None or new_best is best:
+            break
+        share, best = new_share, new_best
     return EcoTrip(best, j0, budget, passes, pace_limit)
 
 

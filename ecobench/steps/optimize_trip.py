@@ -100,7 +100,7 @@ def _eco(inputs: OptimizeInputs, pset, weights, context: StepContext, eco_trip) 
         where = (f"the shortest was {lowest:.3f}x at pace share {e['lowest_time_ratio_pace_share']:g}"
                  if lowest is not None else "no pace share could be driven")
         if e["pace_limit"] is not None:
-            where += f" (the profile allows no share from {e['pace_limit']:g})"
+            where += f" (IPOPT converged at no share from {e['pace_limit']:g})"
         check = at_most("time_ratio", float("inf") if lowest is None else lowest, budget,
                         f"no eco pass on {inputs.cycle} keeps the travel time within {budget:g}x J0's: {where}; "
                         f"try a larger --max-time-ratio or a lower --q1", THRESHOLD)

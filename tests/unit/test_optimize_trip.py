@@ -50,10 +50,11 @@ def eco(results):
     return eco_trip(load_preset("forest-litio"), "ece-15", j0=results["J0"])
 
 
-def test_eco_trip_meets_the_budget_at_the_slowest_pace_it_allows(eco, results):
+def test_eco_trip_meets_the_budget_and_the_budget_binds(eco, results):
     """The eco trip (docs/method.md §9): the most autonomy within 1.3x J0's travel time. The travel
     time is recomputed here from the two plant replays (time to drive the whole autonomy: autonomy
-    / mean speed), not read from the search; the budget binds, so a slower pace breaks it."""
+    / mean speed), not read from the search; the budget binds: a pass slower than the slowest
+    share found within it breaks it."""
     assert eco.met and eco.best.status == "Solve_Succeeded"
     j0, best = results["J0"], eco.best
     time_ratio = (best.autonomy_km / (best.distance_m / best.trace["time_s"].iloc[-1])) / \
@@ -64,9 +65,11 @@ def test_eco_trip_meets_the_budget_at_the_slowest_pace_it_allows(eco, results):
     share = eco.summary()["eco"]["pace_share"]
     # the plant's pace follows the share asked (the constraint binds), to the replay's 1 %
     assert best.distance_m / j0.distance_m == pytest.approx(share, abs=0.01)
+    within = [p for p in eco.passes if p[2] is not None and p[2] <= 1.3]
+    assert best.autonomy_km == max(p[1] for p in within)
+    boundary = min(p[0] for p in within)
     slower = optimize_trip(load_preset("forest-litio"), "ece-15", "losses", weights=CostWeights(q1=ECO_Q1),
-                           min_distance_fraction=share - 2 * PACE_TOL)
-    assert slower.autonomy_km > best.autonomy_km
+                           min_distance_fraction=boundary - 2 * PACE_TOL)
     assert eco.ratios(slower)[1] > 1.3
     assert eco.summary()["thesis"]["autonomy_km"] is None   # not a Table 4.6 cost
 
