@@ -65,6 +65,9 @@ MAX_PACE_PASSES = 8
 #: after the budget's share: how far, and how many times, the search steps up while autonomy grows
 UP_STEP = 0.1
 UP_PROBES = 3
+#: IPOPT's iteration limit for a search pass: the passes measured took 150-1800 iterations; one that
+#: does not converge by then counts as a share the profile cannot be driven at
+SEARCH_MAX_ITER = 2000
 #: a pass covering more than its pace share plus this is not held by the pace constraint
 BINDING_MARGIN = 0.005
 #: the energy weight of the eco trip's search: large enough that the pace share, not the weight,
@@ -354,7 +357,8 @@ class EcoTrip:
 
     def summary(self) -> dict:
         j0 = self.j0.summary()
-        lowest = min(self.passes, key=lambda p: p[2]) if self.passes else None
+        driven = [p for p in self.passes if p[2] is not None]
+        lowest = min(driven, key=lambda p: p[2]) if driven else None
         eco = {"max_time_ratio": self.max_time_ratio, "met": self.met,
                "j0_autonomy_km": j0["autonomy_km"], "j0_travel_time_h": j0["travel_time_h"],
                "pace_limit": self.pace_limit,
@@ -434,7 +438,8 @@ def eco_trip(
         if pace_limit is not None and share >= pace_limit:
             return None
         try:
-            opt = optimize_trip(params, cycle, "losses", weights=w, min_distance_fraction=share, **common)
+            opt = optimize_trip(params, cycle, "losses", weights=w, min_distance_fraction=share,
+                                max_iter=SEARCH_MAX_ITER, **common)
         except FitFailed as exc:
             passes.append((share, None, None, str(exc).rsplit("(", 1)[-1].rstrip(")")))
             if on_pass is not None:

@@ -8,7 +8,8 @@ import pytest
 from ecobench.errors import InputError
 from ecobench.params import load_preset
 
-from ecobench.sim.optimize import ECO_Q1, FREE_STEP_BOUNDS_S, PACE_TOL, CostWeights, eco_trip, optimize_trip
+from ecobench.sim.optimize import (ECO_Q1, FREE_STEP_BOUNDS_S, PACE_TOL, CostWeights, EcoTrip, eco_trip,
+                                   optimize_trip)
 from ecobench.sim.plant import Plant
 from ecobench.steps.optimize_trip import DEFAULT_Q1
 
@@ -81,6 +82,9 @@ def test_eco_trip_reports_an_unmet_budget(results):
     summary = eco.summary()["eco"]
     assert summary["lowest_time_ratio"] > 0.3 and summary["met"] is False
     assert all(p["time_ratio"] is None or p["time_ratio"] > 0.3 for p in summary["passes"])
+    # a share IPOPT could not drive is listed, caps the search and is left out of the lowest ratio
+    failed = EcoTrip(None, results["J0"], 1.3, [(1.0, None, None, "Maximum_Iterations_Exceeded")], 1.0).summary()["eco"]
+    assert failed["met"] is False and failed["lowest_time_ratio"] is None and failed["pace_limit"] == 1.0
 
 
 def test_cli_exits_1_with_one_line_when_the_budget_cannot_be_met(tmp_path):
