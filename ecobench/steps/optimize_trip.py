@@ -103,7 +103,7 @@ def _eco(inputs: OptimizeInputs, pset, weights, context: StepContext, eco_trip) 
             where += f" (IPOPT converged at no share from {e['pace_limit']:g})"
         check = at_most("time_ratio", float("inf") if lowest is None else lowest, budget,
                         f"no eco pass on {inputs.cycle} keeps the travel time within {budget:g}x J0's: {where}; "
-                        f"try a larger --max-time-ratio or a lower --q1", THRESHOLD)
+                        f"try a larger `max_time_ratio` or a lower `q1`", THRESHOLD)
         return StepOutcome(COMMAND, eco, summary, [check])
     checks = [_solved_check(summary),
               at_most("time_ratio", e["time_ratio"], budget,
