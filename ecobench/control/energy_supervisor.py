@@ -142,6 +142,8 @@ class EnergySupervisor:
         self.remaining_energy_ws, self.soc_min = remaining_energy_ws, soc_min
         self.ts = settings.sample_time_s
         self.required_m = settings.required_m
+        # what the loop plans for: the required distance and the reserve (docs/method.md §8 "Reserve")
+        self.target_m = settings.required_m * (1.0 + controller.energy_loop_reserve_pct / 100.0)
         self.profile = settings.profile
         self.window_profiles: list[str] = []
         self.curve = None
@@ -165,7 +167,7 @@ class EnergySupervisor:
         # time, distance, energy drawn, SoC and battery losses at the previous control step
         self._last_step = (0.0, 0.0, 0.0, settings.initial_soc, 0.0)
         self.forecast = self._forecast(self.profile, required=True)
-        self.curve = self.forecast.curve_ahead(0.0, self.required_m, profile=self.profile,
+        self.curve = self.forecast.curve_ahead(0.0, self.target_m, profile=self.profile,
                                                soc=self._soc_ahead(settings.initial_soc))
         self.loop = EnergyLoop(self.curve, period_s=controller.energy_loop_period_s, gain=controller.energy_loop_gain,
                                beta2_min=controller.beta2_min, beta2_max=controller.beta2_max,
@@ -213,7 +215,7 @@ class EnergySupervisor:
             self._outer_update(s)
             # the loop sees the trip in the account's Ws: drawn since the start, and left down to soc_min
             self.loop.make_step(s.time_s, s.energy_drawn_ws * self.account.factor(self.settings.initial_soc, s.soc),
-                                s.distance_m, self.remaining_ws(s.soc), max(self.required_m - s.distance_m, 0.0))
+                                s.distance_m, self.remaining_ws(s.soc), max(self.target_m - s.distance_m, 0.0))
             self.next_update_s = self.loop.next_update_s  # the loop refines its period near the end
         return self.loop.beta2
 
@@ -270,7 +272,7 @@ class EnergySupervisor:
             self.factor = self._calibration()
             self.calibrations.append({"time_s": s.time_s, "profile": self.profile, "beta2": beta2_used,
                                       "xi_period_ws_per_m": xi_period, "factor": dict(self.factor)})
-        remaining_m = max(self.required_m - s.distance_m, 0.0)
+        remaining_m = max(self.target_m - s.distance_m, 0.0)
         self.curve = self.forecast.curve_ahead(s.time_s, remaining_m, self.factor, profile=self.profile,
                                                soc=self._soc_ahead(s.soc), temps_c=self._temps_ahead(self._temps_of(s)))
         self.loop.set_curve(self.curve)

@@ -354,7 +354,7 @@ class Controller(Section):
     beta2_min: NonNegative = 0.0
     beta2_max: NonNegative = 5.0
     energy_loop_period_s: Annotated[Positive, bounded(1.0, 1e6, "s", "the energy loop updates beta2 at this period")] = 1000.0
-    #: shortest update period near the end of a trip (the loop refines when fewer than three
+    #: shortest update period near the end of a trip (the loop refines when fewer than six
     #: periods of driving remain); equal to energy_loop_period_s to keep the thesis's fixed period
     energy_loop_min_period_s: Annotated[Positive, bounded(1.0, 1e6, "s", "the energy loop's shortest update period")] = 50.0
     #: extra tightening of the loop's target on over-spending (the thesis's asymmetric proportional
@@ -362,6 +362,9 @@ class Controller(Section):
     #: corrects the estimate by the measured/predicted energy, and the two together over-save
     #: (Table 4.10 beta2 = 0 cells +1.8 % vs +1.2 % mean surplus, docs/method.md)
     energy_loop_gain: NonNegative = 0.0
+    #: the loop plans for this much more than the required distance (%), so that the noise over the
+    #: last periods more often leaves energy than runs out (docs/method.md §8 "Reserve")
+    energy_loop_reserve_pct: Annotated[NonNegative, bounded(0.0, 10.0, "%", "the energy loop's planned reserve")] = 0.5
     #: disturbance amplitudes of a trial (docs/method.md §8: 15 % of T_max, 5 % of v_max), which the xi
     #: estimate also expects
     torque_noise_fraction: Annotated[Real, Field(ge=0.0, le=1.0)] = 0.15

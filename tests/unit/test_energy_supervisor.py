@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import pytest
 
 from ecobench.control.energy_account import EnergyAccount
 from ecobench.control.energy_loop import XiCurve
@@ -26,7 +27,7 @@ class State:
     temperatures_c: dict = field(default_factory=lambda: {"battery": 25.0, "inverter": 25.0})
 
 
-def _supervisor(required_m: float, xi_curve_ws_per_m: float) -> EnergySupervisor:
+def _supervisor(required_m: float, xi_curve_ws_per_m: float, controller: Controller | None = None) -> EnergySupervisor:
     beta2 = np.array([0.0, 1.0, 2.0, 5.0])
     curve = XiCurve(beta2, xi_curve_ws_per_m * np.array([1.0, 0.9, 0.85, 0.8]), profile="wltc-class-1",
                     speed_mps=np.array([10.0, 9.5, 9.0, 8.0]))
@@ -36,7 +37,7 @@ def _supervisor(required_m: float, xi_curve_ws_per_m: float) -> EnergySupervisor
     roads = ["urban"] * 1000
     return EnergySupervisor(settings, style=StyleEstimator(window_s=100.0, road="urban"), driven_road=roads,
                             segments=road_segments(roads, 1.0), curve_source=lambda profile, grid=None, required=False: curve,
-                            controller=Controller(), account=account,
+                            controller=controller or Controller(), account=account,
                             remaining_energy_ws=lambda: 50.0 * required_m, soc_min=0.0)
 
 
@@ -86,3 +87,16 @@ def test_style_windows_swap_a_road_curve_forecast_but_not_one_on_the_driven_cycl
     (docs/method.md §8), unless the forecast walks the driven cycle's own pieces (in phase)."""
     assert _style_swapping_trip(in_phase=False).profile == "manhattan:urban"
     assert _style_swapping_trip(in_phase=True).profile == "wltc-class-1"
+
+
+def test_the_loop_plans_for_the_reserve_beyond_the_required_distance():
+    """``energy_loop_reserve_pct``: the loop's required xi is the energy left over the required
+    distance and the reserve (docs/method.md §8 "Reserve")."""
+    first = {}
+    for reserve in (0.0, 2.0):
+        sup = _supervisor(required_m=10_000.0, xi_curve_ws_per_m=50.0,
+                          controller=Controller(energy_loop_reserve_pct=reserve))
+        sup.make_step(State(0.0, 0.0, 0.0, 0.5))
+        first[reserve] = sup.loop.history[0]["xi_required"]
+    assert first[0.0] == 50.0
+    assert first[2.0] == pytest.approx(50.0 / 1.02, rel=1e-12)
