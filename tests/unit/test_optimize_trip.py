@@ -87,19 +87,15 @@ def test_eco_trip_reports_an_unmet_budget(results):
     assert failed["met"] is False and failed["lowest_time_ratio"] is None and failed["pace_limit"] == 1.0
 
 
-def test_cli_exits_1_with_one_line_when_the_budget_cannot_be_met(tmp_path):
-    from typer.testing import CliRunner
-
-    from ecobench.cli.app import app
-
+def test_cli_exits_1_with_one_line_when_the_budget_cannot_be_met(tmp_path, cli):
     trace = tmp_path / "trace.csv"
-    out = CliRunner().invoke(app, ["optimize-trip", "--cost", "losses", "--cycle", "ece-15", "--max-time-ratio", "0.3",
-                                   "--trace-out", str(trace)])
-    assert out.exit_code == 1, out.output
-    lines = [line for line in out.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and "time_ratio" in lines[0] and "--max-time-ratio" in lines[0], out.stderr
+    code, stdout, stderr = cli("optimize-trip", "--cost", "losses", "--cycle", "ece-15", "--max-time-ratio", "0.3",
+                               "--trace-out", trace)
+    assert code == 1, stdout + stderr
+    lines = [line for line in stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and "time_ratio" in lines[0] and "--max-time-ratio" in lines[0], stderr
     assert not trace.exists()   # nothing written for a budget not met
-    assert "Traceback" not in out.output
+    assert "Traceback" not in stdout + stderr
 
 
 def test_regeneration_credit_is_booked_against_the_energy(results):
