@@ -227,6 +227,28 @@ class PackHeat:
                 adv(si, self.inverter_r_k_per_w, self.inverter_tau_s, inverter_loss_w), tb, ti)
 
 
+@dataclass(frozen=True)
+class InverterWeight:
+    """The inverter-hot corner's weight at an inverter temperature: ``(R(t) - f0) / (f1 - f0)``,
+    ``R`` the R_ds_on table read as :class:`ecobench.models.lookup.ScalarTable` (it refuses a
+    temperature beyond its range and margin), ``f0`` / ``f1`` its values at the base and hot
+    corners; 0 everywhere without a table (a constant R_ds_on).
+
+    >>> from ecobench.models.lookup import ScalarTable
+    >>> InverterWeight(ScalarTable({"x": [25.0, 125.0], "y": [0.010, 0.015]}), 0.010, 0.015)(75.0)
+    0.5
+    """
+
+    table: object | None
+    f0: float
+    f1: float
+
+    def __call__(self, t: float) -> float:
+        if self.table is None:
+            return 0.0
+        return (float(self.table(t)) - self.f0) / (self.f1 - self.f0)
+
+
 #: the weights of the first temperature corner alone
 NO_HEAT = (0, 0.0, 0.0)
 #: the rows of a table: power, speed, battery loss and inverter loss
@@ -273,6 +295,8 @@ def _mix_rows(x, xs: np.ndarray, xl: list[float], table: np.ndarray, w) -> np.nd
     if np.ndim(j) == 0:
         lo = at[:, j]
         value = lo if share == 0.0 else lo + share * (at[:, j + 1] - lo)
+        if np.ndim(wi):   # the battery held (no network), the inverter followed per beta2
+            return np.where(wi != 0.0, value + wi * (at[:, -1] - at[:, 0]), value)
         return value + wi * (at[:, -1] - at[:, 0]) if wi != 0.0 else value
     r = np.arange(j.size)
     lo = at[:, j, r]
@@ -342,6 +366,8 @@ class RoadForecast:
                         for _ in range(n)]
         self._mean_speed = None
         self._stacks = None
+        #: the C walk's packed tables (road_walk.PackedWalk); False where it does not serve
+        self._native = None
 
     # -- reading the tables --------------------------------------------------------------------
     def _row(self, t: XiSocTable) -> tuple[np.ndarray, list[float], np.ndarray]:
@@ -427,6 +453,10 @@ class RoadForecast:
         w = NO_HEAT
         chunks = self._chunks if follow else self.segments
         i, into = _locate(chunks, float(start_s) % self.period_s)
+        if hot and self._native is not False:   # the same walk in C (road_walk.py), when it is there
+            native = self._native_walk(i, into, float(soc), heat.start(temps_c), temps_c, factor, distance_m, energy_ws)
+            if native is not None:
+                return native
         d_end, e_end = distance_m * (1 - 1e-12), energy_ws * (1 - 1e-12)
         sub = None   # idx while some beta2 have finished (None: the whole grid)
         for _ in range(100_000_000):
@@ -480,6 +510,16 @@ class RoadForecast:
                 s = charge.soc_after(s, f * de)
             i, into = (i + 1) % len(chunks), 0.0
         raise InputError("road forecast: the walk did not end")   # pragma: no cover (speeds are > 0)
+
+    def _native_walk(self, i, into, soc, start, temps_c, factor, distance_m, energy_ws):
+        from ecobench.control import road_walk
+
+        if self._native is None:
+            self._native = (road_walk.PackedWalk(self, sorted(self.tables))
+                            if road_walk.library() is not None and road_walk.packable(self) else False)
+        if self._native is False:
+            return None
+        return road_walk.walk(self._native, i, into, soc, start[:2], temps_c, factor, distance_m, energy_ws)
 
     def _passes(self, soc, factor, follow, left_m, left_ws, sub) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Whole passes that fit in what is left (one at most while the SoC is followed), with the

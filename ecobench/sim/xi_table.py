@@ -207,6 +207,7 @@ def pack_heat(params: ParameterSet, temps_c: tuple[float, float], ambient_c: flo
     """The walk's :class:`ecobench.control.road_forecast.PackHeat` for tables made at
     :func:`heat_corners` of ``temps_c`` and ``span_c`` (``None`` when the parameter set has no
     thermal network)."""
+    from ecobench.control.road_forecast import InverterWeight
     from ecobench.models import lookup
     from ecobench.models.thermal import ThermalNetwork
 
@@ -217,9 +218,13 @@ def pack_heat(params: ParameterSet, temps_c: tuple[float, float], ambient_c: flo
     corners = heat_corners(temps_c, span_c, battery_table_top(params))
     base, hot_i = corners[0], corners[-1]
 
-    def weight(f, t0, t1):
+    def weight(t0, t1):
+        f = lambda t: lookup.rds_on_ohm(params.inverter, t)   # noqa: E731
         f0, f1 = float(f(t0)), float(f(t1))
-        return (lambda t: (float(f(t)) - f0) / (f1 - f0)) if abs(f1 - f0) > 1e-12 else (lambda t: 0.0)
+        table = getattr(params.inverter, "rds_on_table", None) if params.inverter is not None else None
+        if table is None or not abs(f1 - f0) > 1e-12:
+            return InverterWeight(None, f0, f1)
+        return InverterWeight(lookup.ScalarTable(table, "inverter.rds_on_table"), f0, f1)
 
     def net(name):
         n = nets[name]
@@ -227,7 +232,7 @@ def pack_heat(params: ParameterSet, temps_c: tuple[float, float], ambient_c: flo
 
     amb = tuple(nets[k].ambient_c if nets[k] is not None else float(temps_c[i]) for i, k in enumerate(("battery", "inverter")))
     return PackHeat(*net("battery"), *net("inverter"), amb,
-                    tuple(c[0] for c in corners[:-1]), weight(lambda t: lookup.rds_on_ohm(params.inverter, t), base[1], hot_i[1]))
+                    tuple(c[0] for c in corners[:-1]), weight(base[1], hot_i[1]))
 
 
 def soc_points(params: ParameterSet, soc_high: float) -> tuple[float, ...]:
