@@ -74,6 +74,9 @@ BATTERY_RISE_K = 20.0
 HOT_INVERTER_K = 75.0
 
 _PASSES: dict[tuple, tuple] = {}
+#: the tables of :func:`cycle_tables` kept per process (the oldest dropped beyond TABLES_KEPT)
+_TABLES: dict[tuple, "CycleTables"] = {}
+TABLES_KEPT = 16
 
 
 def table_grid(params: ParameterSet) -> tuple[float, ...]:
@@ -395,9 +398,33 @@ def cycle_tables(params: ParameterSet, profile: str, grid: Sequence[float], socs
         With ``temps_c``: the start-temperature span of a run of trips, the corners then serve
         every start in it (:func:`heat_corners`).
     """
-    name, cycle, ts, pieces, corners, helds = _plan(params, profile, sample_time_s, temps_c, span_c)
     grid = tuple(float(b) for b in grid)
     socs = tuple(float(s) for s in socs)
+    # a run of trials asks for the same tables once per trip: the whole result is kept per process
+    # (its passes are in _PASSES already; what is saved is ~250 pass keys hashed per trip)
+    memo = None
+    if controller_factory is None or isinstance(controller_factory, type):
+        memo = (params_hash(params), str(profile), grid, socs, float(substep_s), _factory_name(controller_factory),
+                bool(noise), float(noise_soc), sample_time_s, None if noise_grid is None else tuple(noise_grid),
+                temps_c, span_c)
+        if memo in _TABLES:
+            return _TABLES[memo]
+    out = _cycle_tables(params, profile, grid, socs, substep_s, controller_factory, noise, noise_soc,
+                        sample_time_s, noise_grid, temps_c, span_c)
+    if memo is not None:
+        if len(_TABLES) >= TABLES_KEPT:
+            _TABLES.pop(next(iter(_TABLES)))
+        _TABLES[memo] = out
+    return out
+
+
+def _factory_name(factory) -> str | None:
+    return None if factory is None else f"{factory.__module__}.{factory.__qualname__}"
+
+
+def _cycle_tables(params, profile, grid, socs, substep_s, controller_factory, noise, noise_soc, sample_time_s,
+                  noise_grid, temps_c, span_c) -> CycleTables:
+    name, cycle, ts, pieces, corners, helds = _plan(params, profile, sample_time_s, temps_c, span_c)
     held = helds[0]
     nb, ns, npc = len(grid), len(socs), len(pieces)
     sums = np.zeros((len(corners), 4, npc, nb, ns))
@@ -612,8 +639,9 @@ def _write(path: Path | None, key: tuple, value: tuple[np.ndarray, ...]) -> None
 
 
 def clear_cache() -> None:
-    """Forget the passes cached in memory (the disk cache is left alone)."""
+    """Forget the passes and tables cached in memory (the disk cache is left alone)."""
     _PASSES.clear()
+    _TABLES.clear()
 
 
 __all__ = ["CycleTables", "Piece", "TableJob", "battery_table_top", "build_table_job", "corner_span", "current_span", "cycle_pieces",
