@@ -25,12 +25,17 @@ Usage::
     python benchmarks/bench_trials.py --engine-trials 0 --real-trials 12 --soc 0.085
     python benchmarks/bench_trials.py --full 1000 --soc 0.085     # really run 1,000 trips on 2 workers
     python benchmarks/bench_trials.py --engine-trials 0 --real-trials 0 --per-trip 8 --soc 0.085
+    python benchmarks/bench_trials.py --engine-trials 0 --real-trials 0 --walk-ab 8 --soc 0.085
 
 ``--per-trip N`` measures the steady cost of one trip in this process: N drawn trials (the
 trial engine's draws from seed 1, the nominal model's xi tables), each run once to build its
 tables, then all N again, ``--repeat`` times; it prints the CPU per trip of each repetition and
 which ``ecobench`` it ran (``PYTHONPATH`` may point at another checkout, to compare two versions
 in one session).
+
+``--walk-ab N`` runs N drawn tight trials and three other trips with the road forecast's walk in C
+(``ecobench/control/road_walk.c``) and in numpy, alternated twice, and says whether the results
+are the same to the bit.
 """
 
 from __future__ import annotations
@@ -126,6 +131,43 @@ def per_trip(trials: int, soc: float, repeat: int) -> list[float]:
     return out
 
 
+def walk_ab(trials: int, soc: float) -> bool:
+    """The road walk in C against the numpy walk on ``trials`` drawn tight trials and three other
+    trips (the default trip, ambient 0 C, HWFET from 30 % SoC): whether every summary (but the
+    NMPC's timings) and trace is the same to the bit, and the CPU per trip of each walk."""
+    import json
+
+    from ecobench.control import road_forecast
+    from ecobench.sim.trials import TrialSpec, draw_trial
+    from ecobench.sim.trip import TripConfig, run_trip
+
+    params = load_preset("forest-litio")
+    config = TripConfig(cycle="wltc-class-1", distance_km=20.0, initial_soc=soc)
+    draws = [draw_trial(params, config, TrialSpec(), ss)[:2] for ss in np.random.SeedSequence(1).spawn(trials)]
+    draws += [(params, TripConfig()), (params, TripConfig(ambient_c=0.0)),
+              (params, TripConfig(cycle="hwfet", initial_soc=0.3, distance_km=15.0))]
+    native = road_forecast.RoadForecast._native_walk
+
+    def run(c_walk: bool) -> tuple[list[str], float]:
+        road_forecast.RoadForecast._native_walk = native if c_walk else (lambda self, *a, **k: None)
+        out, t0 = [], time.process_time()
+        try:
+            for p, c in draws:
+                r = run_trip(p, c, model_params=params)
+                out += [json.dumps({k: v for k, v in r.info.items() if k != "nmpc"}, sort_keys=True, default=str),
+                        r.trace.to_csv()]
+        finally:
+            road_forecast.RoadForecast._native_walk = native
+        return out, (time.process_time() - t0) / len(draws)
+
+    run(True)   # builds or reads every trip's tables
+    (a, ta), (b, tb), (a2, ta2), (b2, tb2) = run(False), run(True), run(False), run(True)
+    same = a == b == a2 == b2
+    print(f"road walk in C against numpy, {len(draws)} trips ({load()}): results identical: {same}; CPU per trip "
+          f"numpy {ta:.3f} / {ta2:.3f} s, C {tb:.3f} / {tb2:.3f} s")
+    return same
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--engine-trials", type=int, default=16)
@@ -135,7 +177,11 @@ def main() -> None:
     ap.add_argument("--full", type=int, default=0, help="run this many real trips on 2 workers and time them")
     ap.add_argument("--per-trip", type=int, default=0, help="CPU per trip over this many drawn trials, in this process")
     ap.add_argument("--repeat", type=int, default=2, help="passes of --per-trip")
+    ap.add_argument("--walk-ab", type=int, default=0, help="the road walk in C against numpy on this many drawn trials")
     args = ap.parse_args()
+
+    if args.walk_ab:
+        walk_ab(args.walk_ab, args.soc)
 
     if args.per_trip:
         per_trip(args.per_trip, args.soc, args.repeat)
