@@ -165,6 +165,9 @@ class Plant:
         self.regen_wheel_ws = 0.0       # mechanical energy the wheel gave back (braking)
         self.regen_battery_ws = 0.0     # chemical energy returned to the pack
         self.limited_s = 0.0            # time the pack's power/current limit reduced the torque
+        #: Table 3.4 lookup -> (the temperature furthest beyond its range and margin the trip
+        #: reached, the range's ends, the margin); the table's end value was held there
+        self.beyond_tables: dict[str, tuple[float, float, float, float]] = {}
         self.state = PlantState(0.0, 0.0, 0.0, float(initial_soc), 0.0, dict(self._e), self._temps(), 0.0, 0.0,
                                 self._grade(0.0))
         self._temps_used: tuple[float, float] | None = None
@@ -210,7 +213,7 @@ class Plant:
         tables = self._lookup_tables
         if tables is None:   # the tables read once into lists (lookup.ScalarTable: np.interp's numbers)
             def reader(table, name, constant):
-                return (lambda t: float(constant)) if table is None else lookup.ScalarTable(table, name)
+                return (lambda t: float(constant)) if table is None else self._held_reader(lookup.ScalarTable(table, name))
             tables = self._lookup_tables = (
                 reader(b.resistance_factor_table, "battery.resistance_factor_table", 1.0),
                 reader(self.inv.rds_on_table, "inverter.rds_on_table", self.inv.rds_on_ohm),
@@ -225,6 +228,22 @@ class Plant:
             self.capacity_ah = b.capacity_ah * tables[2](temps[0])
         if self._fast is not None:
             self._fast_temperature_constants()
+
+    def _held_reader(self, table):
+        """``table`` read at a temperature the trip itself reached: beyond the table's range and
+        margin (a pack heated past its characterised range) its end value is held, as np.interp
+        holds it within the margin, and the hottest such temperature is kept for the trip's note
+        (:attr:`beyond_tables`); a NaN is still refused."""
+        def read(t: float) -> float:
+            if table.low <= t <= table.high:
+                return table(t)
+            if t != t:
+                return table(t)   # raises
+            peak = self.beyond_tables.get(table.label)
+            if peak is None or abs(t - 0.5 * (table.low + table.high)) > abs(peak[0] - 0.5 * (table.low + table.high)):
+                self.beyond_tables[table.label] = (float(t), float(table.xs[0]), float(table.xs[-1]), float(table.margin))
+            return table(min(max(t, table.low), table.high))
+        return read
 
     def _temps(self) -> dict:
         return {"battery": self._t_batt.value_c, "inverter": self._t_inv.value_c}

@@ -643,6 +643,10 @@ def _summarise(run: _TripLoop, trace: pd.DataFrame, solve_times, failures, fallb
         notes.append(f"stopped at the time limit {run.setup.max_time_s:g} s before the energy ran out; autonomy extrapolated")
     if plant.limited_s > 0:
         notes.append(f"the pack's power/current limit reduced the torque for {plant.limited_s:.1f} s")
+    for name, (t, lo, hi, margin) in plant.beyond_tables.items():
+        notes.append(f"the trip reached {t:.1f} C, beyond the lookup '{name}' ({lo:g} to {hi:g} C, margin "
+                     f"{margin:g} K): its end value was held there (the parameter set has no data beyond it, and "
+                     "ecobench models no BMS derating)")
     if run.outer.curve is not None and getattr(run.outer.curve, "repaired", False):
         notes.append(f"xi(beta2) of '{run.outer.curve.profile}' was not monotone in open loop; repaired by a running minimum")
     return {

@@ -374,3 +374,24 @@ def test_remaining_energy_follows_the_capacity_at_a_standstill(pset):
     fresh = (plant._ocv_integral(soc) - plant._ocv_integral(plant.soc_min)) * 3600.0 * plant.capacity_ah
     assert plant.remaining_energy_ws() == pytest.approx(fresh, rel=1e-12)
     assert plant.remaining_energy_ws() < warm
+
+
+def test_a_pack_heated_past_its_tables_holds_their_end_values_and_says_so(pset):
+    """A battery the trip heats beyond its Table 3.4 range and margin (40 C + 25 K on the preset)
+    keeps the tables' end values, as np.interp holds them inside the margin, and the plant keeps
+    the hottest temperature reached for the trip's warning; a NaN temperature is still refused."""
+    data = with_thermal(pset).model_dump()
+    data["thermal"]["battery"]["stages"] = [{"resistance_k_per_w": 2.0, "capacitance_j_per_k": 2.0e3}]
+    plant = Plant(ParameterSet.model_validate(data), initial_soc=0.9)
+    r0_at_top = pset.battery.r0_ohm * float(np.interp(40.0, pset.battery.resistance_factor_table.x,
+                                                      pset.battery.resistance_factor_table.y))
+    while plant.state.temperatures_c["battery"] < 70.0:
+        plant.make_step(150.0 if plant.state.speed_mps < 15 else 40.0, 1.0)
+        assert plant.state.time_s < 3000.0, "the pack did not heat up"
+    t, lo, hi, margin = plant.beyond_tables["battery.resistance_factor_table"]
+    assert t >= 70.0 and (lo, hi, margin) == (-15.0, 40.0, 25.0)
+    assert plant._r0 == r0_at_top
+    cool = Plant(pset, initial_soc=0.9)
+    assert cool.beyond_tables == {}
+    with pytest.raises(InputError, match="outside its range"):
+        plant._lookup_tables[0](float("nan"))

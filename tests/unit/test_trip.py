@@ -316,3 +316,19 @@ def test_without_the_road_forecast_one_profile_curve_serves_every_road(pset):
     assert all(set(c["factor"]) == {"all"} for c in s["xi_curve_calibration"])
     with_forecast = trip(pset, initial_soc=0.1, distance_km=20.0).summary()
     assert {"wltc-class-1:urban", "wltc-class-1:rural"} <= set(with_forecast["xi_curves"])
+
+
+def test_a_trip_that_heats_the_pack_past_its_tables_runs_on_with_a_warning():
+    """Cells driven past the Table 3.4 range and margin keep the tables' end values (the trip is
+    not stopped mid-way by a lookup) and the summary says how hot they got and which table ended."""
+    from ecobench.params.schema import ParameterSet
+
+    data = load_preset("forest-litio").model_dump()
+    data["thermal"]["battery"] = {"ambient_c": 25.0, "stages": [{"resistance_k_per_w": 15.0, "capacitance_j_per_k": 20.0}]}
+    result = run_trip(ParameterSet.model_validate(data),
+                      TripConfig(cycle="wltc-class-1", beta2=0.0, estimate_autonomy=False, distance_km=6.0,
+                                 initial_soc=0.9, noise=False))
+    assert result.info["temperatures_c"]["battery_max"] > 65.0
+    assert result.info["outcome"] == "surplus" and result.info["obtained_km"] > 6.0
+    note = next(n for n in result.info["notes"] if "battery.resistance_factor_table" in n)
+    assert "-15 to 40 C, margin 25 K" in note and "held" in note
