@@ -235,7 +235,7 @@ class InverterWeight:
     corners; 0 everywhere without a table (a constant R_ds_on).
 
     >>> from ecobench.models.lookup import ScalarTable
-    >>> InverterWeight(ScalarTable({"x": [25.0, 125.0], "y": [0.010, 0.015]}), 0.010, 0.015)(75.0)
+    >>> round(InverterWeight(ScalarTable({"x": [25.0, 125.0], "y": [0.010, 0.015]}), 0.010, 0.015)(75.0), 12)
     0.5
     """
 
@@ -515,8 +515,10 @@ class RoadForecast:
         from ecobench.control import road_walk
 
         if self._native is None:
-            self._native = (road_walk.PackedWalk(self, sorted(self.tables))
-                            if road_walk.library() is not None and road_walk.packable(self) else False)
+            heat = self.heat
+            packable = (isinstance(heat.weight_inverter, InverterWeight) and len(heat.battery_corners_c) >= 1
+                        and max(len(heat.battery_r_k_per_w), len(heat.inverter_r_k_per_w)) <= road_walk.MAX_STAGES)
+            self._native = road_walk.PackedWalk(self, sorted(self.tables)) if packable and road_walk.library() is not None else False
         if self._native is False:
             return None
         return road_walk.walk(self._native, i, into, soc, start[:2], temps_c, factor, distance_m, energy_ws)

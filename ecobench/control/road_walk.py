@@ -132,16 +132,6 @@ class PackedWalk:
         self.out_m, self.out_ws = np.zeros(fc.beta2.size), np.zeros(fc.beta2.size)
 
 
-def packable(fc) -> bool:
-    """Whether the C walk covers ``fc``'s hot walks: the inverter weight in its table form and
-    networks it can hold."""
-    from ecobench.control.road_forecast import InverterWeight
-
-    heat = fc.heat
-    return (isinstance(heat.weight_inverter, InverterWeight) and len(heat.battery_r_k_per_w) <= MAX_STAGES
-            and len(heat.inverter_r_k_per_w) <= MAX_STAGES and len(heat.battery_corners_c) >= 1)
-
-
 def walk(packed: PackedWalk, start_chunk: int, into_s: float, soc: float, stages, temps_c, factor,
          distance_m: float, energy_ws: float) -> tuple[np.ndarray, np.ndarray] | None:
     """(distance, energy) over beta2 of the hot walk (see :meth:`RoadForecast._walk`), or None when
