@@ -369,6 +369,10 @@ class RoadForecast:
         #: the C walk's packed tables (road_walk.PackedWalk); False where it does not serve
         self._native = None
 
+    def __getstate__(self) -> dict:
+        # the C walk's packed tables point into this process's memory: a copy packs its own
+        return {**self.__dict__, "_native": None}
+
     # -- reading the tables --------------------------------------------------------------------
     def _row(self, t: XiSocTable) -> tuple[np.ndarray, list[float], np.ndarray]:
         if self.heat is None:

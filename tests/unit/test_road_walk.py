@@ -116,3 +116,13 @@ def test_without_a_compiler_the_numpy_walk_runs(monkeypatch):
     monkeypatch.undo()
     fc2 = _forecast(np.random.default_rng(5), _weights()[0])
     np.testing.assert_array_equal(got[1], fc2._walk(12.0, 0.4, {}, distance_m=5000.0, temps_c=(25.0, 40.0))[1])
+
+
+def test_a_forecast_that_walked_in_c_pickles_and_walks_again():
+    import pickle
+
+    fc = _forecast(np.random.default_rng(9), _weights()[0])
+    first = fc._walk(3.0, 0.5, {}, distance_m=8000.0, temps_c=(28.0, 45.0))
+    copy = pickle.loads(pickle.dumps(fc))
+    assert copy._native is None
+    np.testing.assert_array_equal(copy._walk(3.0, 0.5, {}, distance_m=8000.0, temps_c=(28.0, 45.0))[1], first[1])
