@@ -36,7 +36,7 @@ import casadi as ca
 import numpy as np
 import pandas as pd
 
-from ecobench.control.prediction_model import PredictionModel
+from ecobench.control.prediction_model import PredictionModel, vehicle_numbers
 from ecobench.data.cycles import capped_profile, load_cycle
 from ecobench.errors import FitFailed, InputError
 from ecobench.jsonable import jsonable
@@ -70,6 +70,14 @@ UP_PROBES = 3
 SEARCH_MAX_ITER = 2000
 #: a pass covering more than its pace share plus this is not held by the pace constraint
 BINDING_MARGIN = 0.005
+#: the costs solved "conditioned" (docs/method.md §9): started from the reference tracked through the
+#: model (every state from its own RK4 step, so the dynamics hold and the energy is not left at zero)
+#: with the states scaled to order one. Without it IPOPT ran 2000 iterations without reaching
+#: feasibility on the ``losses`` passes near the rider's pace (WLTC class 1, share 1.0). J1-J4 reward
+#: the efficiency value and are not convex: from that start IPOPT stops at other, higher-cost local
+#: optima (WLTC class 1 J3: cost -92.27 against -93.89), so they keep the start Table 4.6 was
+#: measured from (the reference, energy at zero, unscaled)
+CONDITIONED_COSTS = ("J0", "losses")
 #: the energy weight of the eco trip's search: large enough that the pace share, not the weight,
 #: sets the trade-off (docs/method.md §9: on ece-15 Q1 = 0.5 stops at 0.94 of the reference's
 #: distance whatever share is asked, Q1 = 2 follows the share down to 0.80)
@@ -103,6 +111,11 @@ class TripOptimum:
     regen_battery_ws: float = 0.0
     #: share of ``regen_battery_ws`` credited in the energy coefficient (1 full, 0 none)
     regen_credit: float = 1.0
+    #: the optimiser's own solution, (states 3 x n+1: d, v, e; torques n): a warm start for a
+    #: neighbouring pass (``optimize_trip(initial=...)``)
+    plan: tuple | None = field(default=None, repr=False)
+    #: the optimiser's cost at its solution (the mean stage cost of the cost function)
+    objective: float = float("nan")
 
     @property
     def xi_ws_per_m(self) -> float:
@@ -122,7 +135,8 @@ class TripOptimum:
         total = self.energy_ws
         return jsonable({
             "cost": self.cost, "cycle": self.cycle, "weights": self.weights.__dict__,
-            "solver": {"name": "ipopt", "status": self.status, "iterations": self.iterations, "solve_time_s": self.solve_time_s},
+            "solver": {"name": "ipopt", "status": self.status, "iterations": self.iterations, "solve_time_s": self.solve_time_s,
+                       "objective": self.objective},
             "distance_km": self.distance_m / 1000, "energy_wh": total / 3600, "xi_ws_per_m": self.xi_ws_per_m,
             "autonomy_km": self.autonomy_km, "mean_speed_mps": self.mean_speed_mps,
             "travel_time_h": self.autonomy_km * 1000 / self.mean_speed_mps / 3600,
@@ -164,6 +178,9 @@ def optimize_trip(
     final_time: str = "fixed",
     regen_credit: float = 1.0,
     low_speed_knee_rpm: float = 0.0,
+    initial: tuple[np.ndarray, np.ndarray] | None = None,
+    conditioned: bool | None = None,
+    _ipopt: dict | None = None,
 ) -> TripOptimum:
     """Optimise one pass of ``cycle`` under cost ``cost`` and evaluate it on the full plant.
 
@@ -196,6 +213,13 @@ def optimize_trip(
         0: the paraboloid as fitted (flat in speed: 87-92 % at standstill). Above 0: the motor map
         falls to its floor at standstill, ``eta = floor + (eta_paraboloid - floor) n / sqrt(n^2 +
         n_k^2)``, in the optimiser's model and in the plant alike (docs/method.md §9).
+    initial
+        A warm start, (states 3 x n+1: distance m, speed m/s, energy Ws; torques n Nm), e.g. the
+        ``plan`` of a neighbouring pass on the same cycle. None: the cost's own start (``conditioned``).
+    conditioned
+        Start from the reference tracked through the model and scale the states to order one (None:
+        for the costs in :data:`CONDITIONED_COSTS`); False: start from the reference itself, the
+        energy at zero, unscaled (how Table 4.6's J1-J4 are solved).
 
     Raises
     ------
@@ -224,6 +248,7 @@ def optimize_trip(
     if not (np.isfinite(min_distance_fraction) and min_distance_fraction > 0.0):
         raise InputError(f"min_distance_fraction {min_distance_fraction:g}: must be > 0")
     w = weights or CostWeights()
+    conditioned = cost in CONDITIONED_COSTS if conditioned is None else bool(conditioned)
     cyc = load_cycle(cycle).resample(1.0)
     model = _LowSpeedModel(params, low_speed_knee_rpm) if low_speed_knee_rpm > 0 else PredictionModel(params, form="shipped")
     veh = model.veh
@@ -234,17 +259,27 @@ def optimize_trip(
     ref_distance_m = float(np.sum(0.5 * (v_ref[1:] + v_ref[:-1])))
     plant_probe = Plant(params, initial_soc=initial_soc, grade_pct=grade_pct)
 
-    # --- variables -----------------------------------------------------------------------------
+    # --- initial guess: the reference tracked through the model, so the dynamics hold at it ----
+    if initial is not None:
+        guess = _checked_initial(initial, n)
+    elif conditioned:
+        guess = _tracking_guess(model, v_ref, grade_pct, params)
+    else:
+        guess = _reference_guess(v_ref, grade_pct, params)
+    # --- variables, scaled to order one (distance ~1e4 m and energy ~1e6 Ws beside speeds of ~10 m/s)
+    scale = _state_scale(guess[0], ref_distance_m) if conditioned else np.ones(3)
     opti = ca.Opti()
-    x = opti.variable(3, n + 1)   # d, v, e
+    xs = opti.variable(3, n + 1)  # d, v, e over their scales
+    x = ca.diag(ca.DM(scale)) @ xs
     u = opti.variable(1, n)       # wheel torque
     free = final_time == "free"
     h = opti.variable() if free else 1.0   # step length (s)
-    # --- dynamics (multiple shooting, one RK4 step per interval) -------------------------------
+    # --- dynamics (multiple shooting, one RK4 step per interval, mapped over the pass) ----------
     step = _step_function(model) if free else model.step_function(1.0)
-    opti.subject_to(x[:, 0] == ca.DM([0.0, float(v_ref[0]), 0.0]))
-    for k in range(n):
-        opti.subject_to(x[:, k + 1] == (step(x[:, k], u[k], grade_pct, h) if free else step(x[:, k], u[k], grade_pct)))
+    opti.subject_to(xs[:, 0] == ca.DM([0.0, float(v_ref[0]), 0.0]) / ca.DM(scale))
+    # one mapped call builds in a fraction of a Python loop's time, the same constraints in the same order
+    nxt = step.map(n)(x[:, :n], u, grade_pct, h) if free else step.map(n)(x[:, :n], u, grade_pct)
+    opti.subject_to(xs[:, 1:] == ca.diag(ca.DM(1.0 / scale)) @ nxt)
     # --- constraints -----------------------------------------------------------------------------
     opti.subject_to(opti.bounded(veh.speed_min_mps, x[1, :], veh.speed_max_mps))
     opti.subject_to(opti.bounded(veh.torque_min_nm, u, veh.torque_max_nm))
@@ -277,19 +312,13 @@ def optimize_trip(
     # fixed time: the mean over the pass; free time: the integral over the pass's own time, in
     # units of the cycle's duration (the same number when h = 1 s)
     opti.minimize(ca.sum2(stage) * h / n if free else ca.sum2(stage) / n)
-    # --- initial guess: the reference itself, with the torque that tracks it -------------------
-    acc = np.diff(v_ref)
-    from ecobench.models.vehicle import wheel_torque_for_nm
-
-    t_guess = np.clip(wheel_torque_for_nm(v_ref[:-1], acc, grade_pct, params.vehicle), veh.torque_min_nm, veh.torque_max_nm)
-    opti.set_initial(x[1, :], v_ref)
-    opti.set_initial(x[0, :], np.concatenate([[0.0], np.cumsum(v_ref[:-1])]))
-    opti.set_initial(u, t_guess)
+    opti.set_initial(xs, guess[0] / scale[:, None])
+    opti.set_initial(u, guess[1])
     if free:
         opti.set_initial(h, 1.0)
     # --- solve -----------------------------------------------------------------------------------
     opti.solver("ipopt", {"print_time": False, "error_on_fail": False},
-                {"print_level": 0, "max_iter": max_iter, "tol": 1e-6, "sb": "yes", "mu_strategy": "adaptive"})
+                {"print_level": 0, "max_iter": max_iter, "tol": 1e-6, "sb": "yes", "mu_strategy": "adaptive", **(_ipopt or {})})
     start = time.perf_counter()
     try:
         sol = opti.solve()
@@ -301,7 +330,8 @@ def optimize_trip(
     status = str(stats.get("return_status", ""))
     if not stats.get("success", False) and status not in ("Solved_To_Acceptable_Level",):
         raise FitFailed(f"optimize-trip {cost} on {cycle}: IPOPT did not converge ({status})")
-    v_opt = np.asarray(sol.value(x[1, :])).ravel()
+    x_opt = np.asarray(sol.value(x)).reshape(3, n + 1)
+    v_opt = x_opt[1]
     t_opt = np.asarray(sol.value(u)).ravel()
     step_s = float(sol.value(h)) if free else 1.0
     # --- post-processing: drive the optimum through the full plant --------------------------------
@@ -331,7 +361,8 @@ def optimize_trip(
         extra["covered_share"] = float(np.asarray(sol.value(x[0, n])).ravel()[0]) / ref_distance_m
     return TripOptimum(cost, cyc.name, w, trace, st.energy_drawn_ws, st.distance_m, dict(st.energy_by_component_ws),
                        plant.usable_energy_ws, elapsed, int(stats.get("iter_count", -1)), status, extra,
-                       float(plant.regen_battery_ws), float(regen_credit))
+                       float(plant.regen_battery_ws), float(regen_credit), (x_opt, t_opt),
+                       float(sol.value(opti.f)))
 
 
 @dataclass
@@ -386,6 +417,7 @@ def eco_trip(
     tol: float = PACE_TOL,
     max_passes: int = MAX_PACE_PASSES,
     on_pass=None,
+    warm_start: bool = True,
     **readings,
 ) -> EcoTrip:
     """The ``losses`` pass with the most autonomy whose travel time is at most ``max_time_ratio`` x J0's.
@@ -437,9 +469,15 @@ def eco_trip(
             return feasible[share][1]
         if pace_limit is not None and share >= pace_limit:
             return None
+        start = None
+        if warm_start:
+            # the nearest share's solution (J0's before any): the pass it starts from already
+            # satisfies the dynamics and sits near the new optimum
+            near = min(feasible, key=lambda s: abs(s - share), default=None)
+            start = (feasible[near][0] if near is not None else j0).plan
         try:
             opt = optimize_trip(params, cycle, "losses", weights=w, min_distance_fraction=share,
-                                max_iter=SEARCH_MAX_ITER, **common)
+                                max_iter=SEARCH_MAX_ITER, initial=start, **common)
         except FitFailed as exc:
             passes.append((share, None, None, str(exc).rsplit("(", 1)[-1].rstrip(")")))
             if on_pass is not None:
@@ -507,6 +545,52 @@ def eco_trip(
             break
         share, best = new_share, new_best
     return EcoTrip(best, j0, budget, passes, pace_limit)
+
+
+def _tracking_guess(model: PredictionModel, v_ref: np.ndarray, grade_pct: float, params: ParameterSet):
+    """States (3 x n+1) and torques (n) of the model driven to follow ``v_ref``: the torque that gives
+    each step's acceleration plus a speed feedback, clipped to the bounds, every state from the model's
+    own RK4 step (so the guess satisfies the dynamics, and the energy is not left at zero)."""
+    from ecobench.models.vehicle import wheel_torque_for_nm
+
+    veh = model.veh
+    n = len(v_ref) - 1
+    step = model.step_function(1.0)
+    feed = wheel_torque_for_nm(v_ref[:-1], np.diff(v_ref), grade_pct, params.vehicle)
+    x = np.zeros((3, n + 1))
+    x[:, 0] = (0.0, float(v_ref[0]), 0.0)
+    u = np.zeros(n)
+    for k in range(n):
+        t = feed[k] + TRACKING_GAIN_NM_PER_MPS * (v_ref[k] - x[1, k])
+        u[k] = min(max(t, veh.torque_min_nm), veh.torque_max_nm)
+        x[:, k + 1] = np.asarray(step(x[:, k], u[k], grade_pct)).ravel()
+        x[1, k + 1] = min(max(x[1, k + 1], veh.speed_min_mps), veh.speed_max_mps)
+    return x, u
+
+
+def _checked_initial(initial, n: int):
+    states, torques = (np.asarray(a, dtype=float) for a in initial)
+    torques = torques.ravel()
+    if states.shape != (3, n + 1) or torques.shape != (n,) or not (np.isfinite(states).all() and np.isfinite(torques).all()):
+        raise InputError(f"initial guess: expected finite states of shape (3, {n + 1}) and {n} torques, "
+                         f"got {states.shape} and {torques.shape}")
+    return states, torques
+
+
+def _reference_guess(v_ref, grade_pct, params):
+    """The reference itself, with the torque that tracks it; the energy left at zero."""
+    from ecobench.models.vehicle import wheel_torque_for_nm
+
+    veh = vehicle_numbers(params)
+    t = np.clip(wheel_torque_for_nm(v_ref[:-1], np.diff(v_ref), grade_pct, params.vehicle), veh.torque_min_nm, veh.torque_max_nm)
+    x = np.vstack([np.concatenate([[0.0], np.cumsum(v_ref[:-1])]), v_ref, np.zeros(len(v_ref))])
+    return x, t
+
+
+def _state_scale(states: np.ndarray, ref_distance_m: float) -> np.ndarray:
+    """Scales of d, v, e: the pass's distance, 10 m/s, the largest energy of the guess."""
+    e = float(np.max(np.abs(states[2]))) if states.size else 0.0
+    return np.array([max(ref_distance_m, 1.0), 10.0, max(e, 1.0)])
 
 
 def _step_function(model: PredictionModel) -> ca.Function:
