@@ -270,16 +270,22 @@ def optimize_trip(
     scale = _state_scale(guess[0], ref_distance_m) if conditioned else np.ones(3)
     opti = ca.Opti()
     xs = opti.variable(3, n + 1)  # d, v, e over their scales
-    x = ca.diag(ca.DM(scale)) @ xs
+    x = ca.diag(ca.DM(scale)) @ xs if conditioned else xs
     u = opti.variable(1, n)       # wheel torque
     free = final_time == "free"
     h = opti.variable() if free else 1.0   # step length (s)
     # --- dynamics (multiple shooting, one RK4 step per interval, mapped over the pass) ----------
     step = _step_function(model) if free else model.step_function(1.0)
     opti.subject_to(xs[:, 0] == ca.DM([0.0, float(v_ref[0]), 0.0]) / ca.DM(scale))
-    # one mapped call builds in a fraction of a Python loop's time, the same constraints in the same order
-    nxt = step.map(n)(x[:, :n], u, grade_pct, h) if free else step.map(n)(x[:, :n], u, grade_pct)
-    opti.subject_to(xs[:, 1:] == ca.diag(ca.DM(1.0 / scale)) @ nxt)
+    if conditioned:
+        # one mapped call builds in a fraction of a Python loop's time, the same constraints in the same order
+        nxt = step.map(n)(x[:, :n], u, grade_pct, h) if free else step.map(n)(x[:, :n], u, grade_pct)
+        opti.subject_to(xs[:, 1:] == ca.diag(ca.DM(1.0 / scale)) @ nxt)
+    else:
+        # the loop Table 4.6's J1-J4 were measured with: their non-convex optima follow the solver's
+        # path, which the mapped form's different evaluation order moves (free-time J1 on ece-15: 1 %)
+        for k in range(n):
+            opti.subject_to(x[:, k + 1] == (step(x[:, k], u[k], grade_pct, h) if free else step(x[:, k], u[k], grade_pct)))
     # --- constraints -----------------------------------------------------------------------------
     opti.subject_to(opti.bounded(veh.speed_min_mps, x[1, :], veh.speed_max_mps))
     opti.subject_to(opti.bounded(veh.torque_min_nm, u, veh.torque_max_nm))

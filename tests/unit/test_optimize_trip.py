@@ -145,3 +145,99 @@ def test_optimize_step_defaults_the_losses_weight():
     with pytest.raises(InputError, match="`max_time_ratio` -1"):
         run(OptimizeInputs(cost="losses", max_time_ratio=-1.0))
     assert DEFAULT_Q1["losses"] == ECO_Q1
+
+
+# --- the conditioned set-up of the J0 and losses passes (docs/method.md §9) -----------------------
+
+def test_tracking_guess_satisfies_the_model_dynamics():
+    """Known truth: every state of the conditioned start is the model's own RK4 step from the one
+    before under the guessed torque, so IPOPT starts dynamically feasible; the energy it draws is
+    the integral of the model's battery power (not the zero the reference start left it at)."""
+    from ecobench.control.prediction_model import PredictionModel
+    from ecobench.data.cycles import load_cycle
+    from ecobench.sim.optimize import _tracking_guess
+
+    params = load_preset("forest-litio")
+    model = PredictionModel(params, form="shipped")
+    v_ref = load_cycle("ece-15").resample(1.0).speed_mps
+    states, torques = _tracking_guess(model, v_ref, 0.0, params)
+    step = model.step_function(1.0)
+    for k in (0, 20, 60, 100, len(torques) - 1):
+        assert np.asarray(step(states[:, k], torques[k], 0.0)).ravel() == pytest.approx(states[:, k + 1], abs=1e-9)
+    assert np.sqrt(np.mean((states[1] - v_ref) ** 2)) < 0.1          # it follows the reference
+    assert states[2, -1] > 1e4 and np.all(np.diff(states[0]) >= 0)    # energy drawn, distance monotone
+
+
+def test_a_pass_started_from_its_own_plan_stays_there(results):
+    """A warm start at an optimum (the ``plan`` a pass returns) is one: IPOPT ends on the same cost
+    in fewer iterations than from the cycle's own start."""
+    params = load_preset("forest-litio")
+    cold = optimize_trip(params, "ece-15", "losses", weights=CostWeights(q1=ECO_Q1), min_distance_fraction=0.95)
+    warm = optimize_trip(params, "ece-15", "losses", weights=CostWeights(q1=ECO_Q1), min_distance_fraction=0.95,
+                         initial=cold.plan)
+    assert warm.status == "Solve_Succeeded" and warm.iterations < cold.iterations
+    assert warm.objective == pytest.approx(cold.objective, rel=1e-5)
+    assert warm.autonomy_km == pytest.approx(cold.autonomy_km, rel=1e-3)
+    states, torques = cold.plan
+    with pytest.raises(InputError, match="initial guess"):
+        optimize_trip(params, "ece-15", "J0", initial=(states[:, :-1], torques))
+    with pytest.raises(InputError, match="initial guess"):
+        optimize_trip(params, "ece-15", "J0", initial=(states, np.full_like(torques, np.nan)))
+
+
+def test_j0_is_the_same_optimum_from_either_start(results):
+    """J0 (tracking, a near-convex problem) does not depend on the start: conditioned or not, the
+    same autonomy, the conditioned one in fewer iterations."""
+    plain = optimize_trip(load_preset("forest-litio"), "ece-15", "J0", conditioned=False)
+    assert results["J0"].autonomy_km == pytest.approx(plain.autonomy_km, rel=1e-4)
+    assert results["J0"].iterations < plain.iterations
+
+
+def test_efficiency_costs_keep_the_reference_start():
+    """J1-J4 reward the efficiency value and are not convex: from the conditioned start IPOPT stops
+    at a local optimum of higher cost (ece-15 J3), so Table 4.6's costs keep the reference start."""
+    params = load_preset("forest-litio")
+    default = optimize_trip(params, "ece-15", "J3")
+    conditioned = optimize_trip(params, "ece-15", "J3", conditioned=True)
+    assert default.status == conditioned.status == "Solve_Succeeded"
+    assert default.objective < conditioned.objective - 0.1
+
+
+@pytest.fixture(scope="module")
+def wltc1():
+    params = load_preset("forest-litio")
+    j0 = optimize_trip(params, "wltc-class-1", "J0")
+    return params, j0, eco_trip(params, "wltc-class-1", j0=j0)
+
+
+def test_eco_trip_on_wltc_class_1_meets_the_budget(wltc1):
+    """WLTC class 1: from the reference start the passes at shares 1.0-0.93 did not converge in 2000
+    iterations and the search ended over the budget (1.36x); conditioned and warm-started, every pass
+    converges, the search closes its bracket to PACE_TOL around the budget, and the eco trip gives
+    more than +10 % autonomy within 1.3x J0's travel time (recomputed from the plant replays)."""
+    _, j0, eco = wltc1
+    assert eco.met and all(p[1] is not None for p in eco.passes) and eco.pace_limit is None
+    best = eco.best
+    time_ratio = (best.autonomy_km / best.mean_speed_mps) / (j0.autonomy_km / j0.mean_speed_mps)
+    assert time_ratio <= 1.3 and best.autonomy_km >= 1.10 * j0.autonomy_km
+    within = [p[0] for p in eco.passes if p[2] <= 1.3]
+    over = [p[0] for p in eco.passes if p[2] > 1.3]
+    assert over and min(within) - max(over) <= PACE_TOL   # the bracket [over, within] closed
+    assert 1.0 in [p[0] for p in eco.passes if p[3] == "Solve_Succeeded"]
+
+
+@pytest.mark.slow
+def test_wltc_class_1_at_the_riders_pace_needs_the_conditioned_start(wltc1):
+    """The cause measured (docs/method.md §9): the same losses pass (share 1.0) from the reference
+    start, the energy guessed at zero and the states unscaled, does not reach feasibility in the
+    search's iteration limit; conditioned it converges."""
+    from ecobench.errors import FitFailed
+    from ecobench.sim.optimize import SEARCH_MAX_ITER
+
+    params, _, eco = wltc1
+    with pytest.raises(FitFailed, match="Maximum_Iterations_Exceeded"):
+        optimize_trip(params, "wltc-class-1", "losses", weights=CostWeights(q1=ECO_Q1), min_distance_fraction=1.0,
+                      max_iter=SEARCH_MAX_ITER, conditioned=False)
+    cold = optimize_trip(params, "wltc-class-1", "losses", weights=CostWeights(q1=ECO_Q1), min_distance_fraction=1.0,
+                         max_iter=SEARCH_MAX_ITER)
+    assert cold.status == "Solve_Succeeded" and cold.iterations < SEARCH_MAX_ITER / 4
