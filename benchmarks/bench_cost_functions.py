@@ -61,7 +61,7 @@ def eco(params, cycles, budget: float, q1: float | None) -> None:
         start = time.perf_counter()
         weights = None if q1 is None else CostWeights(q1=q1)
         def progress(share, opt, ratio, t0=start, cycle=cycle):
-            done = "not driven" if opt is None else f"{opt.autonomy_km:.1f} km, ratio {ratio:.3f}, {opt.iterations} it"
+            done = "not driven" if opt is None else f"{opt.autonomy_km:.1f} km, ratio {ratio:.4f}, {opt.iterations} it"
             print(f"{cycle}: share {share:.4f}: {done} ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
 
         res = eco_trip(params, cycle, max_time_ratio=budget, weights=weights, on_pass=progress)
