@@ -25,6 +25,11 @@ The optimum is then driven through the full :class:`~ecobench.sim.plant.Plant` (
 docs/method.md §2), with a light speed feedback that keeps the plant on the optimised speed profile, to
 report energy and losses by component. Autonomy = usable energy / energy coefficient of that
 pass; travel time = autonomy / mean speed (how Table 4.6 compares cost functions).
+
+J0 and ``losses`` are solved conditioned (:data:`CONDITIONED_COSTS`): from the reference tracked
+through the model, so the dynamics hold at the start, with the states scaled to order one; the eco
+trip's search warm-starts each pass from the nearest share solved. J1-J4 keep the start and the
+formulation Table 4.6 was measured with (docs/method.md §9).
 """
 
 from __future__ import annotations
@@ -65,8 +70,9 @@ MAX_PACE_PASSES = 8
 #: after the budget's share: how far, and how many times, the search steps up while autonomy grows
 UP_STEP = 0.1
 UP_PROBES = 3
-#: IPOPT's iteration limit for a search pass: the passes measured took 150-1800 iterations; one that
-#: does not converge by then counts as a share the profile cannot be driven at
+#: IPOPT's iteration limit for a search pass: conditioned and warm-started, the passes on the fifteen
+#: bundled cycles took 5-335 iterations (docs/method.md §9); one that does not converge by then
+#: counts as a share the profile cannot be driven at
 SEARCH_MAX_ITER = 2000
 #: a pass covering more than its pace share plus this is not held by the pace constraint
 BINDING_MARGIN = 0.005
