@@ -186,7 +186,6 @@ def optimize_trip(
     low_speed_knee_rpm: float = 0.0,
     initial: tuple[np.ndarray, np.ndarray] | None = None,
     conditioned: bool | None = None,
-    _ipopt: dict | None = None,
 ) -> TripOptimum:
     """Optimise one pass of ``cycle`` under cost ``cost`` and evaluate it on the full plant.
 
@@ -330,7 +329,7 @@ def optimize_trip(
         opti.set_initial(h, 1.0)
     # --- solve -----------------------------------------------------------------------------------
     opti.solver("ipopt", {"print_time": False, "error_on_fail": False},
-                {"print_level": 0, "max_iter": max_iter, "tol": 1e-6, "sb": "yes", "mu_strategy": "adaptive", **(_ipopt or {})})
+                {"print_level": 0, "max_iter": max_iter, "tol": 1e-6, "sb": "yes", "mu_strategy": "adaptive"})
     start = time.perf_counter()
     try:
         sol = opti.solve()
