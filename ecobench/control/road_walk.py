@@ -62,7 +62,7 @@ def library():
     """The compiled walk (``ctypes``), or None without a compiler or when the build fails."""
     if not _LIBRARY:
         lib = None
-        if _wanted():
+        if _wanted() and C_SOURCE.is_file():
             cc = shutil.which(os.environ.get("CC", "gcc"))
             source = C_SOURCE.read_text()
 
