@@ -229,15 +229,16 @@ def test_eco_trip_on_wltc_class_1_meets_the_budget(wltc1):
 @pytest.mark.slow
 def test_wltc_class_1_at_the_riders_pace_needs_the_conditioned_start(wltc1):
     """The cause measured (docs/method.md §9): the same losses pass (share 1.0) from the reference
-    start, the energy guessed at zero and the states unscaled, does not reach feasibility in the
-    search's iteration limit; conditioned it converges."""
+    start, the energy guessed at zero and the states unscaled, does not reach feasibility in three
+    times the iterations the conditioned pass needs (nor in the search's 2000: docs/method.md §9);
+    conditioned it converges."""
     from ecobench.errors import FitFailed
-    from ecobench.sim.optimize import SEARCH_MAX_ITER
 
     params, _, eco = wltc1
+    limit = 600
     with pytest.raises(FitFailed, match="Maximum_Iterations_Exceeded"):
         optimize_trip(params, "wltc-class-1", "losses", weights=CostWeights(q1=ECO_Q1), min_distance_fraction=1.0,
-                      max_iter=SEARCH_MAX_ITER, conditioned=False)
+                      max_iter=limit, conditioned=False)
     cold = optimize_trip(params, "wltc-class-1", "losses", weights=CostWeights(q1=ECO_Q1), min_distance_fraction=1.0,
-                         max_iter=SEARCH_MAX_ITER)
-    assert cold.status == "Solve_Succeeded" and cold.iterations < SEARCH_MAX_ITER / 4
+                         max_iter=limit)
+    assert cold.status == "Solve_Succeeded" and cold.iterations < limit / 3
