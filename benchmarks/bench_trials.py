@@ -109,15 +109,23 @@ def real(trials: int, workers: int, results: Path, soc: float = 0.11) -> dict:
             "solve_median_ms": 1e3 * (s["solve_time_s"]["median"] or float("nan"))}
 
 
-def per_trip(trials: int, soc: float, repeat: int) -> list[float]:
-    """CPU (s) per trip of ``repeat`` passes over ``trials`` drawn trials, after a warm-up pass."""
-    import ecobench
+def drawn_trips(trials: int, soc: float) -> tuple:
+    """The preset and ``trials`` tight trips drawn as the trial engine draws them from seed 1:
+    ``(params, [(trial params, trial config), ...])``."""
     from ecobench.sim.trials import TrialSpec, draw_trial
-    from ecobench.sim.trip import TripConfig, run_trip
+    from ecobench.sim.trip import TripConfig
 
     params = load_preset("forest-litio")
     config = TripConfig(cycle="wltc-class-1", distance_km=20.0, initial_soc=soc)
-    draws = [draw_trial(params, config, TrialSpec(), ss)[:2] for ss in np.random.SeedSequence(1).spawn(trials)]
+    return params, [draw_trial(params, config, TrialSpec(), ss)[:2] for ss in np.random.SeedSequence(1).spawn(trials)]
+
+
+def per_trip(trials: int, soc: float, repeat: int) -> list[float]:
+    """CPU (s) per trip of ``repeat`` passes over ``trials`` drawn trials, after a warm-up pass."""
+    import ecobench
+    from ecobench.sim.trip import run_trip
+
+    params, draws = drawn_trips(trials, soc)
     for p, c in draws:   # builds (or reads) each trial's xi tables
         run_trip(p, c, model_params=params)
     out = []
@@ -138,12 +146,9 @@ def walk_ab(trials: int, soc: float) -> bool:
     import json
 
     from ecobench.control import road_forecast
-    from ecobench.sim.trials import TrialSpec, draw_trial
     from ecobench.sim.trip import TripConfig, run_trip
 
-    params = load_preset("forest-litio")
-    config = TripConfig(cycle="wltc-class-1", distance_km=20.0, initial_soc=soc)
-    draws = [draw_trial(params, config, TrialSpec(), ss)[:2] for ss in np.random.SeedSequence(1).spawn(trials)]
+    params, draws = drawn_trips(trials, soc)
     draws += [(params, TripConfig()), (params, TripConfig(ambient_c=0.0)),
               (params, TripConfig(cycle="hwfet", initial_soc=0.3, distance_km=15.0))]
     native = road_forecast.RoadForecast._native_walk

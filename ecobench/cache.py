@@ -15,10 +15,20 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 import tempfile
 from collections.abc import Callable
 from functools import lru_cache
 from pathlib import Path
+
+
+def c_compiler() -> str | None:
+    """The C compiler of ecobench's compiled steps (the NMPC's step, the plant's substep loop, the
+    road walk): ``$CC``, else ``gcc``, found on the PATH; None when there is none or when
+    ``ECOBENCH_NMPC_COMPILE=0`` turns them off."""
+    if os.environ.get("ECOBENCH_NMPC_COMPILE", "1") == "0":
+        return None
+    return shutil.which(os.environ.get("CC", "gcc"))
 
 
 def cache_root() -> Path:

@@ -608,7 +608,9 @@ def _beta2_value(beta2) -> float:
 
 
 def _compile_wanted() -> bool:
-    return os.environ.get("ECOBENCH_NMPC_COMPILE", "1") != "0" and shutil.which(_compiler()) is not None
+    from ecobench.cache import c_compiler
+
+    return c_compiler() is not None
 
 
 def _compiler() -> str:

@@ -97,32 +97,45 @@ static double soc_after(const Walk *w, double s, double energy_ws)
     return np_interp(c - energy_ws, w->cum_ws, w->grid, w->n_grid);
 }
 
-/* road_forecast._interp_rows at one SoC, one row of m values */
-static double interp_row(double x, const double *xs, const double *row, int m)
+/* Where road_forecast._interp_rows reads a SoC x on knots xs[0..m): the end held (edge -1 / +1),
+ * else between knots k - 1 and k at weight wt. Found once per SoC, used for every row and corner. */
+typedef struct {
+    int edge, k;
+    double wt;
+} SocAt;
+
+static SocAt soc_at(double x, const double *xs, int m)
 {
-    if (m == 1)
-        return row[0];
-    int k = 1;
+    SocAt a = {0, 1, 0.0};
+    if (m == 1 || x <= xs[0]) {
+        a.edge = -1;
+        return a;
+    }
+    if (x >= xs[m - 1]) {
+        a.edge = 1;
+        return a;
+    }
     for (int i = 1; i < m - 1; i++)
         if (xs[i] <= x)
-            k++;
-    double lo = row[k - 1];
-    double wt = (x - xs[k - 1]) / (xs[k] - xs[k - 1]);
-    double out = lo + wt * (row[k] - lo);
-    if (x <= xs[0])
-        return row[0];
-    if (x >= xs[m - 1])
-        return row[m - 1];
-    return out;
+            a.k++;
+    a.wt = (x - xs[a.k - 1]) / (xs[a.k] - xs[a.k - 1]);
+    return a;
 }
 
-/* road_forecast._mix_rows for one row of one key at one beta2 */
-static double mix(const Walk *w, int key, int row, int b, double x, int j, double share, double wi)
+static double interp_row(SocAt a, const double *row, int m)
+{
+    if (a.edge)
+        return a.edge < 0 ? row[0] : row[m - 1];
+    double lo = row[a.k - 1];
+    return lo + a.wt * (row[a.k] - lo);
+}
+
+/* road_forecast._mix_rows for one row of one key at one beta2, the SoC placed by soc_at */
+static double mix(const Walk *w, int key, int row, int b, SocAt a, int j, double share, double wi)
 {
     int m = w->key_nsoc[key], corners = w->key_corners[key], nb = w->n_beta2;
-    const double *xs = w->soc + w->key_soc_off[key];
     const double *t = w->table + w->key_table_off[key];
-#define AT(c) interp_row(x, xs, t + ((size_t)(row * corners + (c)) * nb + b) * m, m)
+#define AT(c) interp_row(a, t + ((size_t)(row * corners + (c)) * nb + b) * m, m)
     if (corners == 1)
         return AT(0);
     double lo = AT(j);
@@ -141,32 +154,18 @@ static int inverter_weight(const Walk *w, double ti, double *out)
     }
     if (ti != ti || ti < w->rds_low || ti > w->rds_high)
         return 1;
-    /* lookup.interp_like_numpy */
-    const double *xs = w->rds_x, *ys = w->rds_y;
-    int n = w->n_rds;
-    double v;
-    if (ti < xs[0] || n == 1) {
-        v = ys[0];
-    } else if (ti > xs[n - 1]) {
-        v = ys[n - 1];
-    } else {
-        int j = 0;
-        while (j + 1 < n && xs[j + 1] <= ti)
-            j++;
-        if (j == n - 1 || xs[j] == ti) {
-            v = ys[j];
-        } else {
-            double slope = (ys[j + 1] - ys[j]) / (xs[j + 1] - xs[j]);
-            v = slope * (ti - xs[j]) + ys[j];
-            if (v != v) {
-                v = slope * (ti - xs[j + 1]) + ys[j + 1];
-                if (v != v && ys[j] == ys[j + 1])
-                    v = ys[j];
-            }
-        }
-    }
+    /* lookup.interp_like_numpy: np.interp's operations */
+    double v = np_interp(ti, w->rds_x, w->rds_y, w->n_rds);
     *out = (v - w->f0) / (w->f1 - w->f0);
     return 0;
+}
+
+/* np.minimum: a NaN on either side wins */
+static double np_minimum(double a, double b)
+{
+    if (isnan(a) || isnan(b))
+        return isnan(a) ? a : b;
+    return a < b ? a : b;
 }
 
 static double stage_sum(const double *x, int n)
@@ -219,21 +218,19 @@ static int walk_one(const Walk *w, int b, int i0, double into0, double soc0, con
         }
         double left = dur - into;
         double f = w->key_factor[key];
-        double p = mix(w, key, POWER, b, s, j, share, wi) * f;
+        const double *xs = w->soc + w->key_soc_off[key];
+        int m = w->key_nsoc[key];
+        double p = mix(w, key, POWER, b, soc_at(s, xs, m), j, share, wi) * f;
         double s_mid = soc_after(w, s, 0.5 * left * p);
-        p = mix(w, key, POWER, b, s_mid, j, share, wi) * f;
-        double v = mix(w, key, SPEED, b, s_mid, j, share, wi);
-        double lb = mix(w, key, BATTERY_LOSS, b, s_mid, j, share, wi) * f;
-        double li = mix(w, key, INVERTER_LOSS, b, s_mid, j, share, wi) * f;
+        SocAt mid = soc_at(s_mid, xs, m);
+        p = mix(w, key, POWER, b, mid, j, share, wi) * f;
+        double v = mix(w, key, SPEED, b, mid, j, share, wi);
+        double lb = mix(w, key, BATTERY_LOSS, b, mid, j, share, wi) * f;
+        double li = mix(w, key, INVERTER_LOSS, b, mid, j, share, wi) * f;
         double dm = left * v, de = left * p;
         double fd = dm > 0 ? (distance_m - covered) / dm : INFINITY;
         double fe = de > 0 ? (energy_ws - spent) / de : INFINITY;
-        double g = 1.0 < fd ? 1.0 : fd;
-        if (isnan(fd))
-            g = fd;
-        double frac = g < fe ? g : fe;
-        if (isnan(g) || isnan(fe))
-            frac = isnan(g) ? g : fe;
+        double frac = np_minimum(np_minimum(1.0, fd), fe);
         covered = covered + frac * dm;
         spent = spent + frac * de;
         if (frac < 1.0 || covered >= d_end || spent >= e_end) {

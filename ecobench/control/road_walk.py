@@ -15,14 +15,12 @@ temperature outside its R_ds_on table, networks of more than 16 stages), the num
 from __future__ import annotations
 
 import ctypes
-import os
-import shutil
 import subprocess
 from pathlib import Path
 
 import numpy as np
 
-from ecobench.cache import built_once, cache_root
+from ecobench.cache import built_once, c_compiler, cache_root
 
 C_SOURCE = Path(__file__).with_name("road_walk.c")
 #: no contraction into fused multiply-adds: the numpy walk rounds every product and sum
@@ -54,16 +52,12 @@ class _Walk(ctypes.Structure):
 _LIBRARY: list = []   # [library or None] once looked for
 
 
-def _wanted() -> bool:
-    return os.environ.get("ECOBENCH_NMPC_COMPILE", "1") != "0" and shutil.which(os.environ.get("CC", "gcc")) is not None
-
-
 def library():
     """The compiled walk (``ctypes``), or None without a compiler or when the build fails."""
     if not _LIBRARY:
         lib = None
-        if _wanted() and C_SOURCE.is_file():
-            cc = shutil.which(os.environ.get("CC", "gcc"))
+        cc = c_compiler()
+        if cc is not None and C_SOURCE.is_file():
             source = C_SOURCE.read_text()
 
             def build(tmp: Path) -> Path:

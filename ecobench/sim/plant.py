@@ -236,7 +236,7 @@ class Plant:
         (:attr:`beyond_tables`); a NaN is still refused."""
         def read(t: float) -> float:
             if table.low <= t <= table.high:
-                return table(t)
+                return lookup.interp_like_numpy(float(t), table.xs, table.ys)   # ScalarTable's own read
             if t != t:
                 return table(t)   # raises
             peak = self.beyond_tables.get(table.label)

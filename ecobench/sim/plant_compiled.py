@@ -24,7 +24,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ecobench.cache import built_once
+from ecobench.cache import built_once, c_compiler
 
 #: state in and out: time, distance, speed, SoC, RC voltage, terminal voltage
 STATE = ("t", "d", "v", "soc", "u1", "u_term")
@@ -134,7 +134,7 @@ def _cache_dir() -> Path:
 def wanted() -> bool:
     """Compile unless ``ECOBENCH_NMPC_COMPILE=0`` (the switch of the controller's compiled step too)
     or there is no C compiler."""
-    return os.environ.get("ECOBENCH_NMPC_COMPILE", "1") != "0" and shutil.which(os.environ.get("CC", "gcc")) is not None
+    return c_compiler() is not None
 
 
 def library(n_sub: int, n_knots: int, n_lines: int):

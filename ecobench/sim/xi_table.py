@@ -596,7 +596,7 @@ def _key(params: ParameterSet, cycle: Cycle, factory: Callable | None, *rest) ->
     """Memory-cache key of a pass or a noise ratio (``None``: not cached, a non-class factory)."""
     if factory is not None and not isinstance(factory, type):
         return None
-    who = None if factory is None else f"{factory.__module__}.{factory.__qualname__}"
+    who = _factory_name(factory)
     trace = hashlib.sha256(np.ascontiguousarray(cycle.speed_mps).tobytes()
                            + np.ascontiguousarray(cycle.time_s).tobytes()).hexdigest()
     return (params_hash(params), cycle.name, trace, who, *rest)

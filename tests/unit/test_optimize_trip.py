@@ -223,7 +223,8 @@ def test_eco_trip_on_wltc_class_1_meets_the_budget(wltc1):
     within = [p[0] for p in eco.passes if p[2] <= 1.3]
     over = [p[0] for p in eco.passes if p[2] > 1.3]
     assert over and min(within) - max(over) <= PACE_TOL   # the bracket [over, within] closed
-    assert 1.0 in [p[0] for p in eco.passes if p[3] == "Solve_Succeeded"]
+    # the rider's pace is searched first, and no pass ends on anything but IPOPT's success
+    assert eco.passes[0][0] == 1.0 and all(p[3] == "Solve_Succeeded" for p in eco.passes)
 
 
 @pytest.mark.slow
