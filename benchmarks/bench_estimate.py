@@ -17,6 +17,13 @@ Usage::
     python benchmarks/bench_estimate.py --cycles hwfet,nedc --soc 0.3 --beta2 0 --workers 1
     python benchmarks/bench_estimate.py --obtained-from old.csv --csv new.csv   # the closed loops of an earlier run
     python benchmarks/bench_estimate.py --cycles hwfet --soc 0.3 --ambient-c 28 --span 23:33   # a Monte Carlo run's corners
+    python benchmarks/bench_estimate.py --along wltc-class-2:0.1:0 [--piece-s 25]
+
+``--along CYCLE:SOC:BETA2`` drives that noise-free closed loop at the fixed beta2 until the energy
+runs out and, every 100 s of it, asks the trip's road forecast for the distance the energy then
+left covers (from the trip's SoC and temperatures at that time), against the distance the trip
+then drove: the forecast the energy loop plans with at an update, along a whole trip.
+``--piece-s`` cuts the tables' pieces shorter than the shipped ``xi_table.PIECE_S`` for that run.
 """
 
 from __future__ import annotations
@@ -83,6 +90,40 @@ HEADER = (f"{'cycle':16s} {'SoC':>4s} {'beta2':>5s} {'obtained':>9s} {'table':>9
           f"{'error':>7s} {'xi':>6s} {'batt%':>5s} {'limit s':>7s} {'span':>9s} {'error':>7s}")
 
 
+def along(spec: str, params_path: str | None, piece_s: float | None) -> None:
+    """The forecast of the rest along one noise-free fixed-beta2 trip (see the module docstring)."""
+    import numpy as np
+
+    from ecobench.control.nmpc import NmpcController
+    from ecobench.params import load_params
+    from ecobench.params.presets import load_preset
+    from ecobench.sim import trip, xi_table
+
+    if piece_s is not None:
+        xi_table.cycle_pieces.__defaults__ = (float(piece_s),)
+    cycle, soc, beta2 = spec.split(":")
+    soc, beta2 = float(soc), float(beta2)
+    pset = load_params(params_path) if params_path else load_preset("forest-litio")
+    driven = trip.run_trip(pset, trip.TripConfig(cycle=cycle, initial_soc=soc, distance_km=1e4, beta2=beta2,
+                                                 noise=False, run_to_empty=True)).trace
+    cfg = trip.TripConfig(cycle=cycle, initial_soc=soc, distance_km=10.0, noise=False)   # the energy loop's forecast
+    loop = trip._TripLoop(pset, cfg, trip._prepare(pset, cfg), NmpcController(pset, count_iterations=False), None)
+    forecast = loop.outer.forecast
+    t = np.concatenate([[0.0], driven["time_s"]])
+    e = np.concatenate([[0.0], driven["energy_drawn_ws"]])
+    d = np.concatenate([[0.0], driven["distance_m"]])
+    sc = np.concatenate([[soc], driven["soc"]])
+    tb = np.concatenate([driven["temperature_battery_c"][:1], driven["temperature_battery_c"]])
+    ti = np.concatenate([driven["temperature_inverter_c"][:1], driven["temperature_inverter_c"]])
+    print(f"{cycle} from SoC {soc:g} at beta2 {beta2:g}, noise-free: {d[-1] / 1000:.3f} km; pieces of at most "
+          f"{xi_table.cycle_pieces.__defaults__[0]:g} s")
+    for k in range(0, len(t) - 1, 100):
+        left_ws, left_m = e[-1] - e[k], d[-1] - d[k]
+        m = float(np.interp(beta2, forecast.beta2, forecast.distance_on(t[k], left_ws, soc=sc[k], temps_c=(tb[k], ti[k]))))
+        print(f"  t {t[k]:6.0f} s  SoC {sc[k]:.4f}  energy left {left_ws / 1e3:8.1f} kWs  forecast {m:8.1f} m  "
+              f"driven {left_m:8.1f} m  error {100 * (m / left_m - 1):+6.2f} %")
+
+
 def _line(r: dict) -> str:
     if r.get("failure"):
         return f"{r['cycle']:16s} {r['soc']:4.2f} {r['beta2']:5.2f} closed loop failed: {r['failure']}"
@@ -108,7 +149,12 @@ def main() -> None:
     ap.add_argument("--span", help="LOW:HIGH ambient range (C): also the estimate with the corners a Monte Carlo run "
                                    "over it shares, column 'span'")
     ap.add_argument("--obtained-from", help="CSV of an earlier run: its closed-loop distances are reused")
+    ap.add_argument("--along", help="CYCLE:SOC:BETA2: the forecast of the rest along that noise-free trip, every 100 s")
+    ap.add_argument("--piece-s", type=float, help="with --along: the tables' longest piece (s)")
     args = ap.parse_args()
+    if args.along:
+        along(args.along, args.params, args.piece_s)
+        return
     from ecobench.params import load_params
     from ecobench.params.presets import load_preset
     from ecobench.params.schema import controller_section

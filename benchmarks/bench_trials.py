@@ -26,6 +26,7 @@ Usage::
     python benchmarks/bench_trials.py --full 1000 --soc 0.085     # really run 1,000 trips on 2 workers
     python benchmarks/bench_trials.py --engine-trials 0 --real-trials 0 --per-trip 8 --soc 0.085
     python benchmarks/bench_trials.py --engine-trials 0 --real-trials 0 --walk-ab 8 --soc 0.085
+    python benchmarks/bench_trials.py --engine-trials 0 --real-trials 0 --trace-ab 8 --soc 0.085
 
 ``--per-trip N`` measures the steady cost of one trip in this process: N drawn trials (the
 trial engine's draws from seed 1, the nominal model's xi tables), each run once to build its
@@ -36,6 +37,10 @@ in one session).
 ``--walk-ab N`` runs N drawn tight trials and three other trips with the road forecast's walk in C
 (``ecobench/control/road_walk.c``) and in numpy, alternated twice, and says whether the results
 are the same to the bit.
+
+``--trace-ab N`` runs N drawn tight trials with the whole per-step trace and without it
+(``run_trip(..., trace=False)``, what a trial runs), alternated twice: whether the summaries are
+the same to the bit, and the CPU per trip of each.
 """
 
 from __future__ import annotations
@@ -139,6 +144,15 @@ def per_trip(trials: int, soc: float, repeat: int) -> list[float]:
     return out
 
 
+def alternated(run, first, second) -> tuple[bool, tuple[float, float], tuple[float, float]]:
+    """``run(x) -> (results, CPU per trip)`` once with ``second`` (it builds or reads every trip's
+    tables), then first / second / first / second: whether all four results are equal, and the
+    CPU of each variant's two runs."""
+    run(second)
+    (a, ta), (b, tb), (a2, ta2), (b2, tb2) = run(first), run(second), run(first), run(second)
+    return a == b == a2 == b2, (ta, ta2), (tb, tb2)
+
+
 def walk_ab(trials: int, soc: float) -> bool:
     """The road walk in C against the numpy walk on ``trials`` drawn tight trials and three other
     trips (the default trip, ambient 0 C, HWFET from 30 % SoC): whether every summary (but the
@@ -165,11 +179,31 @@ def walk_ab(trials: int, soc: float) -> bool:
             road_forecast.RoadForecast._native_walk = native
         return out, (time.process_time() - t0) / len(draws)
 
-    run(True)   # builds or reads every trip's tables
-    (a, ta), (b, tb), (a2, ta2), (b2, tb2) = run(False), run(True), run(False), run(True)
-    same = a == b == a2 == b2
+    same, (ta, ta2), (tb, tb2) = alternated(run, False, True)
     print(f"road walk in C against numpy, {len(draws)} trips ({load()}): results identical: {same}; CPU per trip "
           f"numpy {ta:.3f} / {ta2:.3f} s, C {tb:.3f} / {tb2:.3f} s")
+    return same
+
+
+def trace_ab(trials: int, soc: float) -> bool:
+    """``trials`` drawn tight trials with and without their trace: whether every summary (but the
+    NMPC's timings) is the same to the bit, and the CPU per trip of each."""
+    import json
+
+    from ecobench.sim.trip import run_trip, without_timing
+
+    params, draws = drawn_trips(trials, soc)
+
+    def run(trace: bool) -> tuple[list[str], float]:
+        out, t0 = [], time.process_time()
+        for p, c in draws:
+            s = without_timing(run_trip(p, c, model_params=params, trace=trace).summary())
+            out.append(json.dumps(s, sort_keys=True, default=str))
+        return out, (time.process_time() - t0) / len(draws)
+
+    same, (ta, ta2), (tb, tb2) = alternated(run, True, False)
+    print(f"trips with and without their trace, {len(draws)} trips ({load()}): summaries identical: {same}; CPU per "
+          f"trip with {ta:.3f} / {ta2:.3f} s, without {tb:.3f} / {tb2:.3f} s")
     return same
 
 
@@ -183,10 +217,14 @@ def main() -> None:
     ap.add_argument("--per-trip", type=int, default=0, help="CPU per trip over this many drawn trials, in this process")
     ap.add_argument("--repeat", type=int, default=2, help="passes of --per-trip")
     ap.add_argument("--walk-ab", type=int, default=0, help="the road walk in C against numpy on this many drawn trials")
+    ap.add_argument("--trace-ab", type=int, default=0, help="trips with and without their trace on this many drawn trials")
     args = ap.parse_args()
 
     if args.walk_ab:
         walk_ab(args.walk_ab, args.soc)
+
+    if args.trace_ab:
+        trace_ab(args.trace_ab, args.soc)
 
     if args.per_trip:
         per_trip(args.per_trip, args.soc, args.repeat)

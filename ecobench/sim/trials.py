@@ -314,10 +314,11 @@ def trip_row(result: Any, config: Any, tolerance_pct: float = 1.5) -> dict:
 def _default_trip_fn(params: ParameterSet, config: Any, nominal: ParameterSet | None = None) -> Any:
     """One trip: the plant runs the drawn parameters; the controller and its xi(beta2) estimate
     use the ``nominal`` (fitted) set, as on a real bike, so the estimate's curves are computed once
-    per run and shared by every trial instead of once per draw."""
+    per run and shared by every trial instead of once per draw. A trial keeps its summary only, so
+    the trip keeps no per-step trace beyond what the summary reads."""
     from ecobench.sim.trip import run_trip   # imported late: the trip loop is heavy (CasADi)
 
-    return run_trip(params, config, model_params=nominal)
+    return run_trip(params, config, model_params=nominal, trace=False)
 
 
 def _trial(index: int, ss: np.random.SeedSequence, *, params: ParameterSet, config: Any, spec: TrialSpec,

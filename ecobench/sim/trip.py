@@ -100,7 +100,7 @@ class TripConfig:
 class TripResult:
     """A finished trip: the per-step trace and the summary."""
 
-    trace: pd.DataFrame
+    trace: pd.DataFrame   # every TRACE_COLUMNS column; with run_trip(trace=False) the SUMMARY_COLUMNS only
     info: dict
     config: TripConfig
     energy_loop_history: list[dict] = field(default_factory=list)
@@ -287,7 +287,8 @@ def estimated_distance_km(params: ParameterSet, config: TripConfig, beta2: float
 
 
 def run_trip(params: ParameterSet, config: TripConfig, progress: Callable[[float], None] | None = None, *,
-             controller_factory: Callable | None = None, model_params: ParameterSet | None = None) -> TripResult:
+             controller_factory: Callable | None = None, model_params: ParameterSet | None = None,
+             trace: bool = True) -> TripResult:
     """Run one closed-loop trial.
 
     Parameters
@@ -307,6 +308,10 @@ def run_trip(params: ParameterSet, config: TripConfig, progress: Callable[[float
         The parameter set the controller and the xi(beta2) estimate believe (the nominal model);
         the plant always runs ``params`` (the truth). Default: ``params``. A Monte Carlo over
         parameter uncertainty passes the nominal set here, so the curves are computed once.
+    trace
+        Keep the whole per-step trace (:data:`TRACE_COLUMNS`). ``False`` keeps the columns the
+        summary reads (:data:`SUMMARY_COLUMNS`) and skips the rest at every step: a Monte Carlo
+        trial needs the summary alone. The closed loop and the summary are the same to the bit.
 
     Returns
     -------
@@ -326,7 +331,7 @@ def run_trip(params: ParameterSet, config: TripConfig, progress: Callable[[float
         controller = NmpcController(model, count_iterations=False)   # the trip reports times, not iterations
     else:
         controller = controller_factory(model)
-    return _TripLoop(params, config, setup, controller, progress, controller_factory, model).run()
+    return _TripLoop(params, config, setup, controller, progress, controller_factory, model, trace).run()
 
 
 def _plant(params: ParameterSet, config: TripConfig, setup: _Setup) -> Plant:
@@ -467,8 +472,10 @@ def _road_segments(config: TripConfig, driven_road: list[str], ts: float) -> lis
 class _TripLoop:
     """The state of one trip while it runs (kept apart so :func:`run_trip` reads in one screen)."""
 
-    def __init__(self, params, config: TripConfig, setup: _Setup, controller, progress, factory=None, model=None) -> None:
+    def __init__(self, params, config: TripConfig, setup: _Setup, controller, progress, factory=None, model=None,
+                 trace: bool = True) -> None:
         self.params, self.config, self.setup, self.ctrl, self.progress = params, config, setup, controller, progress
+        self.keep_trace = bool(trace)
         self.factory = factory
         self.model = model if model is not None else params
         csec = controller_section(self.model)
@@ -565,7 +572,13 @@ class _TripLoop:
             noise_t = self.torque_noise.make_step(s.time_s)
             new = plant.make_step(cmd + noise_t, ts)
             k += 1
-            rows.append(self._row(new, ref[k % n_ref], v_seen, cmd, beta2, estimate, bool(getattr(step, "fallback", False))))
+            if self.keep_trace:
+                rows.append(self._row(new, ref[k % n_ref], v_seen, cmd, beta2, estimate, bool(getattr(step, "fallback", False))))
+            else:   # the summary's columns; its first xi estimate and last expected autonomy at the end
+                temps = new.temperatures_c
+                rows.append((new.speed_mps, ref[k % n_ref], beta2, temps["battery"], temps["inverter"]))
+                if k == 1:
+                    self._xi_first = self.outer.xi_estimate(beta2)
             if self.progress is not None and (new.distance_m - reported_m >= 250.0 or new.depleted):
                 self.progress((new.distance_m - reported_m) / 1000.0)
                 reported_m = new.distance_m
@@ -588,7 +601,7 @@ class _TripLoop:
     def _row(self, s, v_ref, v_seen, cmd, beta2, estimate, fallback) -> tuple:
         xi = s.energy_drawn_ws / s.distance_m if s.distance_m > 1.0 else float("nan")
         xi_est = self.outer.xi_estimate(beta2)
-        expected = s.distance_m + self.outer.remaining_ws(s.soc) / xi_est if xi_est > 0 else float("nan")
+        expected = self._expected_m(s, beta2)
         latest = self.style.latest
         return (s.time_s, s.distance_m, s.speed_mps, v_seen, v_ref, cmd, s.torque_nm, s.battery_power_w, s.soc,
                 s.energy_drawn_ws, s.temperatures_c["battery"], s.temperatures_c["inverter"], s.grade_pct, beta2,
@@ -596,9 +609,22 @@ class _TripLoop:
                 *(s.energy_by_component_ws[name] / 3600.0 for name in LOSS_COMPONENTS))
 
     # -- results -------------------------------------------------------------------------------
+    def _expected_m(self, s, beta2) -> float:
+        """Distance covered plus what the energy left covers at the estimate's xi (the trace's
+        ``expected_autonomy_m``)."""
+        xi_est = self.outer.xi_estimate(beta2)
+        return s.distance_m + self.outer.remaining_ws(s.soc) / xi_est if xi_est > 0 else float("nan")
+
     def _result(self, rows, solve_times, failures, fallbacks, outcome_stop) -> TripResult:
-        trace = pd.DataFrame(rows, columns=TRACE_COLUMNS)
-        info = _summarise(self, trace, solve_times, failures, fallbacks, outcome_stop)
+        if self.keep_trace:
+            trace = pd.DataFrame(rows, columns=TRACE_COLUMNS)
+            ends = ((float(trace["xi_estimate_ws_per_m"].iloc[0]), float(trace["expected_autonomy_m"].iloc[-1]))
+                    if len(trace) else (float("nan"), float("nan")))
+        else:
+            trace = pd.DataFrame(rows, columns=SUMMARY_COLUMNS)
+            ends = ((self._xi_first, self._expected_m(self.plant.state, rows[-1][2])) if rows
+                    else (float("nan"), float("nan")))
+        info = _summarise(self, trace, solve_times, failures, fallbacks, outcome_stop, *ends)
         history = list(self.outer.loop.history) if self.outer.loop is not None else []
         styles = [{"time_s": e.time_s, "style": e.style, "road": e.road, "profile": e.profile,
                    "mean_speed_mps": e.mean_speed_mps, "max_accel_mps2": e.max_accel_mps2,
@@ -611,9 +637,12 @@ TRACE_COLUMNS = ["time_s", "distance_m", "speed_mps", "speed_measured_mps", "spe
                  "temperature_inverter_c", "grade_pct", "beta2", "xi_ws_per_m", "xi_estimate_ws_per_m",
                  "expected_autonomy_m", "style", "nmpc_fallback",
                  *(f"{name}_loss_wh" for name in LOSS_COMPONENTS)]
+#: the trace columns the summary reads (``run_trip(trace=False)``)
+SUMMARY_COLUMNS = ["speed_mps", "speed_ref_mps", "beta2", "temperature_battery_c", "temperature_inverter_c"]
 
 
-def _summarise(run: _TripLoop, trace: pd.DataFrame, solve_times, failures, fallbacks, outcome_stop) -> dict:
+def _summarise(run: _TripLoop, trace: pd.DataFrame, solve_times, failures, fallbacks, outcome_stop,
+               xi_est0: float, expected_final_m: float) -> dict:
     plant, cfg = run.plant, run.config
     s = plant.state
     required_m = run.required_m
@@ -632,7 +661,6 @@ def _summarise(run: _TripLoop, trace: pd.DataFrame, solve_times, failures, fallb
     e = s.energy_by_component_ws
     drawn = s.energy_drawn_ws
     losses = {k: e[k] for k in LOSS_COMPONENTS}
-    xi_est0 = trace["xi_estimate_ws_per_m"].iloc[0] if len(trace) else float("nan")
     expected_start = plant.usable_energy_ws / xi_est0 if xi_est0 > 0 else float("nan")
     times = np.asarray(solve_times, dtype=float)
     notes = list(run.setup.notes)
@@ -659,7 +687,7 @@ def _summarise(run: _TripLoop, trace: pd.DataFrame, solve_times, failures, fallb
         "completed": bool(completed), "outcome": outcome,
         "shortfall_km": max(required_m - obtained_m, 0.0) / 1000.0, "autonomy_extrapolated": bool(extrapolated),
         "expected_autonomy_km": expected_start / 1000.0,
-        "expected_autonomy_final_km": float(trace["expected_autonomy_m"].iloc[-1]) / 1000.0 if len(trace) else float("nan"),
+        "expected_autonomy_final_km": expected_final_m / 1000.0,
         "travel_time_s": travel_s, "mean_speed_kmh": 3.6 * s.distance_m / s.time_s if s.time_s > 0 else 0.0,
         "rms_tracking_mps": float(np.sqrt(np.mean((trace["speed_mps"] - trace["speed_ref_mps"]) ** 2))) if len(trace) else 0.0,
         "beta2_mode": "fixed" if cfg.beta2 is not None else "energy loop",

@@ -18,7 +18,7 @@ from ecobench.errors import InputError
 from ecobench.jsonable import jsonable
 from ecobench.models.vehicle import wheel_torque_for_nm
 from ecobench.params.presets import load_preset
-from ecobench.sim.trip import TRACE_COLUMNS, TripConfig, check_reference_feasible, run_trip, without_timing
+from ecobench.sim.trip import SUMMARY_COLUMNS, TRACE_COLUMNS, TripConfig, check_reference_feasible, run_trip, without_timing
 
 
 class SpeedController:
@@ -332,3 +332,16 @@ def test_a_trip_that_heats_the_pack_past_its_tables_runs_on_with_a_warning():
     assert result.info["outcome"] == "surplus" and result.info["obtained_km"] > 6.0
     note = next(n for n in result.info["notes"] if "battery.resistance_factor_table" in n)
     assert "-15 to 40 C, margin 25 K" in note and "held" in note
+
+
+@pytest.mark.parametrize("kw", [{"seed": 2}, {"beta2": 1.0, "seed": 4}, {"beta2": 0.0, "distance_km": 11.0, "run_to_empty": True},
+                                {"beta2": 0.0, "distance_km": 3.0}])
+def test_a_trip_without_its_trace_has_the_same_summary_to_the_bit(pset, kw):
+    """What a Monte Carlo trial runs (``trace=False``): the summary is the full trip's, bit for bit."""
+    cfg = TripConfig(**({"initial_soc": 0.05, "distance_km": 10.0} | kw))
+    full = run_trip(pset, cfg, controller_factory=SpeedController)
+    lean = run_trip(pset, cfg, controller_factory=SpeedController, trace=False)
+    assert list(lean.trace.columns) == SUMMARY_COLUMNS and len(lean.trace) == len(full.trace)
+    a, b = without_timing(full.summary()), without_timing(lean.summary())
+    assert json.dumps(jsonable(a), sort_keys=True) == json.dumps(jsonable(b), sort_keys=True)
+    pd.testing.assert_frame_equal(lean.trace, full.trace[SUMMARY_COLUMNS], check_exact=True)
