@@ -33,9 +33,10 @@ when no power flows (rest, coasting), and it grows with any power, so no torque 
 the cost by spending energy; at a given power it still prefers the operating points near the
 efficiency centre, which is what the thesis's term is for. Raising beta2 now only ever asks for
 less of the energy this model counts, and the plant's energy coefficient falls with beta2 over most
-of the range (tested). Not everywhere: the model leaves out the pack's resistive losses, and from
-beta2 = 0 to 0.25 they grow more than the motor's fall on some cycles (docs/method.md §8 "Where
-xi rises with beta2"). ``form="reference"`` keeps the plain ``-beta2 eta``; ``efficiency_term="plain"`` puts it in
+of the range (tested). Not everywhere: the thesis's model leaves out the pack's resistive losses,
+and from beta2 = 0 to 0.25 they grow more than the motor's fall on some cycles;
+``[controller] nmpc_pack_losses`` charges them (off by default; docs/method.md §8 "Where xi rises
+with beta2"). ``form="reference"`` keeps the plain ``-beta2 eta``; ``efficiency_term="plain"`` puts it in
 the shipped form for comparison (``tests/unit/test_nmpc.py`` shows the difference at rest).
 
 Energy term ``phi1``

@@ -2,7 +2,10 @@
 
 State x = [d, v, e] (distance m, speed m/s, battery energy drawn Ws), input T (wheel torque, Nm).
 The controller predicts with a simplified loss chain: the motor paraboloid of docs/method.md §3 and nothing
-else (the plant adds inverter and battery losses; the energy loop corrects for the gap).
+else (the plant adds inverter and battery losses; the energy loop corrects for the gap). With
+``[controller] nmpc_pack_losses`` the shipped form also charges the pack's resistive losses,
+``r0 (P / V_nom)^2`` on the battery-side power ``P`` at the pack's nominal voltage (docs/method.md §8
+"Where xi rises with beta2").
 
 Two forms share this module:
 
@@ -99,6 +102,10 @@ class PredictionModel:
         self.veh = vehicle_numbers(params)
         self.eff = params.efficiency
         self.torque_limit = params.torque_limit if form == "shipped" else None
+        b = params.battery
+        charged = form == "shipped" and params.controller is not None and params.controller.nmpc_pack_losses
+        #: the pack's resistive loss per W^2 of battery-side power (0: not charged)
+        self.pack_loss_per_w2 = float(b.r0_ohm / b.voltage_nominal_v**2) if charged and b is not None else 0.0
 
     # --- motor -------------------------------------------------------------------------------
     def _abs_torque(self, torque_nm):
@@ -133,7 +140,10 @@ class PredictionModel:
         if self.form == "reference":
             return ca.if_else(p >= 0, p / eta, p * eta)
         motoring = 0.5 * (1.0 + ca.tanh(p / SWITCH_SMOOTH_W))
-        return p * (motoring / eta + (1.0 - motoring) * eta)
+        q = p * (motoring / eta + (1.0 - motoring) * eta)
+        if self.pack_loss_per_w2 > 0.0:   # drawn: the terminals' power and the cells' I^2 R
+            q = q + self.pack_loss_per_w2 * q * q
+        return q
 
     def torque_limit_nm(self, speed_mps):
         """Smooth torque-speed envelope (``[torque_limit]``), or ``None`` when there is none."""

@@ -16,7 +16,7 @@ from typing import Annotated, Any
 import math
 
 from pydantic_core import PydanticCustomError
-from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, field_validator, model_validator
 
 SCHEMA_VERSION = 1
 #: the schema versions this ecobench reads
@@ -376,6 +376,10 @@ class Controller(Section):
     style_window_s: Annotated[Positive, bounded(1.0, 1e5, "s", "the driving-style estimator's window")] = 100.0
     torque_rate_weight: NonNegative = 0.0
     torque_effort_weight: NonNegative = 1e-3
+    #: the NMPC's model charges the pack's resistive losses too (``r0_ohm`` at the pack's nominal
+    #: voltage), not the motor's alone as the thesis's does; off by default (docs/method.md §8
+    #: "Where xi rises with beta2")
+    nmpc_pack_losses: StrictBool = False
 
     @model_validator(mode="after")
     def _check(self) -> Controller:

@@ -479,3 +479,47 @@ def test_without_a_compiler_the_numpy_step_and_the_python_plant_run(forest, monk
     s = run_trip(forest, TripConfig(initial_soc=0.5, distance_km=0.3, beta2=1.0, seed=3,
                                     estimate_autonomy=False)).summary()
     assert s["outcome"] != "short" and s["nmpc"]["steps"] > 30 and s["nmpc"]["failures"] == 0
+
+
+def with_pack_losses(params):
+    return params.model_copy(update={"controller": params.controller.model_copy(update={"nmpc_pack_losses": True})})
+
+
+def test_pack_losses_are_charged_on_the_battery_side_power_when_asked(forest):
+    """``[controller] nmpc_pack_losses``: the shipped model adds r0 (P / V_nom)^2 to the
+    battery-side power; off by default, and never in the reference form."""
+    on = with_pack_losses(forest)
+    b = forest.battery
+    for v, t in ((10.0, 50.0), (15.0, -30.0), (3.0, 5.0)):
+        base = float(PredictionModel(forest).battery_power_w(v, t))
+        assert float(PredictionModel(on).battery_power_w(v, t)) == pytest.approx(
+            base + b.r0_ohm * (base / b.voltage_nominal_v) ** 2, rel=1e-12)
+        assert float(PredictionModel(on, form="reference").battery_power_w(v, t)) == float(
+            PredictionModel(forest, form="reference").battery_power_w(v, t))
+    assert not forest.controller.nmpc_pack_losses
+    from pydantic import ValidationError
+
+    from ecobench.params.schema import Controller
+    with pytest.raises(ValidationError):
+        Controller(nmpc_pack_losses="yes")   # a switch is true or false, not a word that reads like one
+
+
+@pytest.mark.slow
+def test_with_the_pack_losses_charged_a_small_beta2_no_longer_costs_more():
+    """docs/method.md §8 "Where xi rises with beta2": WLTC class 1 from 8.5 % SoC, noise-free, run to
+    empty. The thesis's model (motor losses only) covers less at beta2 = 0.25 than at 0; with the
+    pack's losses charged the autonomy rises with beta2, and beta2 = 1 goes further than before."""
+    from ecobench.sim.trip import TripConfig, run_trip
+
+    forest = load_preset("forest-litio")
+    on = with_pack_losses(forest)
+
+    def km(params, beta2):
+        cfg = TripConfig(initial_soc=0.085, distance_km=1e4, beta2=beta2, noise=False, run_to_empty=True,
+                         estimate_autonomy=False)
+        return run_trip(params, cfg).summary()["obtained_km"]
+
+    assert km(forest, 0.25) < km(forest, 0.0)          # the rise the option removes
+    charged = [km(on, b) for b in (0.0, 0.25, 1.0)]
+    assert charged[0] < charged[1] < charged[2]
+    assert charged[2] > 1.1 * km(forest, 1.0)

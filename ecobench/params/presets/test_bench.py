@@ -115,6 +115,7 @@ def build() -> dict:
                         "horizon_steps": "§4.5 (Np = 10)", "control_horizon_steps": "§4.5 (Nc = 10)",
                         "energy_loop_period_s": "§4.5.2", "energy_loop_min_period_s": "ecobench default: refines the 1000 s period near the end of a trip",
                 "energy_loop_reserve_pct": "ecobench default: plans 0.5 % beyond the required distance (docs/method.md)",
+                "nmpc_pack_losses": "off: the thesis's NMPC model charges the motor's losses only (§4.4, eq. 4.24); ecobench option, docs/method.md §8",
                         "style_window_s": "§4.4.1 (100 s windows)"},
         },
     }
