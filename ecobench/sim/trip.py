@@ -572,13 +572,13 @@ class _TripLoop:
             noise_t = self.torque_noise.make_step(s.time_s)
             new = plant.make_step(cmd + noise_t, ts)
             k += 1
+            if k == 1:   # the summary's expected autonomy at the start
+                self._xi_first = self.outer.xi_estimate(beta2)
             if self.keep_trace:
                 rows.append(self._row(new, ref[k % n_ref], v_seen, cmd, beta2, estimate, bool(getattr(step, "fallback", False))))
-            else:   # the summary's columns; its first xi estimate and last expected autonomy at the end
+            else:   # the columns the summary reads
                 temps = new.temperatures_c
                 rows.append((new.speed_mps, ref[k % n_ref], beta2, temps["battery"], temps["inverter"]))
-                if k == 1:
-                    self._xi_first = self.outer.xi_estimate(beta2)
             if self.progress is not None and (new.distance_m - reported_m >= 250.0 or new.depleted):
                 self.progress((new.distance_m - reported_m) / 1000.0)
                 reported_m = new.distance_m
@@ -601,7 +601,7 @@ class _TripLoop:
     def _row(self, s, v_ref, v_seen, cmd, beta2, estimate, fallback) -> tuple:
         xi = s.energy_drawn_ws / s.distance_m if s.distance_m > 1.0 else float("nan")
         xi_est = self.outer.xi_estimate(beta2)
-        expected = self._expected_m(s, beta2)
+        expected = self._expected_m(s, xi_est)
         latest = self.style.latest
         return (s.time_s, s.distance_m, s.speed_mps, v_seen, v_ref, cmd, s.torque_nm, s.battery_power_w, s.soc,
                 s.energy_drawn_ws, s.temperatures_c["battery"], s.temperatures_c["inverter"], s.grade_pct, beta2,
@@ -609,21 +609,17 @@ class _TripLoop:
                 *(s.energy_by_component_ws[name] / 3600.0 for name in LOSS_COMPONENTS))
 
     # -- results -------------------------------------------------------------------------------
-    def _expected_m(self, s, beta2) -> float:
-        """Distance covered plus what the energy left covers at the estimate's xi (the trace's
-        ``expected_autonomy_m``)."""
-        xi_est = self.outer.xi_estimate(beta2)
+    def _expected_m(self, s, xi_est: float) -> float:
+        """Distance covered plus what the energy left covers at the estimate's ``xi_est`` (the
+        trace's ``expected_autonomy_m``)."""
         return s.distance_m + self.outer.remaining_ws(s.soc) / xi_est if xi_est > 0 else float("nan")
 
     def _result(self, rows, solve_times, failures, fallbacks, outcome_stop) -> TripResult:
-        if self.keep_trace:
-            trace = pd.DataFrame(rows, columns=TRACE_COLUMNS)
-            ends = ((float(trace["xi_estimate_ws_per_m"].iloc[0]), float(trace["expected_autonomy_m"].iloc[-1]))
-                    if len(trace) else (float("nan"), float("nan")))
-        else:
-            trace = pd.DataFrame(rows, columns=SUMMARY_COLUMNS)
-            ends = ((self._xi_first, self._expected_m(self.plant.state, rows[-1][2])) if rows
-                    else (float("nan"), float("nan")))
+        trace = pd.DataFrame(rows, columns=TRACE_COLUMNS if self.keep_trace else SUMMARY_COLUMNS)
+        # the first step's xi estimate, and the expected autonomy at the last step's beta2 (the
+        # plant is still at that step's state)
+        ends = ((self._xi_first, self._expected_m(self.plant.state, self.outer.xi_estimate(float(trace["beta2"].iloc[-1]))))
+                if len(trace) else (float("nan"), float("nan")))
         info = _summarise(self, trace, solve_times, failures, fallbacks, outcome_stop, *ends)
         history = list(self.outer.loop.history) if self.outer.loop is not None else []
         styles = [{"time_s": e.time_s, "style": e.style, "road": e.road, "profile": e.profile,
