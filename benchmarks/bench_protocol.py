@@ -9,8 +9,10 @@ Cycles above the vehicle's top speed are driven capped there.
 
 A trip counts within when ``|error| <= 1.5 %`` and short when ``error < -1.5 %``. On the beta2 = 0
 row the loop cannot spend more than the estimate: a surplus there says the estimate was low, or
-the noise helped. ``--clean-zero`` also runs each beta2 = 0 cell without noise; its noisy surplus
-then counts as a miss only when the noise-free trip lands within 1 % ("counted" columns).
+the noise helped. ``--clean-zero`` also runs each beta2 = 0 cell without noise, and the "counted"
+column forgives a noisy surplus on that row where the noise-free trip lands within 1 % (the
+estimate itself is right, so the energy left is the noise's, which no beta2 >= 0 can spend); where
+the noise-free trip is off by more, the surplus stays a miss (the estimate's own error).
 
 The Monte Carlo (``--mc N``) is ``run-trip --trials N --seed 1 --distance-km 20 --soc 0.085``:
 the thesis's tight trip, each trial drawing its noise, driven cycle phase, ambient temperature and
@@ -118,7 +120,7 @@ def _report(trips: list[dict], cycles: list[str], socs: list[float], rows_b: lis
         if abs(t["error_pct"]) <= 1.5:
             return False
         if t["error_pct"] > 0 and t["beta2"] == 0.0 and (t["cycle"], t["soc"]) in clean:
-            return abs(clean[(t["cycle"], t["soc"])]) <= 1.0   # the estimate was right: the surplus counts
+            return abs(clean[(t["cycle"], t["soc"])]) > 1.0   # forgiven where the estimate itself is right
         return True
 
     print(f"{'cycle':16s} {'trips':>5s} {'within':>7s} {'short':>6s} {'counted':>8s}   mean error by SoC x row")

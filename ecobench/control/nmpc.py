@@ -120,9 +120,10 @@ EFFICIENCY_TERMS = ("losses", "plain")
 SOLVER_SOURCES_SHA256 = "af26f70deb4eecb17750a16bf3933a3b6cf846f3505482b9d22c55ce190a836a"
 SOLVER_CACHE_SIZE = 32
 #: -fno-semantic-interposition lets the generated code's small helpers (casadi_sq, fmax, ...) be
-#: called directly and inlined instead of through the PLT; -O2 on the generated derivatives: 4 %
-#: faster steps than -O1, ~10 s of compiling once per configuration
-GENERATED_FLAGS = ("-O2", "-fPIC", "-fno-semantic-interposition")
+#: called directly and inlined instead of through the PLT; -O1 on the generated derivatives: the
+#: same steps as -O2 (benchmarks/RESULTS.md, "NMPC solve time") in half the compile (~4 s against
+#: ~8 s for the 16.5k-instruction derivative function, most of it -O2's register allocation)
+GENERATED_FLAGS = ("-O1", "-fPIC", "-fno-semantic-interposition")
 SOLVER_FLAGS = ("-O2", "-fPIC", "-fno-semantic-interposition")
 #: on a Linux machine the code is compiled for its own CPU (8 % faster steps), with no fused
 #: multiply-adds (the same arithmetic as the portable build); the CPU's feature list is part of the
@@ -631,8 +632,9 @@ def _compile(functions: dict[str, ca.Function]):
     library, or None when there is no compiler, no DAQP in the CasADi installation, or compiling
     fails.
 
-    Both parts are compiled at ``-O2`` (:data:`GENERATED_FLAGS`, :data:`SOLVER_FLAGS`), for the
-    machine's CPU where its features can be read (:data:`NATIVE_FLAGS`). The sources are hashed with the
+    The generated part is compiled at ``-O1`` (:data:`GENERATED_FLAGS`), the solver at ``-O2``
+    (:data:`SOLVER_FLAGS`), both at the same time and for the machine's CPU where its features can
+    be read (:data:`NATIVE_FLAGS`). The sources are hashed with the
     compiler and flags; the shared library is built once per hash (written to a temporary name,
     then renamed: concurrent builders never see half a file).
     """
@@ -655,8 +657,8 @@ def _compile(functions: dict[str, ca.Function]):
         (tmp / "gen.c").write_text(generated)
         (tmp / "sqp.c").write_text(solver)
         run = {"check": True, "capture_output": True, "timeout": 600}
-        subprocess.run([cc, *gen_flags, "-c", str(tmp / "gen.c"), "-o", str(tmp / "gen.o")], **run)
-        subprocess.run([cc, *solver_flags, f"-I{include}", "-c", str(tmp / "sqp.c"), "-o", str(tmp / "sqp.o")], **run)
+        _compile_together([[cc, *gen_flags, "-c", str(tmp / "gen.c"), "-o", str(tmp / "gen.o")],
+                           [cc, *solver_flags, f"-I{include}", "-c", str(tmp / "sqp.c"), "-o", str(tmp / "sqp.o")]])
         subprocess.run([cc, "-shared", str(tmp / "gen.o"), str(tmp / "sqp.o"), str(daqp), "-lm",
                         "-o", str(tmp / "nmpc.so")], **run)
         return tmp / "nmpc.so"
@@ -665,6 +667,22 @@ def _compile(functions: dict[str, ca.Function]):
         return load_library(built_once(_cache_dir(), "nmpc", key, build))
     except (OSError, subprocess.SubprocessError):
         return None
+
+
+def _compile_together(commands: list[list[str]], timeout_s: float = 600.0) -> None:
+    """Run the compiler ``commands`` at the same time (the derivatives' file and the solver's take
+    seconds each); CalledProcessError for the first that fails, TimeoutExpired past ``timeout_s``."""
+    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE) for cmd in commands]
+    try:
+        for cmd, proc in zip(commands, procs):
+            out, err = proc.communicate(timeout=timeout_s)
+            if proc.returncode:
+                raise subprocess.CalledProcessError(proc.returncode, cmd, out, err)
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
 
 
 def _cpu_features() -> str:

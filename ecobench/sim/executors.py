@@ -67,15 +67,56 @@ def _serial(fn, indices: Iterable[int], seed: int) -> Iterator[tuple[int, Any]]:
         yield i, _call(fn, i, seed)
 
 
-def _pool(fn, indices: Iterable[int], seed: int, workers: int) -> Iterator[tuple[int, Any]]:
-    """Items on a spawn process pool, at most ``workers * IN_FLIGHT_PER_WORKER`` in flight.
+def _spawn_pool(workers: int) -> ProcessPoolExecutor:
+    return ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=ignore_in_worker)
+
+
+def _no_op() -> None:
+    return None
+
+
+class LocalPool:
+    """One spawn process pool for several sweeps of a run (a Monte Carlo run's xi-table jobs, then
+    its trials): the workers start, and import, once.
+
+    :meth:`start` starts every worker at once without waiting for them, so their imports overlap
+    whatever the parent does next (compiling the NMPC). Used as a context manager it shuts the
+    pool down on the way out, and terminates the workers at once when an exception (a signal)
+    passes through. A sweep on it that stops early terminates the workers too: the pool is then
+    spent.
+    """
+
+    def __init__(self, workers: int) -> None:
+        self.workers = resolve_workers(workers)
+        self.executor = _spawn_pool(self.workers)
+
+    def start(self, warm: Callable[[], Any] | None = None) -> None:
+        """Start the workers now; each runs ``warm`` (module level, e.g. its imports) first."""
+        for _ in range(self.workers):
+            self.executor.submit(warm or _no_op)
+
+    def __enter__(self) -> LocalPool:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.executor.shutdown(wait=True)
+        else:
+            stop_pool(self.executor)
+
+
+def _pool(fn, indices: Iterable[int], seed: int, workers: int,
+          shared: LocalPool | None = None) -> Iterator[tuple[int, Any]]:
+    """Items on a spawn process pool (its own, or ``shared``), at most ``workers *
+    IN_FLIGHT_PER_WORKER`` in flight.
 
     If the consumer stops early (an exception, a signal, ``close()``), the workers are terminated
-    at once rather than left to finish the trips in flight: nothing is left running.
+    at once rather than left to finish the trips in flight: nothing is left running. A pool of its
+    own is shut down when the items are done; a shared one is left to its owner.
     """
     pending = iter(indices)
     limit = workers * IN_FLIGHT_PER_WORKER
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=ignore_in_worker)
+    pool = shared.executor if shared is not None else _spawn_pool(workers)
     running: dict = {}
     finished = False
     try:
@@ -91,10 +132,10 @@ def _pool(fn, indices: Iterable[int], seed: int, workers: int) -> Iterator[tuple
             for future in done:
                 yield running.pop(future), future.result()
     finally:
-        if finished:
-            pool.shutdown(wait=True)
-        else:
+        if not finished:
             stop_pool(pool)
+        elif shared is None:
+            pool.shutdown(wait=True)
 
 
 def stop_pool(pool: ProcessPoolExecutor, grace_s: float = 2.0) -> None:
@@ -171,12 +212,14 @@ def _dask(fn, indices: Iterable[int], seed: int, scheduler: Any) -> Iterator[tup
 
 
 def iter_seeded(fn: Callable[[int, np.random.SeedSequence], Any], indices: Iterable[int], seed: int, *,
-                workers: int | None = None, scheduler: Any = None) -> Iterator[tuple[int, Any]]:
+                workers: int | None = None, scheduler: Any = None,
+                pool: LocalPool | None = None) -> Iterator[tuple[int, Any]]:
     """Yield ``(index, fn(index, seed_sequence(seed, index)))`` as items finish (any order).
 
     ``indices`` is read lazily (a ``range`` of any length or a generator is never listed): only
     the items in flight are held. Close the iterator (or let an exception pass through it) to stop
-    early; a local pool's workers are then terminated.
+    early; a local pool's workers are then terminated. ``pool``: run the items on that
+    :class:`LocalPool` (at most ``workers`` of its processes busy) instead of starting one.
     """
     seed = check_seed(seed)
     if scheduler is not None:
@@ -187,7 +230,9 @@ def iter_seeded(fn: Callable[[int, np.random.SeedSequence], Any], indices: Itera
     size = _known_size(indices)
     if workers == 1 or (size is not None and size <= 1):
         return _serial(fn, _as_ints(indices), seed)
-    return _pool(fn, _as_ints(indices), seed, workers if size is None else min(workers, size))
+    if pool is not None:
+        workers = min(workers, pool.workers)
+    return _pool(fn, _as_ints(indices), seed, workers if size is None else min(workers, size), pool)
 
 
 def _known_size(indices: Iterable[int]) -> int | None:

@@ -21,6 +21,7 @@ The summary puts the completion probability with its Wilson 95% interval beside 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import hashlib
@@ -39,7 +40,7 @@ from ecobench import interrupts
 from ecobench.errors import InputError
 from ecobench.params.schema import ParameterSet
 from ecobench.cache import source_fingerprint
-from ecobench.sim.executors import check_seed, iter_seeded, resolve_workers
+from ecobench.sim.executors import LocalPool, check_seed, iter_seeded, resolve_workers
 from ecobench.sim.results_journal import ResultsJournal
 
 __all__ = ["TrialSpec", "TrialsResult", "run_trip_trials", "perturb_params", "draw_trial", "trip_row", "ambient_range",
@@ -557,25 +558,33 @@ def run_trip_trials(params: ParameterSet, config: Any, *, trials: int, seed: int
     t0 = time.perf_counter()
     local = None if scheduler is not None else min(n_workers, max(1, int(trials) - len(resumed)))
     items = None
-    try:
-        if local is not None and local > 1 and trip_fn is _default_trip_fn and int(trials) > len(resumed):
-            # the xi tables every trial reads, once, over the workers (an interruption here leaves
-            # the results file as it was: the finally below closes it)
-            prebuild_tables(params, config, span, local, ambient_c=0.5 * sum(ambient_range(config, spec)))
-        items = iter_seeded(fn, todo, seed, workers=local, scheduler=scheduler)
-        for _, row in items:
-            rows.append(row)
+    # one pool for the table jobs and the trials: its workers start now and import while this
+    # process compiles the NMPC (the first table pass); leaving the block shuts it down, or
+    # terminates the workers when an exception (a signal) passes
+    owned = LocalPool(local) if local is not None and local > 1 else contextlib.nullcontext()
+    with owned as pool:
+        try:
+            if pool is not None:
+                pool.start(_import_trip_modules if trip_fn is _default_trip_fn else None)
+            if pool is not None and trip_fn is _default_trip_fn and int(trials) > len(resumed):
+                # the xi tables every trial reads, once, over the workers (an interruption here
+                # leaves the results file as it was: the finally below closes it)
+                prebuild_tables(params, config, span, local, ambient_c=0.5 * sum(ambient_range(config, spec)),
+                                pool=pool)
+            items = iter_seeded(fn, todo, seed, workers=local, scheduler=scheduler, pool=pool)
+            for _, row in items:
+                rows.append(row)
+                if journal is not None:
+                    journal.append(row)
+                if progress is not None:
+                    progress(1.0)
+        finally:
+            # on an interruption: stop the workers first (closing the generator terminates them),
+            # then flush and close the results file with every finished row and no unfinished one
+            if items is not None:
+                items.close()
             if journal is not None:
-                journal.append(row)
-            if progress is not None:
-                progress(1.0)
-    finally:
-        # on an interruption: stop the workers first (closing the generator terminates them), then
-        # flush and close the results file with every finished row and no unfinished one
-        if items is not None:
-            items.close()
-        if journal is not None:
-            journal.close()
+                journal.close()
     wall = time.perf_counter() - t0
     table = _assemble(previous, rows, int(trials))
     if journal is not None:
@@ -597,7 +606,7 @@ def _start_span(params: ParameterSet, config: Any, spec: TrialSpec) -> tuple | N
 
 
 def prebuild_tables(params: ParameterSet, config: Any, span_c: tuple | None, workers: int,
-                    ambient_c: float | None = None) -> int:
+                    ambient_c: float | None = None, pool: LocalPool | None = None) -> int:
     """Build the xi tables every trial of the run reads (:mod:`ecobench.sim.xi_table`) once, before
     the trials, spread over ``workers`` processes, into the disk cache the trials then read.
 
@@ -605,7 +614,8 @@ def prebuild_tables(params: ParameterSet, config: Any, span_c: tuple | None, wor
     compiles the NMPC once for all workers), the rest on the pool. Only the estimated cycle's
     tables as the trip asks for them first; nothing without a disk cache (the workers could not
     share them) or for a config without the SoC table. ``ambient_c``: a trial's ambient temperature
-    (the middle of the run's range). Returns the number of jobs run.
+    (the middle of the run's range); ``pool``: the run's :class:`~ecobench.sim.executors.LocalPool`
+    (else one of its own). Returns the number of jobs run.
     """
     from ecobench.params.schema import controller_section
     from ecobench.sim.xi_curves import cache_dir
@@ -629,13 +639,19 @@ def prebuild_tables(params: ParameterSet, config: Any, span_c: tuple | None, wor
         build_table_job(params, passes[0])
         jobs.remove(passes[0])
     fn = functools.partial(_table_job, params=params, jobs=tuple(jobs))
-    items = iter_seeded(fn, range(len(jobs)), 0, workers=min(workers, max(1, len(jobs))))
+    items = iter_seeded(fn, range(len(jobs)), 0, workers=min(workers, max(1, len(jobs))), pool=pool)
     try:
         for _ in items:
             pass
     finally:
         items.close()
     return len(jobs) + bool(passes)
+
+
+def _import_trip_modules() -> None:
+    """A worker's first task: the trip's imports (casadi, pandas, the stepping objects), ~1.5 s."""
+    import ecobench.sim.trip  # noqa: F401
+    import ecobench.sim.xi_table  # noqa: F401
 
 
 def _table_job(index: int, ss: np.random.SeedSequence, *, params: ParameterSet, jobs: tuple) -> None:
