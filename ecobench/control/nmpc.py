@@ -121,7 +121,7 @@ SOLVER_SOURCES_SHA256 = "af26f70deb4eecb17750a16bf3933a3b6cf846f3505482b9d22c55c
 SOLVER_CACHE_SIZE = 32
 #: -fno-semantic-interposition lets the generated code's small helpers (casadi_sq, fmax, ...) be
 #: called directly and inlined instead of through the PLT; -O1 on the generated derivatives: the
-#: same steps as -O2 (benchmarks/RESULTS.md, "NMPC solve time") in half the compile (~4 s against
+#: same steps as -O2 (benchmarks/RESULTS.md, "Monte Carlo trials") in half the compile (~4 s against
 #: ~8 s for the 16.5k-instruction derivative function, most of it -O2's register allocation)
 GENERATED_FLAGS = ("-O1", "-fPIC", "-fno-semantic-interposition")
 SOLVER_FLAGS = ("-O2", "-fPIC", "-fno-semantic-interposition")
@@ -658,7 +658,8 @@ def _compile(functions: dict[str, ca.Function]):
         (tmp / "sqp.c").write_text(solver)
         run = {"check": True, "capture_output": True, "timeout": 600}
         _compile_together([[cc, *gen_flags, "-c", str(tmp / "gen.c"), "-o", str(tmp / "gen.o")],
-                           [cc, *solver_flags, f"-I{include}", "-c", str(tmp / "sqp.c"), "-o", str(tmp / "sqp.o")]])
+                           [cc, *solver_flags, f"-I{include}", "-c", str(tmp / "sqp.c"), "-o", str(tmp / "sqp.o")]],
+                          timeout_s=run["timeout"])
         subprocess.run([cc, "-shared", str(tmp / "gen.o"), str(tmp / "sqp.o"), str(daqp), "-lm",
                         "-o", str(tmp / "nmpc.so")], **run)
         return tmp / "nmpc.so"
@@ -669,7 +670,7 @@ def _compile(functions: dict[str, ca.Function]):
         return None
 
 
-def _compile_together(commands: list[list[str]], timeout_s: float = 600.0) -> None:
+def _compile_together(commands: list[list[str]], timeout_s: float) -> None:
     """Run the compiler ``commands`` at the same time (the derivatives' file and the solver's take
     seconds each); CalledProcessError for the first that fails, TimeoutExpired past ``timeout_s``."""
     procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE) for cmd in commands]

@@ -566,11 +566,11 @@ def run_trip_trials(params: ParameterSet, config: Any, *, trials: int, seed: int
         try:
             if pool is not None:
                 pool.start(_import_trip_modules if trip_fn is _default_trip_fn else None)
-            if pool is not None and trip_fn is _default_trip_fn and int(trials) > len(resumed):
-                # the xi tables every trial reads, once, over the workers (an interruption here
-                # leaves the results file as it was: the finally below closes it)
-                prebuild_tables(params, config, span, local, ambient_c=0.5 * sum(ambient_range(config, spec)),
-                                pool=pool)
+                if trip_fn is _default_trip_fn and int(trials) > len(resumed):
+                    # the xi tables every trial reads, once, over the workers (an interruption
+                    # here leaves the results file as it was: the finally below closes it)
+                    prebuild_tables(params, config, span, local, ambient_c=0.5 * sum(ambient_range(config, spec)),
+                                    pool=pool)
             items = iter_seeded(fn, todo, seed, workers=local, scheduler=scheduler, pool=pool)
             for _, row in items:
                 rows.append(row)
